@@ -1,0 +1,147 @@
+"""Robot descriptions as data: ``robots/<robot>/robot.toml`` loaded into typed specs."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+
+ROBOTS_DIR = Path(__file__).resolve().parent
+
+
+class RobotSpecError(Exception):
+    """A robot description is missing or malformed."""
+
+
+class UrdfSource(msgspec.Struct, forbid_unknown_fields=True):
+    """Where the URDF comes from: a path inside example-robot-data's share folder."""
+
+    source: str
+
+
+class BasePose(msgspec.Struct, forbid_unknown_fields=True):
+    """Pose of the URDF root link in the world: position [m] and roll-pitch-yaw [rad]."""
+
+    xyz: list[float]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class ArmSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """The arm: joints, flange and tool links, waiting pose [rad] and limits."""
+
+    joints: list[str]
+    flange: str
+    tool_link: str
+    waiting_pose: list[float]
+    velocity_limits: list[float]
+    acceleration_limits: list[float]
+    jerk_limits: list[float]
+    ik_weights: list[float]
+    motor_forces: list[float]
+    posture_bias: float = 0.0
+
+    def __post_init__(self) -> None:
+        n = len(self.joints)
+        for field in ("waiting_pose", "velocity_limits", "acceleration_limits", "jerk_limits",
+                      "ik_weights", "motor_forces"):
+            if len(getattr(self, field)) != n:
+                raise ValueError(f"arm.{field} has {len(getattr(self, field))} values, expected {n}")
+
+
+class BoxGeometry(msgspec.Struct, tag_field="type", tag="box", forbid_unknown_fields=True):
+    """A box of ``size`` [x, y, z] m."""
+
+    size: list[float]
+
+
+class CylinderGeometry(msgspec.Struct, tag_field="type", tag="cylinder", forbid_unknown_fields=True):
+    """A cylinder along z: ``radius`` and ``length`` [m]."""
+
+    radius: float
+    length: float
+
+
+class ExtraLink(msgspec.Struct, forbid_unknown_fields=True):
+    """A link the derived URDF adds, fixed to ``parent`` at ``xyz`` [m] / ``rpy`` [rad]."""
+
+    name: str
+    parent: str
+    xyz: list[float]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    geometry: BoxGeometry | CylinderGeometry | None = None
+    color: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
+    mass: float = 0.0
+
+
+class VacuumHardware(msgspec.Struct, tag_field="kind", tag="vacuum", forbid_unknown_fields=True):
+    """A vacuum cup on ``link``: attaches objects within ``attach_distance`` [m], ≤ capacity [kg]."""
+
+    link: str
+    attach_distance: float
+    cup_radius: float
+    capacity: float
+
+
+class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_unknown_fields=True):
+    """Parallel-jaw fingers: joint = multiplier · gap + offset [m]; force cap [N]."""
+
+    joints: list[str]
+    multipliers: list[float]
+    max_effort: float
+    offsets: tuple[float, ...] = (0.0, 0.0)
+    max_gap: float = 0.0
+    min_gap: float = 0.0
+
+
+GripperHardware = Annotated[VacuumHardware | FingersHardware, msgspec.Meta(title="hardware")]
+
+
+class StaticFrame(msgspec.Struct, forbid_unknown_fields=True):
+    """A static frame: the pose of ``name`` in ``parent``; ``moving`` frames ride on the arm."""
+
+    name: str
+    parent: str
+    xyz: list[float]
+    quaternion: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    moving: bool = False
+
+
+class RenderSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """Rendering hints: a colour for links the URDF leaves without material."""
+
+    link_color: list[float] | None = None
+
+
+class RobotSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """Everything robot-specific the generic services need."""
+
+    name: str
+    urdf: UrdfSource
+    base: BasePose
+    arm: ArmSpec
+    gripper_hardware: GripperHardware
+    description: str = ""
+    extra_links: list[ExtraLink] = []
+    frames: list[StaticFrame] = []
+    render: RenderSpec = msgspec.field(default_factory=RenderSpec)
+
+
+def known_robots() -> list[str]:
+    """Names of the robots that have a ``robot.toml``."""
+    return sorted(p.parent.name for p in ROBOTS_DIR.glob("*/robot.toml"))
+
+
+def load_robot(name: str) -> RobotSpec:
+    """Load ``robots/<name>/robot.toml``; raise :class:`RobotSpecError` naming the known robots."""
+    path = ROBOTS_DIR / name / "robot.toml"
+    if not path.is_file():
+        raise RobotSpecError(f"unknown robot {name!r}; known robots: {', '.join(known_robots())}")
+    try:
+        data = tomllib.loads(path.read_text())
+        return msgspec.convert(data, RobotSpec)
+    except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
+        raise RobotSpecError(f"{path}: {exc}") from exc
+
+

@@ -1,0 +1,126 @@
+"""Derived URDFs: the packaged URDF with absolute mesh paths plus the robot's extra links.
+
+The packaged model comes from the ``example-robot-data`` distribution (found through the installed
+package, never a machine path). Derived files are written once into a cache folder keyed by the
+content, so every service of a fleet loads the same file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from functools import cache
+from importlib import metadata
+from pathlib import Path
+
+from robots.spec import ExtraLink, RobotSpec, RobotSpecError
+
+_PACKAGE_PREFIX = "package://example-robot-data/"
+
+
+@cache
+def example_robot_data_share() -> Path:
+    """The installed ``share/example-robot-data`` folder of the example-robot-data package."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError as exc:
+        raise RobotSpecError("the example-robot-data package is not installed") from exc
+    marker = ("share", "example-robot-data")
+    for entry in dist.files or []:
+        parts = Path(str(entry)).parts
+        for idx in range(len(parts) - 1):
+            if parts[idx : idx + 2] == marker:
+                return Path(str(dist.locate_file(Path(*parts[: idx + 2])))).resolve()
+    raise RobotSpecError("example-robot-data is installed but has no share/example-robot-data")
+
+
+def source_urdf(spec: RobotSpec) -> Path:
+    """The packaged URDF file the robot is derived from."""
+    path = example_robot_data_share() / spec.urdf.source
+    if not path.is_file():
+        raise RobotSpecError(f"{spec.name}: URDF {spec.urdf.source} not found in {path.parent}")
+    return path
+
+
+def _fmt(values: tuple[float, ...] | list[float]) -> str:
+    return " ".join(f"{v:.9g}" for v in values)
+
+
+def _geometry_element(link: ExtraLink) -> ET.Element:
+    geometry = ET.Element("geometry")
+    geo = link.geometry
+    if geo is None:
+        raise ValueError("link has no geometry")
+    if hasattr(geo, "size"):
+        ET.SubElement(geometry, "box", size=_fmt(geo.size))  # type: ignore[union-attr]
+    else:
+        ET.SubElement(
+            geometry,
+            "cylinder",
+            radius=f"{geo.radius:.9g}",  # type: ignore[union-attr]
+            length=f"{geo.length:.9g}",  # type: ignore[union-attr]
+        )
+    return geometry
+
+
+def _add_link(robot: ET.Element, link: ExtraLink) -> None:
+    element = ET.SubElement(robot, "link", name=link.name)
+    if link.geometry is not None:
+        visual = ET.SubElement(element, "visual")
+        visual.append(_geometry_element(link))
+        material = ET.SubElement(visual, "material", name=f"{link.name}_material")
+        ET.SubElement(material, "color", rgba=_fmt(link.color))
+        collision = ET.SubElement(element, "collision")
+        collision.append(_geometry_element(link))
+    if link.mass > 0:
+        inertial = ET.SubElement(element, "inertial")
+        ET.SubElement(inertial, "mass", value=f"{link.mass:.9g}")
+        ET.SubElement(inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4",
+                      ixy="0", ixz="0", iyz="0")
+    joint = ET.SubElement(robot, "joint", name=f"{link.name}_fixed_joint", type="fixed")
+    ET.SubElement(joint, "parent", link=link.parent)
+    ET.SubElement(joint, "child", link=link.name)
+    ET.SubElement(joint, "origin", xyz=_fmt(link.xyz), rpy=_fmt(link.rpy))
+
+
+def derived_urdf_text(spec: RobotSpec) -> str:
+    """The derived URDF as text: absolute mesh paths and the spec's extra links."""
+    share = example_robot_data_share()
+    tree = ET.parse(source_urdf(spec))
+    robot = tree.getroot()
+    for mesh in robot.iter("mesh"):
+        filename = mesh.get("filename", "")
+        if filename.startswith(_PACKAGE_PREFIX):
+            mesh.set("filename", str(share / filename[len(_PACKAGE_PREFIX) :]))
+    names = {link.get("name") for link in robot.iter("link")}
+    for extra in spec.extra_links:
+        if extra.parent not in names:
+            raise RobotSpecError(f"{spec.name}: extra link {extra.name!r} has unknown parent "
+                                 f"{extra.parent!r}")
+        _add_link(robot, extra)
+        names.add(extra.name)
+    return ET.tostring(robot, encoding="unicode")
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("GRABBER_CACHE_DIR")
+    base = Path(root) if root else Path(tempfile.gettempdir()) / f"objectgrabber-{os.getuid()}"
+    base.mkdir(parents=True, exist_ok=True)
+    return base
+
+
+@cache
+def derived_urdf(spec_name: str) -> Path:
+    """Write (once) and return the derived URDF of robot ``spec_name``."""
+    from robots.spec import load_robot
+
+    text = derived_urdf_text(load_robot(spec_name))
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = _cache_dir() / f"{spec_name}-{digest}.urdf"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return path

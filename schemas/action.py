@@ -1,0 +1,74 @@
+"""Action envelopes with ROS 2 semantics, carried on keys under ``<action>/_action/``.
+
+The ``goal`` / ``result`` / ``feedback`` payloads are typed per action (see
+:mod:`schemas.object_grabber`, :mod:`schemas.cart_move`, :mod:`schemas.trajectory`); on the wire
+they are embedded as plain objects.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import msgspec
+
+#: A lowercase 36-character UUID string made by the client.
+GoalId = Annotated[
+    str,
+    msgspec.Meta(pattern=r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$"),
+]
+
+
+class SendGoalRequest(msgspec.Struct, forbid_unknown_fields=True):
+    """``send_goal`` query."""
+
+    goal_id: GoalId
+    goal: dict[str, Any] = {}
+
+
+class SendGoalReply(msgspec.Struct):
+    """``send_goal`` reply; a busy one-at-a-time server answers ``accepted: false, reason: busy``."""
+
+    goal_id: str
+    accepted: bool
+    reason: str = ""
+
+
+class GoalIdRequest(msgspec.Struct, forbid_unknown_fields=True):
+    """``get_result`` query (and ``cancel_goal``, where ``""`` means every goal)."""
+
+    goal_id: str
+
+
+class ResultReply(msgspec.Struct):
+    """``get_result`` reply: the goal's final status and its result."""
+
+    goal_id: str
+    status: int
+    result: Any
+
+
+class CancelReply(msgspec.Struct):
+    """``cancel_goal`` reply with ROS 2's return codes."""
+
+    return_code: int
+    goals_canceling: list[str] = []
+
+
+class FeedbackMessage(msgspec.Struct):
+    """``feedback/<goal_id>`` publication."""
+
+    goal_id: str
+    feedback: Any
+
+
+class GoalStatusEntry(msgspec.Struct):
+    """One goal's status in a ``status`` publication."""
+
+    goal_id: str
+    status: int
+
+
+class StatusMessage(msgspec.Struct):
+    """``status`` publication, on every change."""
+
+    status_list: list[GoalStatusEntry]

@@ -1,0 +1,43 @@
+"""cart_move action messages (Cartesian and joint-space motion of the arm)."""
+
+from __future__ import annotations
+
+import msgspec
+
+from schemas.geometry import Finite, PoseStamped
+
+
+class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
+    """A cart_move command; see :class:`schemas.codes.CartCommand`.
+
+    ``arm_dp`` is a Cartesian displacement [m]; ``q_goal`` / ``q_start`` are arm joints [rad]
+    (``q_start`` plans from these joints instead of the current ones).
+    """
+
+    command_code: int
+    des_pose_gripper: PoseStamped | None = None
+    arm_dp: list[Finite] = []
+    q_goal: list[Finite] = []
+    q_start: list[Finite] = []
+    time_scale_stretch_factor: Finite = 1.0
+    speed_factor: Finite = 1.0
+    plan_id: str = ""
+
+
+class CartMoveResult(msgspec.Struct):
+    """A cart_move result; ``computed_arrival_time`` [s] is the plan's duration."""
+
+    return_code: int
+    message: str = ""
+    plan_id: str = ""
+    computed_arrival_time: float = 0.0
+    q_arm: list[float] = []
+    current_pose_gripper: PoseStamped | None = None
+
+
+class CartMoveFeedback(msgspec.Struct):
+    """Execution progress (0–1) and simulated time since the start [s]."""
+
+    progress: float
+    time: float = 0.0
+    message: str = ""

@@ -1,0 +1,12 @@
+"""The structured error reply every service sends with ``reply_err``."""
+
+from __future__ import annotations
+
+import msgspec
+
+
+class ErrorReply(msgspec.Struct):
+    """An error: a machine-readable ``code`` (see :class:`schemas.codes.ErrorCode`) and a message."""
+
+    code: str
+    message: str

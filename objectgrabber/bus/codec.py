@@ -1,0 +1,69 @@
+"""Wire encodings: msgpack (the SDK's default) and JSON (the CLI, and any Zenoh tool).
+
+A query's encoding picks the decoder and the reply's encoding. Zenoh's example tools send no
+encoding: a query with none (or a ``text/*`` one) is taken as JSON.
+"""
+
+from __future__ import annotations
+
+import enum
+from functools import cache
+from typing import Any
+
+import msgspec
+
+MSGPACK = "application/msgpack"
+JSON = "application/json"
+
+#: Largest request payload a service decodes [bytes]; larger ones are rejected unread.
+MAX_PAYLOAD = 1 << 20
+
+
+class WireFormat(enum.Enum):
+    """The two encodings every service speaks."""
+
+    MSGPACK = MSGPACK
+    JSON = JSON
+
+
+class UnsupportedEncodingError(ValueError):
+    """A payload arrived in an encoding that is neither JSON nor msgpack."""
+
+
+def format_of(encoding: object) -> WireFormat:
+    """The wire format for a Zenoh encoding (``None``, text or JSON → JSON; msgpack → msgpack)."""
+    text = "" if encoding is None else str(encoding)
+    base = text.split(";", 1)[0].strip().lower()
+    if base == MSGPACK:
+        return WireFormat.MSGPACK
+    if base in ("", JSON, "zenoh/bytes", "zenoh/string") or base.startswith("text/"):
+        return WireFormat.JSON
+    raise UnsupportedEncodingError(f"unsupported encoding {text!r}; use {JSON} or {MSGPACK}")
+
+
+@cache
+def _json_decoder(tp: Any) -> msgspec.json.Decoder[Any]:
+    return msgspec.json.Decoder(tp)
+
+
+@cache
+def _msgpack_decoder(tp: Any) -> msgspec.msgpack.Decoder[Any]:
+    return msgspec.msgpack.Decoder(tp)
+
+
+_JSON_ENCODER = msgspec.json.Encoder()
+_MSGPACK_ENCODER = msgspec.msgpack.Encoder()
+
+
+def decode(data: bytes, tp: Any, fmt: WireFormat) -> Any:
+    """Decode ``data`` as ``tp``; an empty payload is an empty object (``{}``)."""
+    if fmt is WireFormat.JSON:
+        return _json_decoder(tp).decode(data if data.strip() else b"{}")
+    return _msgpack_decoder(tp).decode(data if data else b"\x80")
+
+
+def encode(value: Any, fmt: WireFormat) -> bytes:
+    """Encode a Struct (or any msgspec-encodable value) in ``fmt``."""
+    if fmt is WireFormat.JSON:
+        return _JSON_ENCODER.encode(value)
+    return _MSGPACK_ENCODER.encode(value)

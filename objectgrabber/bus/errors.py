@@ -1,0 +1,57 @@
+"""Exceptions of the bus runtime: one root, specific subclasses."""
+
+from __future__ import annotations
+
+
+class BusError(Exception):
+    """Root of every error raised by :mod:`objectgrabber.bus`."""
+
+
+class NoRouterError(BusError):
+    """No Zenoh router answered at the configured endpoints."""
+
+    def __init__(self, endpoints: list[str], detail: str = "") -> None:
+        self.endpoints = endpoints
+        msg = f"no Zenoh router answered at {', '.join(endpoints)}"
+        if detail:
+            msg += f" ({detail})"
+        super().__init__(msg + "; start one with `grabber router` or `grabber up FLEET`")
+
+
+class NoServiceError(BusError):
+    """Nothing answered a query on a key (no such service, or access denied by the router)."""
+
+    def __init__(self, key: str) -> None:
+        self.key = key
+        super().__init__(f"no service answers on {key!r} (is the fleet up? `grabber list`)")
+
+
+class ServiceError(BusError):
+    """A structured error reply ``{"code", "message"}``, raised by handlers or received by clients."""
+
+    def __init__(self, code: str, message: str) -> None:
+        self.code = code
+        self.message = message
+        super().__init__(f"{code}: {message}")
+
+
+class ServerGoneError(BusError):
+    """The action server disappeared (its liveliness token vanished) while a goal was running."""
+
+    def __init__(self, action: str, goal_id: str) -> None:
+        self.action = action
+        self.goal_id = goal_id
+        super().__init__(f"action server {action!r} is gone; goal {goal_id} has no result")
+
+
+class GoalRejectedError(BusError):
+    """The action server did not accept the goal (e.g. ``busy``)."""
+
+    def __init__(self, action: str, reason: str) -> None:
+        self.action = action
+        self.reason = reason
+        super().__init__(f"{action}: goal rejected ({reason})")
+
+
+class BusTimeoutError(BusError):
+    """A bounded wait ran out."""

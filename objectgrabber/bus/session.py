@@ -1,0 +1,87 @@
+"""Zenoh sessions: router or client mode, loopback endpoints, scouting and gossip always off.
+
+The endpoint comes from a flag or ``GRABBER_ZENOH_CONNECT`` (comma-separated), default
+``tcp/127.0.0.1:7447``. Nothing listens on or connects to anything the caller did not name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import zenoh
+
+from objectgrabber.bus.errors import NoRouterError
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+ENDPOINT_ENV = "GRABBER_ZENOH_CONNECT"
+#: Extra Zenoh configuration (a JSON5 object file) merged into every session, e.g. credentials.
+CONFIG_ENV = "GRABBER_ZENOH_CONFIG"
+
+
+def default_endpoints() -> list[str]:
+    """Endpoints from ``GRABBER_ZENOH_CONNECT`` or the default loopback one."""
+    raw = os.environ.get(ENDPOINT_ENV, "").strip()
+    return [e.strip() for e in raw.split(",") if e.strip()] or [DEFAULT_ENDPOINT]
+
+
+def _base_config(mode: str, extra: dict[str, Any] | None) -> zenoh.Config:
+    path = os.environ.get(CONFIG_ENV)
+    conf = zenoh.Config.from_file(path) if path else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    # Reconnect quickly after a router restart (the default backs off to several seconds).
+    conf.insert_json5(
+        "connect/retry",
+        json.dumps({"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}),
+    )
+    for key, value in (extra or {}).items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def client_config(
+    endpoints: Sequence[str] | None = None, extra: dict[str, Any] | None = None
+) -> zenoh.Config:
+    """Configuration of a client session connecting to ``endpoints`` (default: see module)."""
+    conf = _base_config("client", extra)
+    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints or default_endpoints())))
+    conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+def router_config(
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] = (),
+    extra: dict[str, Any] | None = None,
+) -> zenoh.Config:
+    """Configuration of a router listening on ``listen`` and linked to the routers in ``connect``."""
+    conf = _base_config("router", extra)
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen or default_endpoints())))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    # A router keeps trying its peers; it must not exit because one is not up yet.
+    conf.insert_json5("connect/exit_on_failure", "false")
+    return conf
+
+
+def open_client(
+    endpoints: Sequence[str] | None = None, extra: dict[str, Any] | None = None
+) -> zenoh.Session:
+    """Open a client session; raise :class:`NoRouterError` if no router answers."""
+    eps = list(endpoints or default_endpoints())
+    try:
+        return zenoh.open(client_config(eps, extra))
+    except zenoh.ZError as exc:
+        raise NoRouterError(eps, str(exc).split(" at /", 1)[0].rstrip(". ")) from exc
+
+
+def open_router(
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] = (),
+    extra: dict[str, Any] | None = None,
+) -> zenoh.Session:
+    """Open a router session (the Python wheel has no ``zenohd``)."""
+    return zenoh.open(router_config(listen, connect, extra))

@@ -1,0 +1,1 @@
+"""cart_move: IK, joint-space and straight-line Cartesian planning, ruckig timing, execution."""

@@ -1,0 +1,86 @@
+"""PyBullet plumbing: a quiet import and connection, and pose conversions.
+
+PyBullet's C code prints a banner and loader warnings with ``printf`` on file descriptor 1.
+:func:`quiet_stdout` points fd 1 at a temporary file while PyBullet runs such code, flushes the C
+library's buffer before restoring it and logs what was caught at DEBUG level, so the process's
+stdout stays clean and nothing is lost. It acts on the whole process: other threads that print to
+stdout meanwhile are caught too, which is why it is used only while importing, connecting and
+loading.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from functools import cache
+from types import ModuleType
+from typing import Any
+
+from schemas.geometry import Point, Pose, Quaternion
+
+_log = logging.getLogger(__name__)
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+@cache
+def _libc() -> Any:
+    return ctypes.CDLL(None)
+
+
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Send everything written to fd 1 inside the block to the DEBUG log instead of stdout."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 1)
+        try:
+            yield
+        finally:
+            _libc().fflush(None)
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            sink.seek(0)
+            caught = sink.read().decode(errors="replace").strip()
+            if caught:
+                _log.debug("pybullet: %s", caught)
+
+
+@cache
+def pybullet() -> ModuleType:
+    """The ``pybullet`` module, imported without its banner on stdout."""
+    with quiet_stdout():
+        import pybullet as module
+    return module
+
+
+def connect(gui: bool = False) -> Any:
+    """A new PyBullet client (``pybullet_utils.bullet_client.BulletClient``), DIRECT or GUI."""
+    p = pybullet()
+    with quiet_stdout():
+        from pybullet_utils.bullet_client import BulletClient
+
+        return BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
+
+
+def to_bullet(pose: Pose) -> tuple[Vec3, Quat]:
+    """A :class:`Pose` as PyBullet's (position [m], quaternion (x, y, z, w))."""
+    p, q = pose.position, pose.orientation
+    return (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+
+
+def from_bullet(position: Sequence[float], orientation: Sequence[float]) -> Pose:
+    """PyBullet's (position [m], quaternion (x, y, z, w)) as a :class:`Pose`."""
+    x, y, z, w = (float(c) for c in orientation)
+    return Pose(
+        position=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])),
+        orientation=Quaternion(x=x, y=y, z=z, w=w),
+    )

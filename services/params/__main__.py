@@ -1,0 +1,95 @@
+"""The parameter store: ``python -m services.params --fleet F``.
+
+Values come from the fleet file's ``[params]`` table. ``params/<name>`` (no payload) reads one;
+``params/<name>/set`` with ``{"value"}`` writes one (the type must match the current value's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from typing import Any
+
+import msgspec
+
+from compose.fleet import FleetSpec
+from objectgrabber.bus.errors import ServiceError
+from objectgrabber.bus.node import Node, run_node
+from schemas.codes import ErrorCode
+from schemas.params import ParamSetRequest, ParamValueReply
+
+
+class ParamStore:
+    """Named values of one fleet; thread-safe."""
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self._values = dict(values)
+        self._lock = threading.Lock()
+
+    def names(self) -> list[str]:
+        """The known parameter names."""
+        with self._lock:
+            return sorted(self._values)
+
+    def get(self, name: str) -> Any:
+        """The value of ``name``; ServiceError ``unknown_param`` listing the known names."""
+        with self._lock:
+            if name not in self._values:
+                raise ServiceError(
+                    ErrorCode.UNKNOWN_PARAM,
+                    f"no parameter {name!r}; known parameters: {', '.join(sorted(self._values))}",
+                )
+            return self._values[name]
+
+    def set(self, name: str, value: Any) -> Any:
+        """Replace the value of a known parameter with one of the same type."""
+        current = self.get(name)
+        ok = isinstance(value, type(current)) or (
+            isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool)
+        )
+        if isinstance(current, int) and not isinstance(current, bool) and isinstance(value, bool):
+            ok = False
+        if not ok:
+            raise ServiceError(
+                ErrorCode.INVALID_REQUEST,
+                f"parameter {name!r} holds a {type(current).__name__}; got a "
+                f"{type(value).__name__} ({value!r})",
+            )
+        with self._lock:
+            self._values[name] = value
+        return value
+
+
+def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValueReply:
+    """Answer a query on ``<prefix>/<name>`` (read) or ``<prefix>/<name>/set`` (write)."""
+    rest = key[len(prefix) :].strip("/")
+    parts = rest.split("/")
+    if len(parts) == 1 and parts[0]:
+        return ParamValueReply(parts[0], store.get(parts[0]))
+    if len(parts) == 2 and parts[1] == "set":
+        req = msgspec.convert(request, ParamSetRequest)
+        return ParamValueReply(parts[0], store.set(parts[0], req.value))
+    raise ServiceError(
+        ErrorCode.INVALID_REQUEST,
+        f"expected params/<name> or params/<name>/set, got {rest!r}; "
+        f"known parameters: {', '.join(store.names())}",
+    )
+
+
+def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
+    """Serve the fleet's parameters."""
+    store = ParamStore(fleet.params)
+    prefix = node.key("params")
+    node.service(
+        "params/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True
+    )
+
+
+def main() -> int:
+    """Entry point."""
+    return run_node("params", setup, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

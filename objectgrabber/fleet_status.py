@@ -23,7 +23,7 @@ def live_services(
         if reply.ok is None:
             continue
         parts = str(reply.ok.key_expr).split("/")
-        if len(parts) < 3 or parts[2].startswith("_"):
+        if len(parts) < 3 or any(p.startswith("_") for p in parts[2:]):
             continue
         found.setdefault(parts[1], {})["/".join(parts[2:])] = "ready"
     for fleet_name, states in supervisor_states(session, fleet, timeout).items():

@@ -44,10 +44,18 @@ class ArmSpec(msgspec.Struct, forbid_unknown_fields=True):
 
     def __post_init__(self) -> None:
         n = len(self.joints)
-        for field in ("waiting_pose", "velocity_limits", "acceleration_limits", "jerk_limits",
-                      "ik_weights", "motor_forces"):
+        for field in (
+            "waiting_pose",
+            "velocity_limits",
+            "acceleration_limits",
+            "jerk_limits",
+            "ik_weights",
+            "motor_forces",
+        ):
             if len(getattr(self, field)) != n:
-                raise ValueError(f"arm.{field} has {len(getattr(self, field))} values, expected {n}")
+                raise ValueError(
+                    f"arm.{field} has {len(getattr(self, field))} values, expected {n}"
+                )
 
 
 class BoxGeometry(msgspec.Struct, tag_field="type", tag="box", forbid_unknown_fields=True):
@@ -56,7 +64,9 @@ class BoxGeometry(msgspec.Struct, tag_field="type", tag="box", forbid_unknown_fi
     size: list[float]
 
 
-class CylinderGeometry(msgspec.Struct, tag_field="type", tag="cylinder", forbid_unknown_fields=True):
+class CylinderGeometry(
+    msgspec.Struct, tag_field="type", tag="cylinder", forbid_unknown_fields=True
+):
     """A cylinder along z: ``radius`` and ``length`` [m]."""
 
     radius: float
@@ -76,7 +86,7 @@ class ExtraLink(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class VacuumHardware(msgspec.Struct, tag_field="kind", tag="vacuum", forbid_unknown_fields=True):
-    """A vacuum cup on ``link``: attaches objects within ``attach_distance`` [m], ≤ capacity [kg]."""
+    """A vacuum cup on ``link``: holds objects within ``attach_distance`` [m], ≤ capacity [kg]."""
 
     link: str
     attach_distance: float
@@ -143,5 +153,3 @@ def load_robot(name: str) -> RobotSpec:
         return msgspec.convert(data, RobotSpec)
     except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:
         raise RobotSpecError(f"{path}: {exc}") from exc
-
-

@@ -54,13 +54,13 @@ def _geometry_element(link: ExtraLink) -> ET.Element:
     if geo is None:
         raise ValueError("link has no geometry")
     if hasattr(geo, "size"):
-        ET.SubElement(geometry, "box", size=_fmt(geo.size))  # type: ignore[union-attr]
+        ET.SubElement(geometry, "box", size=_fmt(geo.size))
     else:
         ET.SubElement(
             geometry,
             "cylinder",
-            radius=f"{geo.radius:.9g}",  # type: ignore[union-attr]
-            length=f"{geo.length:.9g}",  # type: ignore[union-attr]
+            radius=f"{geo.radius:.9g}",
+            length=f"{geo.length:.9g}",
         )
     return geometry
 
@@ -77,8 +77,9 @@ def _add_link(robot: ET.Element, link: ExtraLink) -> None:
     if link.mass > 0:
         inertial = ET.SubElement(element, "inertial")
         ET.SubElement(inertial, "mass", value=f"{link.mass:.9g}")
-        ET.SubElement(inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4",
-                      ixy="0", ixz="0", iyz="0")
+        ET.SubElement(
+            inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4", ixy="0", ixz="0", iyz="0"
+        )
     joint = ET.SubElement(robot, "joint", name=f"{link.name}_fixed_joint", type="fixed")
     ET.SubElement(joint, "parent", link=link.parent)
     ET.SubElement(joint, "child", link=link.name)
@@ -97,8 +98,9 @@ def derived_urdf_text(spec: RobotSpec) -> str:
     names = {link.get("name") for link in robot.iter("link")}
     for extra in spec.extra_links:
         if extra.parent not in names:
-            raise RobotSpecError(f"{spec.name}: extra link {extra.name!r} has unknown parent "
-                                 f"{extra.parent!r}")
+            raise RobotSpecError(
+                f"{spec.name}: extra link {extra.name!r} has unknown parent {extra.parent!r}"
+            )
         _add_link(robot, extra)
         names.add(extra.name)
     return ET.tostring(robot, encoding="unicode")

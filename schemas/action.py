@@ -26,7 +26,7 @@ class SendGoalRequest(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class SendGoalReply(msgspec.Struct):
-    """``send_goal`` reply; a busy one-at-a-time server answers ``accepted: false, reason: busy``."""
+    """``send_goal`` reply; a busy one-at-a-time server answers ``accepted: false, "busy"``."""
 
     goal_id: str
     accepted: bool

@@ -6,7 +6,7 @@ import msgspec
 
 
 class ErrorReply(msgspec.Struct):
-    """An error: a machine-readable ``code`` (see :class:`schemas.codes.ErrorCode`) and a message."""
+    """An error: a machine-readable ``code`` (:class:`schemas.codes.ErrorCode`) and a message."""
 
     code: str
     message: str

@@ -21,8 +21,17 @@ from schemas import (
 )
 
 _MODULES = (
-    geometry, errors, action, params, frames, manip_query, gripper, trajectory, cart_move,
-    object_grabber, sim,
+    geometry,
+    errors,
+    action,
+    params,
+    frames,
+    manip_query,
+    gripper,
+    trajectory,
+    cart_move,
+    object_grabber,
+    sim,
 )
 
 

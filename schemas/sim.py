@@ -50,7 +50,7 @@ class SpawnModel(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class Snapshot(msgspec.Struct, forbid_unknown_fields=True):
-    """Render the scene: image size [px], camera eye and target in ``world`` [m] (empty: default)."""
+    """Render the scene: image size [px], camera eye and target in ``world`` [m] (empty: auto)."""
 
     width: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 640
     height: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 480

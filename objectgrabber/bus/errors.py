@@ -27,7 +27,7 @@ class NoServiceError(BusError):
 
 
 class ServiceError(BusError):
-    """A structured error reply ``{"code", "message"}``, raised by handlers or received by clients."""
+    """A structured error ``{"code", "message"}``: raised by handlers, received by clients."""
 
     def __init__(self, code: str, message: str) -> None:
         self.code = code

@@ -20,6 +20,7 @@ import zenoh
 
 from compose.fleet import FleetError, FleetSpec, load_fleet
 from objectgrabber.bus import codec
+from objectgrabber.bus.action import ActionClient, ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusError, BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
 from objectgrabber.bus.session import default_endpoints, open_client
@@ -80,9 +81,39 @@ class Node:
         self._closables.append(pub)
         return pub
 
-    def client(self, relative: str, reply_type: Any = Any, timeout: float = 10.0) -> ServiceClient[Any]:
+    def client(
+        self, relative: str, reply_type: Any = Any, timeout: float = 10.0
+    ) -> ServiceClient[Any]:
         """A client of the fleet's service ``relative``."""
         return ServiceClient(self.session, self.key(relative), reply_type, timeout=timeout)
+
+    def action_server(
+        self,
+        relative: str,
+        goal_type: Any,
+        execute: Callable[[GoalHandle[Any]], Any],
+        error_result: Callable[[str], Any],
+        *,
+        one_at_a_time: bool = True,
+    ) -> ActionServer[Any, Any]:
+        """Serve the action ``grabber/<fleet>/<relative>``."""
+        server: ActionServer[Any, Any] = ActionServer(
+            self.session,
+            self.key(relative),
+            goal_type,
+            execute,
+            error_result,
+            one_at_a_time=one_at_a_time,
+            name=relative,
+        )
+        self._closables.append(server)
+        return server
+
+    def action_client(
+        self, relative: str, result_type: Any = Any, feedback_type: Any = Any
+    ) -> ActionClient[Any, Any]:
+        """A client of the fleet's action ``relative``."""
+        return ActionClient(self.session, self.key(relative), result_type, feedback_type)
 
     def add_closable(self, obj: Any) -> None:
         """Close ``obj`` (anything with ``close()``) when the node closes."""
@@ -90,7 +121,9 @@ class Node:
 
     def alive(self, service: str) -> bool:
         """Whether ``service`` of this fleet has a liveliness token now."""
-        replies = self.session.liveliness().get(keys.liveliness_key(self.fleet, service), timeout=1.0)
+        replies = self.session.liveliness().get(
+            keys.liveliness_key(self.fleet, service), timeout=1.0
+        )
         return any(r.ok is not None for r in replies)
 
     def wait_for(self, services: Sequence[str], timeout: float = 30.0) -> None:

@@ -169,7 +169,7 @@ class ServiceClient(Generic[Rep]):
             if reply.ok is not None:
                 sample = reply.ok
                 fmt = codec.format_of(sample.encoding)
-                return codec.decode(sample.payload.to_bytes(), self._reply_type, fmt)  # type: ignore[no-any-return]
+                return codec.decode(sample.payload.to_bytes(), self._reply_type, fmt)
             err = reply.err
             assert err is not None
             raise decode_error_reply(err.payload.to_bytes(), err.encoding)

@@ -58,7 +58,7 @@ def router_config(
     connect: Sequence[str] = (),
     extra: dict[str, Any] | None = None,
 ) -> zenoh.Config:
-    """Configuration of a router listening on ``listen`` and linked to the routers in ``connect``."""
+    """Configuration of a router listening on ``listen``, linked to the routers in ``connect``."""
     conf = _base_config("router", extra)
     conf.insert_json5("listen/endpoints", json.dumps(list(listen or default_endpoints())))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))

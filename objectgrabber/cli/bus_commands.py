@@ -128,13 +128,17 @@ def cmd_param(args: argparse.Namespace) -> int:
     with session(args) as s:
         if args.param_command == "get":
             client: ServiceClient[Any] = ServiceClient(
-                s, keys.param_key(args.fleet, args.name), timeout=args.timeout,
+                s,
+                keys.param_key(args.fleet, args.name),
+                timeout=args.timeout,
                 fmt=codec.WireFormat.JSON,
             )
             reply = client.call(None)
         else:
             client = ServiceClient(
-                s, keys.param_set_key(args.fleet, args.name), timeout=args.timeout,
+                s,
+                keys.param_set_key(args.fleet, args.name),
+                timeout=args.timeout,
                 fmt=codec.WireFormat.JSON,
             )
             reply = client.call({"value": _param_value(args.value)})
@@ -208,5 +212,3 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     sh.set_defaults(func=cmd_interface)
     ls = isub.add_parser("list", parents=[common], help="list message names")
     ls.set_defaults(func=cmd_interface)
-
-

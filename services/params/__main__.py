@@ -81,9 +81,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the fleet's parameters."""
     store = ParamStore(fleet.params)
     prefix = node.key("params")
-    node.service(
-        "params/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True
-    )
+    node.service("params/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True)
 
 
 def main() -> int:

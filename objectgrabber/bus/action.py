@@ -1,0 +1,500 @@
+"""Actions with ROS 2 semantics over Zenoh (keys under ``<action>/_action/``).
+
+* ``send_goal``: ``{"goal_id", "goal"}`` → ``{"goal_id", "accepted", "reason"}`` (a one-at-a-time
+  server answers a second goal ``accepted: false, reason: "busy"``).
+* ``get_result``: ``{"goal_id"}``, held until the goal ends → ``{"goal_id", "status", "result"}``;
+  an unknown id is the error ``unknown_goal``. Results are kept for :data:`RESULT_RETENTION` s.
+* ``cancel_goal``: ``{"goal_id"}`` (``""`` = all) → ``{"return_code", "goals_canceling"}``.
+* ``feedback/<goal_id>`` and ``status`` publications; a liveliness token ``_action/server`` lets
+  clients notice a server that dies mid-goal.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import msgspec
+import zenoh
+import zenoh.handlers
+
+from objectgrabber.bus import codec
+from objectgrabber.bus.errors import (
+    BusTimeoutError,
+    GoalRejectedError,
+    NoServiceError,
+    ServerGoneError,
+    ServiceError,
+)
+from objectgrabber.bus.service import Service, ServiceClient, decode_error_reply
+from schemas import keys
+from schemas.action import (
+    CancelReply,
+    FeedbackMessage,
+    GoalIdRequest,
+    GoalStatusEntry,
+    ResultReply,
+    SendGoalReply,
+    SendGoalRequest,
+    StatusMessage,
+)
+from schemas.codes import CancelReturn, ErrorCode, GoalStatus
+
+log = logging.getLogger(__name__)
+
+Goal = TypeVar("Goal")
+Result = TypeVar("Result")
+
+#: How long finished goals' results are kept [s] (ROS 2 keeps them ≥ 60 s by default here).
+RESULT_RETENTION = 120.0
+_TERMINAL = (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
+
+
+def new_goal_id() -> str:
+    """A fresh lowercase 36-character UUID."""
+    return str(uuid.uuid4())
+
+
+def result_code(result: Any) -> int:
+    """The success code of a result: ``return_code`` or ``error_code`` (0 = success)."""
+    for name in ("return_code", "error_code"):
+        if hasattr(result, name):
+            return int(getattr(result, name))
+        if isinstance(result, dict) and name in result:
+            return int(result[name])
+    return 0
+
+
+@dataclass
+class _GoalRecord:
+    goal_id: str
+    goal: Any
+    status: GoalStatus = GoalStatus.ACCEPTED
+    result: Any = None
+    finished_at: float = 0.0
+    cancel_event: threading.Event = field(default_factory=threading.Event)
+    waiters: list[tuple[zenoh.Query, codec.WireFormat]] = field(default_factory=list)
+
+
+class GoalHandle(Generic[Goal]):
+    """What an execute callback gets: the goal, feedback publishing and cancel requests."""
+
+    def __init__(self, server: ActionServer[Goal, Any], record: _GoalRecord) -> None:
+        self._server = server
+        self._record = record
+
+    @property
+    def goal_id(self) -> str:
+        """The client's goal UUID."""
+        return self._record.goal_id
+
+    @property
+    def goal(self) -> Goal:
+        """The decoded goal."""
+        return self._record.goal
+
+    @property
+    def cancel_requested(self) -> bool:
+        """True once a client asked to cancel this goal."""
+        return self._record.cancel_event.is_set()
+
+    @property
+    def cancel_event(self) -> threading.Event:
+        """Set when a client asks to cancel (wait on it instead of polling)."""
+        return self._record.cancel_event
+
+    def publish_feedback(self, feedback: Any) -> None:
+        """Publish ``feedback/<goal_id>``."""
+        self._server.publish_feedback(self._record.goal_id, feedback)
+
+
+class ActionServer(Generic[Goal, Result]):
+    """Serves one action; ``execute`` runs each accepted goal on a worker thread.
+
+    ``execute(handle)`` returns the result; it should check ``handle.cancel_requested`` and
+    return early when set. ``error_result(message)`` builds the result of a goal whose execute
+    raised. A goal ends CANCELED if cancel was requested, else SUCCEEDED when its result's code
+    is 0, else ABORTED.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        goal_type: type[Goal],
+        execute: Callable[[GoalHandle[Goal]], Result],
+        error_result: Callable[[str], Result],
+        *,
+        one_at_a_time: bool = True,
+        name: str | None = None,
+    ) -> None:
+        self.key = key
+        self.name = name or key
+        self._session = session
+        self._goal_type = goal_type
+        self._execute = execute
+        self._error_result = error_result
+        self._one_at_a_time = one_at_a_time
+        self._goals: dict[str, _GoalRecord] = {}
+        self._lock = threading.Lock()
+        self._status_pub = session.declare_publisher(
+            keys.action_key(key, "status"), encoding=codec.MSGPACK
+        )
+        self._services: list[Service[Any]] = [
+            Service(
+                session,
+                keys.action_key(key, "send_goal"),
+                SendGoalRequest,
+                self._send_goal,
+                name=f"{self.name}/send_goal",
+            ),
+            Service(
+                session,
+                keys.action_key(key, "cancel_goal"),
+                GoalIdRequest,
+                self._cancel,
+                name=f"{self.name}/cancel_goal",
+            ),
+        ]
+        self._result_q = session.declare_queryable(
+            keys.action_key(key, "get_result"), self._get_result
+        )
+        self._token = session.liveliness().declare_token(keys.action_key(key, "server"))
+
+    # ---- queries -------------------------------------------------------------------------
+    def _send_goal(self, request: SendGoalRequest) -> SendGoalReply:
+        try:
+            goal = msgspec.convert(request.goal, self._goal_type)
+        except msgspec.ValidationError as exc:
+            raise ServiceError(ErrorCode.INVALID_REQUEST, f"goal: {exc}") from exc
+        with self._lock:
+            self._prune()
+            if request.goal_id in self._goals:
+                return SendGoalReply(request.goal_id, False, "duplicate goal_id")
+            if self._one_at_a_time and any(g.status not in _TERMINAL for g in self._goals.values()):
+                return SendGoalReply(request.goal_id, False, "busy")
+            record = _GoalRecord(request.goal_id, goal)
+            self._goals[request.goal_id] = record
+        self._publish_status()
+        threading.Thread(
+            target=self._run, args=(record,), name=f"goal-{record.goal_id[:8]}", daemon=True
+        ).start()
+        return SendGoalReply(request.goal_id, True, "")
+
+    def _get_result(self, query: zenoh.Query) -> None:
+        fmt = codec.WireFormat.JSON
+        try:
+            fmt = codec.format_of(query.encoding)
+            payload = query.payload
+            request = codec.decode(payload.to_bytes() if payload else b"", GoalIdRequest, fmt)
+            with self._lock:
+                record = self._goals.get(request.goal_id)
+                if record is not None and record.status not in _TERMINAL:
+                    record.waiters.append((query, fmt))
+                    return  # held: answered when the goal ends
+            if record is None:
+                raise ServiceError(ErrorCode.UNKNOWN_GOAL, f"no goal {request.goal_id!r}")
+            self._reply_result(query, fmt, record)
+        except ServiceError as exc:
+            _reply_error(query, fmt, exc.code, exc.message)
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError) as exc:
+            _reply_error(query, fmt, ErrorCode.INVALID_REQUEST, str(exc))
+        query.drop()
+
+    def _cancel(self, request: GoalIdRequest) -> CancelReply:
+        with self._lock:
+            if request.goal_id == "":
+                targets = [g for g in self._goals.values() if g.status not in _TERMINAL]
+            else:
+                record = self._goals.get(request.goal_id)
+                if record is None:
+                    return CancelReply(int(CancelReturn.ERROR_UNKNOWN_GOAL_ID), [])
+                if record.status in _TERMINAL:
+                    return CancelReply(int(CancelReturn.ERROR_GOAL_TERMINATED), [])
+                targets = [record]
+            for record in targets:
+                record.cancel_event.set()
+                record.status = GoalStatus.CANCELING
+        self._publish_status()
+        return CancelReply(int(CancelReturn.ERROR_NONE), [g.goal_id for g in targets])
+
+    # ---- execution -----------------------------------------------------------------------
+    def _run(self, record: _GoalRecord) -> None:
+        with self._lock:
+            if record.status == GoalStatus.ACCEPTED:
+                record.status = GoalStatus.EXECUTING
+        self._publish_status()
+        try:
+            result = self._execute(GoalHandle(self, record))
+        except Exception as exc:
+            log.exception("%s: goal %s failed", self.name, record.goal_id)
+            result = self._error_result(f"{type(exc).__name__}: {exc}")
+        with self._lock:
+            if record.cancel_event.is_set():
+                record.status = GoalStatus.CANCELED
+            elif result_code(result) == 0:
+                record.status = GoalStatus.SUCCEEDED
+            else:
+                record.status = GoalStatus.ABORTED
+            record.result = result
+            record.finished_at = time.monotonic()
+            waiters, record.waiters = record.waiters, []
+        self._publish_status()
+        for query, fmt in waiters:
+            self._reply_result(query, fmt, record)
+            query.drop()
+
+    def _reply_result(self, query: zenoh.Query, fmt: codec.WireFormat, rec: _GoalRecord) -> None:
+        reply = ResultReply(rec.goal_id, int(rec.status), rec.result)
+        query.reply(query.key_expr, codec.encode(reply, fmt), encoding=fmt.value)
+
+    def publish_feedback(self, goal_id: str, feedback: Any) -> None:
+        """Publish feedback for a goal."""
+        self._session.put(
+            keys.action_key(self.key, f"feedback/{goal_id}"),
+            codec.encode(FeedbackMessage(goal_id, feedback), codec.WireFormat.MSGPACK),
+            encoding=codec.MSGPACK,
+        )
+
+    def _publish_status(self) -> None:
+        with self._lock:
+            entries = [GoalStatusEntry(g.goal_id, int(g.status)) for g in self._goals.values()]
+        self._status_pub.put(codec.encode(StatusMessage(entries), codec.WireFormat.MSGPACK))
+
+    def _prune(self) -> None:
+        now = time.monotonic()
+        for goal_id in [
+            g.goal_id
+            for g in self._goals.values()
+            if g.status in _TERMINAL and now - g.finished_at > RESULT_RETENTION
+        ]:
+            del self._goals[goal_id]
+
+    @property
+    def busy(self) -> bool:
+        """True while a goal is running."""
+        with self._lock:
+            return any(g.status not in _TERMINAL for g in self._goals.values())
+
+    def cancel_all(self) -> None:
+        """Ask every running goal to stop (used at shutdown)."""
+        self._cancel(GoalIdRequest(""))
+
+    def close(self) -> None:
+        """Cancel running goals and undeclare everything."""
+        self.cancel_all()
+        self._token.undeclare()
+        for svc in self._services:
+            svc.close()
+        self._result_q.undeclare()
+        self._status_pub.undeclare()
+
+
+def _reply_error(query: zenoh.Query, fmt: codec.WireFormat, code: str, message: str) -> None:
+    from schemas.errors import ErrorReply
+
+    query.reply_err(codec.encode(ErrorReply(code, message), fmt), encoding=fmt.value)
+
+
+@dataclass
+class GoalOutcome(Generic[Result]):
+    """A finished goal: its status (:class:`GoalStatus`) and typed result."""
+
+    goal_id: str
+    status: GoalStatus
+    result: Result
+
+
+class ClientGoal(Generic[Result]):
+    """A goal sent by an :class:`ActionClient`: wait for its result or cancel it."""
+
+    def __init__(self, client: ActionClient[Any, Result], goal_id: str, sub: Any) -> None:
+        self.goal_id = goal_id
+        self._client = client
+        self._feedback_sub = sub
+
+    def result(self, timeout: float | None = None) -> GoalOutcome[Result]:
+        """Block until the goal ends; ServerGoneError if the server dies, BusTimeoutError."""
+        try:
+            return self._client._wait_result(self.goal_id, timeout)
+        finally:
+            self.close()
+
+    def cancel(self) -> CancelReply:
+        """Ask the server to cancel this goal."""
+        return self._client.cancel(self.goal_id)
+
+    def close(self) -> None:
+        """Stop listening for feedback."""
+        if self._feedback_sub is not None:
+            self._feedback_sub.undeclare()
+            self._feedback_sub = None
+
+
+class ActionClient(Generic[Goal, Result]):
+    """Sends goals to an action server and waits for results, feedback and server death."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        result_type: Any = Any,
+        feedback_type: Any = Any,
+        *,
+        fmt: codec.WireFormat = codec.WireFormat.MSGPACK,
+        query_timeout: float = 10.0,
+    ) -> None:
+        self.key = key
+        self._session = session
+        self._result_type = result_type
+        self._feedback_type = feedback_type
+        self._fmt = fmt
+        self._query_timeout = query_timeout
+        self._send = ServiceClient[SendGoalReply](
+            session, keys.action_key(key, "send_goal"), SendGoalReply, fmt=fmt
+        )
+        self._cancel = ServiceClient[CancelReply](
+            session, keys.action_key(key, "cancel_goal"), CancelReply, fmt=fmt
+        )
+
+    def server_alive(self, timeout: float = 1.0) -> bool:
+        """Whether the server's liveliness token is present."""
+        replies = self._session.liveliness().get(
+            keys.action_key(self.key, "server"), timeout=timeout
+        )
+        return any(r.ok is not None for r in replies)
+
+    def send_goal(
+        self,
+        goal: Any,
+        feedback: Callable[[Any], None] | None = None,
+        goal_id: str | None = None,
+        timeout: float | None = None,
+    ) -> ClientGoal[Result]:
+        """Send a goal (subscribing to its feedback first); GoalRejectedError if not accepted."""
+        gid = goal_id or new_goal_id()
+        sub = None
+        if feedback is not None:
+            ftype = self._feedback_type
+
+            def on_feedback(sample: zenoh.Sample) -> None:
+                try:
+                    msg = codec.decode(
+                        sample.payload.to_bytes(), FeedbackMessage, codec.format_of(sample.encoding)
+                    )
+                    feedback(msgspec.convert(msg.feedback, ftype))
+                except (msgspec.MsgspecError, ValueError) as exc:
+                    log.warning("%s: bad feedback message: %s", self.key, exc)
+
+            sub = self._session.declare_subscriber(
+                keys.action_key(self.key, f"feedback/{gid}"), on_feedback
+            )
+        try:
+            reply = self._send.call(
+                SendGoalRequest(gid, msgspec.to_builtins(goal)), timeout=timeout
+            )
+        except BaseException:
+            if sub is not None:
+                sub.undeclare()
+            raise
+        if not reply.accepted:
+            if sub is not None:
+                sub.undeclare()
+            raise GoalRejectedError(self.key, reply.reason)
+        return ClientGoal(self, gid, sub)
+
+    def cancel(self, goal_id: str = "") -> CancelReply:
+        """Cancel a goal (``""`` = every goal of the server)."""
+        return self._cancel.call(GoalIdRequest(goal_id))
+
+    def _wait_result(self, goal_id: str, timeout: float | None) -> GoalOutcome[Result]:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        gone = threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                gone.set()
+
+        token_sub = self._session.liveliness().declare_subscriber(
+            keys.action_key(self.key, "server"), on_token
+        )
+        try:
+            while True:
+                if gone.is_set() or not self.server_alive():
+                    raise ServerGoneError(self.key, goal_id)
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    raise BusTimeoutError(f"{self.key}: no result for goal {goal_id} in time")
+                per_query = (
+                    self._query_timeout
+                    if remaining is None
+                    else min(self._query_timeout, remaining)
+                )
+                outcome = self._ask_result(goal_id, per_query, gone)
+                if outcome is not None:
+                    return outcome
+        finally:
+            token_sub.undeclare()
+
+    def _ask_result(
+        self, goal_id: str, timeout: float, gone: threading.Event
+    ) -> GoalOutcome[Result] | None:
+        done = threading.Event()
+        box: list[Any] = []
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            box.append(reply)
+            done.set()
+
+        self._session.get(
+            keys.action_key(self.key, "get_result"),
+            zenoh.handlers.Callback(on_reply, done.set),
+            payload=codec.encode(GoalIdRequest(goal_id), self._fmt),
+            encoding=self._fmt.value,
+            timeout=timeout,
+        )
+        end = time.monotonic() + timeout + 0.5
+        while not done.wait(0.05):
+            if gone.is_set():
+                raise ServerGoneError(self.key, goal_id)
+            if time.monotonic() > end:
+                return None
+        if not box:
+            time.sleep(0.05)  # no queryable answered: check the server's token again
+            return None
+        reply = box[0]
+        if reply.ok is None:
+            err = decode_error_reply(reply.err.payload.to_bytes(), reply.err.encoding)
+            if err.code == ErrorCode.UNKNOWN_GOAL:
+                raise err
+            return None  # Zenoh's own query timeout: ask again
+        data = codec.decode(
+            reply.ok.payload.to_bytes(), ResultReply, codec.format_of(reply.ok.encoding)
+        )
+        result = msgspec.convert(data.result, self._result_type)
+        return GoalOutcome(data.goal_id, GoalStatus(data.status), result)
+
+    def run(
+        self,
+        goal: Any,
+        feedback: Callable[[Any], None] | None = None,
+        timeout: float | None = None,
+    ) -> GoalOutcome[Result]:
+        """Send a goal and wait for its outcome."""
+        return self.send_goal(goal, feedback).result(timeout)
+
+
+__all__ = [
+    "ActionClient",
+    "ActionServer",
+    "ClientGoal",
+    "GoalHandle",
+    "GoalOutcome",
+    "NoServiceError",
+    "new_goal_id",
+]

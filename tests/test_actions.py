@@ -1,0 +1,146 @@
+"""Process level: actions with ROS 2 semantics against a real action server process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from conftest import Bus, run_cli, wait_until
+from objectgrabber.bus.action import ActionClient, new_goal_id
+from objectgrabber.bus.errors import GoalRejectedError, ServerGoneError, ServiceError
+from objectgrabber.bus.service import ServiceClient
+from schemas.codes import CancelReturn, GoalStatus
+from tests.fixtures.countdown import CountdownFeedback, CountdownResult
+
+KEY = "grabber/t/countdown"
+
+
+@pytest.fixture
+def server(bus: Bus) -> Iterator[Bus]:
+    bus.server = bus.service("tests.fixtures.countdown", "t", "--fleet-file", "compose/ur10.toml")  # type: ignore[attr-defined]
+    yield bus
+
+
+def client(bus: Bus) -> ActionClient[Any, CountdownResult]:
+    return ActionClient(bus.session, KEY, CountdownResult, CountdownFeedback)
+
+
+def test_accept_feedback_in_order_and_result(server: Bus) -> None:
+    seen: list[int] = []
+    outcome = client(server).run({"steps": 8, "period": 0.02}, feedback=lambda f: seen.append(
+        f.remaining), timeout=10)
+    assert outcome.status == GoalStatus.SUCCEEDED
+    assert outcome.result == CountdownResult(0, "done", 8)
+    assert seen == [7, 6, 5, 4, 3, 2, 1, 0]
+
+
+def test_nonzero_code_ends_aborted(server: Bus) -> None:
+    outcome = client(server).run({"steps": 1, "period": 0.01, "fail": True}, timeout=10)
+    assert outcome.status == GoalStatus.ABORTED and outcome.result.return_code == 3
+
+
+def test_cancel_mid_goal(server: Bus) -> None:
+    c = client(server)
+    goal = c.send_goal({"steps": 1000, "period": 0.01})
+    time.sleep(0.1)
+    reply = goal.cancel()
+    assert reply.return_code == CancelReturn.ERROR_NONE and reply.goals_canceling == [goal.goal_id]
+    outcome = goal.result(timeout=5)
+    assert outcome.status == GoalStatus.CANCELED and outcome.result.return_code == 8
+    # cancelling a finished goal, and an unknown one
+    assert c.cancel(goal.goal_id).return_code == CancelReturn.ERROR_GOAL_TERMINATED
+    assert c.cancel(new_goal_id()).return_code == CancelReturn.ERROR_UNKNOWN_GOAL_ID
+
+
+def test_busy_rejection(server: Bus) -> None:
+    c = client(server)
+    goal = c.send_goal({"steps": 20, "period": 0.02})
+    with pytest.raises(GoalRejectedError, match="busy"):
+        c.send_goal({"steps": 1})
+    assert goal.result(timeout=10).status == GoalStatus.SUCCEEDED
+
+
+def test_unknown_goal_id_and_invalid_goal(server: Bus) -> None:
+    get = ServiceClient[Any](server.session, KEY + "/_action/get_result")
+    with pytest.raises(ServiceError) as err:
+        get.call({"goal_id": new_goal_id()})
+    assert err.value.code == "unknown_goal"
+    send = ServiceClient[Any](server.session, KEY + "/_action/send_goal")
+    with pytest.raises(ServiceError) as err:
+        send.call({"goal_id": new_goal_id(), "goal": {"steps": "many"}})
+    assert err.value.code == "invalid_request"
+    with pytest.raises(ServiceError) as err:
+        send.call({"goal_id": "not-a-uuid", "goal": {"steps": 1}})
+    assert err.value.code == "invalid_request"
+
+
+def test_result_kept_after_the_goal_ends(server: Bus) -> None:
+    c = client(server)
+    goal = c.send_goal({"steps": 1, "period": 0.01})
+    first = goal.result(timeout=5)
+    get = ServiceClient[Any](server.session, KEY + "/_action/get_result")
+    again = get.call({"goal_id": first.goal_id})
+    assert again["status"] == GoalStatus.SUCCEEDED and again["result"]["counted"] == 1
+
+
+def test_status_publication(server: Bus) -> None:
+    statuses: list[Any] = []
+    lock = threading.Lock()
+
+    def on_sample(sample: Any) -> None:
+        import msgspec
+
+        with lock:
+            statuses.append(msgspec.msgpack.decode(sample.payload.to_bytes()))
+
+    sub = server.session.declare_subscriber(KEY + "/_action/status", on_sample)
+    time.sleep(0.2)
+    outcome = client(server).run({"steps": 2, "period": 0.02}, timeout=5)
+    assert wait_until(lambda: any(
+        e["goal_id"] == outcome.goal_id and e["status"] == 4
+        for s in statuses for e in s["status_list"]), 2.0)
+    sub.undeclare()
+
+
+def test_server_killed_mid_goal_is_reported_within_a_second(server: Bus) -> None:
+    c = client(server)
+    goal = c.send_goal({"steps": 10_000, "period": 0.01})
+    time.sleep(0.2)
+    errors: list[BaseException] = []
+    done = threading.Event()
+    t_kill = 0.0
+
+    def wait() -> None:
+        try:
+            goal.result(timeout=20)
+        except BaseException as exc:  # collected for the assertion
+            errors.append(exc)
+        done.set()
+
+    threading.Thread(target=wait, daemon=True).start()
+    time.sleep(0.2)
+    t_kill = time.monotonic()
+    os.kill(server.server.pid, signal.SIGKILL)  # type: ignore[attr-defined]
+    assert done.wait(5)
+    elapsed = time.monotonic() - t_kill
+    assert errors and isinstance(errors[0], ServerGoneError), errors
+    assert elapsed < 1.0, elapsed
+
+
+def test_cli_send_goal_with_feedback_json(server: Bus) -> None:
+    out = run_cli(server, "action", "send-goal", KEY, '{"steps": 3, "period": 0.01}',
+                  "--feedback", "--json")
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert lines[0]["accepted"] is True
+    assert [ln["feedback"]["remaining"] for ln in lines if "feedback" in ln] == [2, 1, 0]
+    assert lines[-1]["status"] == 4 and lines[-1]["result"]["counted"] == 3
+    out = run_cli(server, "action", "cancel", KEY)
+    assert out.returncode == 0

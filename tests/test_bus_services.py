@@ -1,0 +1,223 @@
+"""Process level: the params and frames services on a real router, through the SDK's client,
+the CLI and a plain Zenoh ``get`` with no project code; every bad input gets a structured error
+and the service keeps serving."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from collections.abc import Iterator
+from typing import Any
+
+import msgspec
+import pytest
+
+from conftest import Bus, run_cli
+from objectgrabber.bus import codec
+from objectgrabber.bus.errors import NoServiceError, ServiceError
+from objectgrabber.bus.service import ServiceClient
+
+FRAMES = "grabber/ur10/frames"
+
+
+@pytest.fixture(scope="module")
+def fleet(module_bus: Bus) -> Iterator[Bus]:
+    module_bus.service("services.params")
+    module_bus.service("services.frames")
+    module_bus.service("services.frames", "baxter")
+    yield module_bus
+
+
+def raw_get(bus: Bus, key: str, payload: bytes | None, encoding: str | None) -> list[Any]:
+    """Replies as (ok?, encoding, bytes)."""
+    kwargs: dict[str, Any] = {"timeout": 5.0}
+    if payload is not None:
+        kwargs["payload"] = payload
+    if encoding is not None:
+        kwargs["encoding"] = encoding
+    out = []
+    for reply in bus.session.get(key, **kwargs):
+        sample = reply.ok if reply.ok is not None else reply.err
+        out.append((reply.ok is not None, str(sample.encoding), sample.payload.to_bytes()))
+    return out
+
+
+REQ = {"target_frame": "world", "source_frame": "system_ref_frame"}
+
+
+@pytest.mark.parametrize(
+    ("encoding", "encode"),
+    [
+        ("application/json", msgspec.json.encode),
+        ("application/msgpack", msgspec.msgpack.encode),
+        (None, msgspec.json.encode),
+        ("text/plain", msgspec.json.encode),
+    ],
+)
+def test_frames_answers_in_the_request_encoding(fleet: Bus, encoding: str | None, encode) -> None:  # type: ignore[no-untyped-def]
+    [(ok, enc, data)] = raw_get(fleet, FRAMES, encode(REQ), encoding)
+    assert ok
+    if encoding == "application/msgpack":
+        assert enc.startswith("application/msgpack")
+        reply = msgspec.msgpack.decode(data)
+    else:
+        assert enc.startswith("application/json")
+        reply = json.loads(data)
+    assert reply["header"]["frame_id"] == "world"
+    assert reply["child_frame_id"] == "system_ref_frame"
+    assert reply["transform"]["translation"] == {"x": 0.0, "y": 0.0, "z": 0.0}
+
+
+def test_frames_chains_through_the_tree(fleet: Bus) -> None:
+    client = ServiceClient[Any](fleet.session, "grabber/baxter/frames")
+    reply = client.call({"target_frame": "torso", "source_frame": "system_ref_frame"})
+    assert reply["transform"]["translation"]["z"] == pytest.approx(-0.91)
+    reply = client.call({"target_frame": "world", "source_frame": "torso"})
+    assert reply["transform"]["translation"]["z"] == pytest.approx(0.91)
+    ur10 = ServiceClient[Any](fleet.session, FRAMES)
+    reply = ur10.call({"target_frame": "base_link", "source_frame": "system_ref_frame"})
+    assert reply["transform"]["translation"]["z"] == pytest.approx(-0.852)
+
+
+def test_unknown_frame_names_the_known_ones(fleet: Bus) -> None:
+    client = ServiceClient[Any](fleet.session, FRAMES)
+    with pytest.raises(ServiceError) as err:
+        client.call({"target_frame": "nowhere", "source_frame": "world"})
+    assert err.value.code == "unknown_frame"
+    assert "nowhere" in err.value.message and "system_ref_frame" in err.value.message
+
+
+def test_moving_frames_are_not_connected(fleet: Bus) -> None:
+    client = ServiceClient[Any](fleet.session, FRAMES)
+    with pytest.raises(ServiceError) as err:
+        client.call({"target_frame": "world", "source_frame": "generic_gripper_frame"})
+    assert err.value.code == "not_connected"
+    reply = client.call({"target_frame": "tool0", "source_frame": "generic_gripper_frame"})
+    assert reply["transform"]["translation"]["z"] == pytest.approx(0.02)
+
+
+def test_params_read_and_set(fleet: Bus) -> None:
+    get = ServiceClient[Any](fleet.session, "grabber/ur10/params/gripper_id")
+    assert get.call(None) == {"name": "gripper_id", "value": 1}
+    [(ok, enc, data)] = raw_get(fleet, "grabber/ur10/params/gripper_id", None, None)
+    assert ok and enc.startswith("application/json") and json.loads(data)["value"] == 1
+    setter = ServiceClient[Any](fleet.session, "grabber/ur10/params/gripper_id/set")
+    assert setter.call({"value": 5})["value"] == 5
+    assert get.call(None)["value"] == 5
+    with pytest.raises(ServiceError) as err:
+        setter.call({"value": "five"})
+    assert err.value.code == "invalid_request"
+    assert setter.call({"value": 1})["value"] == 1
+    with pytest.raises(ServiceError) as err:
+        ServiceClient[Any](fleet.session, "grabber/ur10/params/nope").call(None)
+    assert err.value.code == "unknown_param" and "gripper_id" in err.value.message
+
+
+def _nested(depth: int) -> bytes:
+    return b'{"target_frame": ' + b"[" * depth + b"]" * depth + b', "source_frame": "world"}'
+
+
+BAD_INPUTS = {
+    "not_json": (b"this is not json", "application/json"),
+    "not_msgpack": (b"\xc1\xc1\xc1", "application/msgpack"),
+    "msgpack_sent_as_json": (msgspec.msgpack.encode(REQ), None),
+    "wrong_types": (b'{"target_frame": 3, "source_frame": "world"}', "application/json"),
+    "missing_field": (b'{"target_frame": "world"}', "application/json"),
+    "unknown_field": (b'{"target_frame": "world", "source_frame": "a", "x": 1}', None),
+    "array_not_object": (b"[1, 2, 3]", "application/json"),
+    "huge": (b'{"target_frame": "' + b"a" * (10 << 20) + b'", "source_frame": "w"}', None),
+    "deeply_nested": (_nested(100_000), "application/json"),
+    "unsupported_encoding": (b"<xml/>", "application/xml"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_gets_a_structured_error_and_the_service_keeps_serving(
+    fleet: Bus, case: str
+) -> None:
+    payload, encoding = BAD_INPUTS[case]
+    replies = raw_get(fleet, FRAMES, payload, encoding)
+    assert len(replies) == 1, replies
+    ok, enc, data = replies[0]
+    assert not ok
+    fmt = codec.format_of(enc)
+    err = codec.decode(data, dict[str, str], fmt)
+    assert err["code"] == "invalid_request", err
+    assert err["message"]
+    # still serving
+    assert ServiceClient[Any](fleet.session, FRAMES).call(REQ)["child_frame_id"] == (
+        "system_ref_frame"
+    )
+
+
+def test_nan_in_msgpack_is_rejected(fleet: Bus) -> None:
+    replies = raw_get(
+        fleet, "grabber/ur10/params/gripper_id/set",
+        msgspec.msgpack.encode({"value": float("nan")}), "application/msgpack",
+    )
+    # a NaN parameter value is a float where an int is held: refused
+    assert not replies[0][0]
+
+
+def test_no_service_is_reported(fleet: Bus) -> None:
+    with pytest.raises(NoServiceError):
+        ServiceClient[Any](fleet.session, "grabber/ur10/nothing_here", timeout=1.0).call({})
+
+
+def test_cli_param_and_service_call(fleet: Bus) -> None:
+    out = run_cli(fleet, "param", "get", "ur10", "gripper_id")
+    assert out.returncode == 0 and out.stdout.strip() == "1", out.stderr
+    out = run_cli(fleet, "service", "call", FRAMES, json.dumps(REQ), "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["child_frame_id"] == "system_ref_frame"
+    out = run_cli(fleet, "service", "call", "frames", json.dumps(REQ), "--fleet", "baxter")
+    assert out.returncode == 0, out.stderr
+    out = run_cli(fleet, "service", "call", FRAMES,
+                  '{"target_frame": "nowhere", "source_frame": "world"}')
+    assert out.returncode == 1 and "unknown_frame" in out.stderr
+    out = run_cli(fleet, "service", "call", FRAMES, "{not json")
+    assert out.returncode == 2
+    out = run_cli(fleet, "service", "call", "grabber/ur10/nothing", "{}", "--timeout", "1")
+    assert out.returncode == 3 and "no service" in out.stderr
+    out = run_cli(fleet, "list", "ur10", "--json")
+    assert out.returncode == 0
+    assert json.loads(out.stdout)["ur10"] == {"frames": "ready", "params": "ready"}
+    out = run_cli(fleet, "interface", "show", "ManipQueryRequest")
+    assert out.returncode == 0 and "grasp_option" in out.stdout
+    out = run_cli(fleet, "interface", "show", "Nope")
+    assert out.returncode == 2
+
+
+def test_cli_without_router_says_which_endpoint(fleet: Bus) -> None:
+    out = run_cli(fleet, "list", "--connect", "tcp/127.0.0.1:9")
+    assert out.returncode == 3 and "tcp/127.0.0.1:9" in out.stderr
+
+
+def test_plain_zenoh_client(fleet: Bus) -> None:
+    """A client with no project code: zenoh + json only, as any Zenoh tool would query."""
+    script = textwrap.dedent(f"""
+        import json, zenoh
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", '["{fleet.endpoint}"]')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        with zenoh.open(conf) as s:
+            out = {{}}
+            for r in s.get("grabber/ur10/params/gripper_id", timeout=5):
+                out["param"] = json.loads(r.ok.payload.to_bytes())
+            req = json.dumps({{"target_frame": "world", "source_frame": "system_ref_frame"}})
+            for r in s.get("grabber/ur10/frames", payload=req, timeout=5):
+                out["frames"] = json.loads(r.ok.payload.to_bytes())
+            for r in s.get("grabber/ur10/frames", payload='{{"target_frame": "x"}}', timeout=5):
+                out["error"] = json.loads(r.err.payload.to_bytes())
+            print(json.dumps(out))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["param"] == {"name": "gripper_id", "value": 1}
+    assert out["frames"]["child_frame_id"] == "system_ref_frame"
+    assert out["error"]["code"] == "invalid_request"

@@ -1,0 +1,148 @@
+"""Bus benchmark: a project Service call against a bare Zenoh queryable, in JSON and msgpack,
+through a real router; the round trip of an empty action goal; fleet start-up time.
+
+    python bench/bus.py [--n 2000] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from objectgrabber.bus.action import ActionClient  # noqa: E402
+from objectgrabber.bus.session import open_client  # noqa: E402
+from schemas.object_grabber import ObjectGrabberResult  # noqa: E402
+
+REQUEST = {"target_frame": "world", "source_frame": "system_ref_frame"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def stats(samples: list[float]) -> dict[str, float]:
+    arr = np.array(samples) * 1e3
+    return {"median_ms": float(np.median(arr)), "p99_ms": float(np.percentile(arr, 99))}
+
+
+def time_calls(session: Any, key: str, payload: bytes, encoding: str, n: int) -> list[float]:
+    out = []
+    for _ in range(n):
+        t = time.perf_counter()
+        replies = list(session.get(key, payload=payload, encoding=encoding, timeout=5))
+        out.append(time.perf_counter() - t)
+        assert replies and replies[0].ok is not None
+    return out
+
+
+def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
+    server = subprocess.Popen([sys.executable, str(ROOT / "bench" / "_bus_server.py"), endpoint],
+                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert server.stdout is not None and server.stdout.readline().strip() == "ready"
+        session = open_client([endpoint])
+        rows = []
+        for fmt, enc, payload in (
+            ("json", "application/json", msgspec.json.encode(REQUEST)),
+            ("msgpack", "application/msgpack", msgspec.msgpack.encode(REQUEST)),
+        ):
+            time_calls(session, "bench/bare", payload, enc, 200)  # warm up
+            time_calls(session, "bench/svc", payload, enc, 200)
+            bare: list[float] = []
+            svc: list[float] = []
+            for _ in range(10):  # interleave to share the machine's noise
+                bare += time_calls(session, "bench/bare", payload, enc, n // 10)
+                svc += time_calls(session, "bench/svc", payload, enc, n // 10)
+            b, s = stats(bare), stats(svc)
+            rows.append({"figure": f"service call ({fmt})", **s,
+                         "baseline": f"bare queryable {b['median_ms']:.3f} ms",
+                         "ratio": s["median_ms"] / b["median_ms"], "goal": "<= 1.2"})
+        client = ActionClient(session, "bench/action", ObjectGrabberResult)
+        for _ in range(20):
+            client.run({"action_code": 0}, timeout=5)
+        goals = []
+        for _ in range(max(50, n // 20)):
+            t = time.perf_counter()
+            client.run({"action_code": 0}, timeout=5)
+            goals.append(time.perf_counter() - t)
+        g = stats(goals)
+        bare_json = rows[0]["ratio"] and float(rows[0]["baseline"].split()[2])
+        rows.append({"figure": "empty action goal (send_goal → result)", **g,
+                     "baseline": f"bare queryable {bare_json:.3f} ms",
+                     "ratio": g["median_ms"] / bare_json, "goal": "-"})
+        session.close()
+        return rows
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+def bench_fleet_start(endpoint: str, fleet: str) -> dict[str, Any] | None:
+    try:
+        from compose.testing import Fleet  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    t = time.perf_counter()
+    with Fleet(fleet, endpoint=endpoint):
+        ready = time.perf_counter() - t
+    return {"figure": f"fleet {fleet} start-up to ready", "median_ms": ready * 1e3,
+            "p99_ms": float("nan"), "baseline": "-", "ratio": float("nan"), "goal": "<= 2000 ms"}
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    print(f"{'figure':<42} {'median':>10} {'p99':>10} {'ratio':>7}  {'goal':<10} baseline")
+    for r in rows:
+        print(f"{r['figure']:<42} {r['median_ms']:>8.3f}ms {r['p99_ms']:>8.3f}ms "
+              f"{r['ratio']:>7.2f}  {r['goal']:<10} {r['baseline']}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--n", type=int, default=2000, help="calls per configuration")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--no-fleet", action="store_true", help="skip the fleet start-up figure")
+    args = parser.parse_args()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-m", "objectgrabber.cli.main", "router",
+                               "--listen", endpoint], stdout=subprocess.DEVNULL, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                open_client([endpoint]).close()
+                break
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+        rows = bench_services(endpoint, args.n)
+        if not args.no_fleet:
+            for fleet in ("ur10", "baxter"):
+                row = bench_fleet_start(endpoint, fleet)
+                if row:
+                    rows.append(row)
+    finally:
+        router.terminate()
+        router.wait(10)
+    print_table(rows)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

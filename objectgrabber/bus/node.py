@@ -141,6 +141,12 @@ class Node:
                 )
             time.sleep(0.1)
 
+    def param(self, name: str, timeout: float = 30.0) -> Any:
+        """Read parameter ``name`` from the fleet's store, waiting (bounded) for the store."""
+        self.wait_for(["params"], timeout)
+        reply = ServiceClient[Any](self.session, keys.param_key(self.fleet, name)).call(None)
+        return reply["value"]
+
     def ready(self) -> None:
         """Declare the liveliness token: the supervisor and clients now see this service."""
         if self._token is None:

@@ -1,0 +1,97 @@
+"""Typed clients of the executor's simulator (``sim/*``) and gripper hardware (``hw/*``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import zenoh
+
+from objectgrabber.bus.service import ServiceClient
+from schemas import keys
+from schemas.geometry import Pose
+from schemas.sim import (
+    FingersCommand,
+    FingersState,
+    HardwareState,
+    ModelList,
+    ModelName,
+    ModelState,
+    Ok,
+    Snapshot,
+    SnapshotReply,
+    SpawnModel,
+    VacuumCommand,
+    VacuumState,
+)
+
+
+class SimClient:
+    """The simulated world of one fleet: model poses (in ``world``), spawning, reset, pictures."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, timeout: float = 10.0) -> None:
+        self._session = session
+        self._fleet = fleet
+        self._timeout = timeout
+
+    def _client(self, op: str, reply_type: type) -> ServiceClient[Any]:
+        return ServiceClient(
+            self._session, keys.sim_key(self._fleet, op), reply_type, timeout=self._timeout
+        )
+
+    def get_model_state(self, model_name: str) -> Pose:
+        """The pose of a model in ``world``."""
+        reply: ModelState = self._client("get_model_state", ModelState).call(ModelName(model_name))
+        return reply.pose
+
+    def set_model_state(self, model_name: str, pose: Pose) -> None:
+        """Move a model to ``pose`` in ``world`` (at rest)."""
+        self._client("set_model_state", Ok).call(ModelState(model_name, pose))
+
+    def list_models(self) -> list[str]:
+        """The names of the models in the world."""
+        reply: ModelList = self._client("list_models", ModelList).call({})
+        return reply.models
+
+    def spawn_model(self, request: SpawnModel) -> None:
+        """Add a box or cylinder to the world."""
+        self._client("spawn_model", Ok).call(request)
+
+    def delete_model(self, model_name: str) -> None:
+        """Remove a model from the world."""
+        self._client("delete_model", Ok).call(ModelName(model_name))
+
+    def reset(self) -> None:
+        """Every model back to its first pose, the arm at its waiting pose, the gripper open."""
+        self._client("reset", Ok).call({})
+
+    def snapshot(self, request: Snapshot | None = None) -> bytes:
+        """A PNG picture of the scene."""
+        reply: SnapshotReply = self._client("snapshot", SnapshotReply).call(request or Snapshot())
+        return reply.png
+
+
+class HardwareClient:
+    """The gripper hardware as the arm's driver exposes it (vacuum and fingers)."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, timeout: float = 5.0) -> None:
+        self._vacuum = ServiceClient[VacuumState](
+            session, keys.hw_key(fleet, "vacuum"), VacuumState, timeout=timeout
+        )
+        self._fingers = ServiceClient[FingersState](
+            session, keys.hw_key(fleet, "fingers"), FingersState, timeout=timeout
+        )
+        self._state = ServiceClient[HardwareState](
+            session, keys.hw_key(fleet, "state"), HardwareState, timeout=timeout
+        )
+
+    def vacuum(self, enable: bool) -> VacuumState:
+        """Switch the vacuum on or off; the reply says what it holds."""
+        return self._vacuum.call(VacuumCommand(enable))
+
+    def fingers(self, position: float, max_effort: float) -> FingersState:
+        """Command the finger gap [m] with a force cap [N]; returns at once (``moving``)."""
+        return self._fingers.call(FingersCommand(position, max_effort))
+
+    def state(self) -> HardwareState:
+        """What the gripper hardware is doing and holding now."""
+        return self._state.call(None)

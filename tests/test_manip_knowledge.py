@@ -446,7 +446,7 @@ def test_new_box_and_cylinder_files_get_sensible_options(tmp_path: Path) -> None
             count = check_pair(gripper, obj, SOME_POSE, cats)
             none_expected = isinstance(gripper, PassiveTool) or (gripper.id, obj.id) == (4, 1001)
             assert (count == 0) == none_expected, (gripper.name, obj.name)
-    # Baxter: only the box's 0.04 m side fits its 0.0482 m opening; the cylinder both ways
+    # Baxter: only the box's 0.04 m side fits its 0.048166 m opening; the cylinder both ways
     assert len(ask(4, 2000, 10, cats=cats).gripper_pose_options) == 2
     assert ask(4, 2001, 1, cats=cats).grasp_strategy_options == [0, 1]
     assert ask(4, 2001, 2, 1, cats=cats).grasp_strategy_options == [11, 21]

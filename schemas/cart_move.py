@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import msgspec
 
 from schemas.geometry import Finite, PoseStamped
+from schemas.object_grabber import SpeedFactor
 
 
 class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
@@ -19,8 +22,8 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     arm_dp: list[Finite] = []
     q_goal: list[Finite] = []
     q_start: list[Finite] = []
-    time_scale_stretch_factor: Finite = 1.0
-    speed_factor: Finite = 1.0
+    time_scale_stretch_factor: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
+    speed_factor: SpeedFactor = 1.0
     plan_id: str = ""
 
 

@@ -83,6 +83,8 @@ class GrabberReturn(IntEnum):
     FAILED_CANNOT_REACH_DESIRED_POSE = 9
     ACTION_CODE_UNKNOWN = 15
     GRIPPER_FAILURE = 18
+    #: Ours, not the original's: a lower-layer service did not answer (crashed, restarting).
+    LOWER_LAYER_UNAVAILABLE = 19
     NO_KNOWN_GRASP_OPTIONS_THIS_GRIPPER_AND_OBJECT = 21
 
 

@@ -44,7 +44,8 @@ class Quaternion(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError(
                 f"quaternion norm {norm:.6f} is not within {QUATERNION_NORM_TOLERANCE} of 1"
             )
-        self.x, self.y, self.z, self.w = (c / norm for c in (self.x, self.y, self.z, self.w))
+        if abs(norm - 1.0) > 1e-12:  # re-normalising a unit quaternion could flip its last bit
+            self.x, self.y, self.z, self.w = (c / norm for c in (self.x, self.y, self.z, self.w))
 
     def as_list(self) -> list[float]:
         """The quaternion as [x, y, z, w] (scipy's scalar-last order)."""

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import msgspec
 
-from schemas.geometry import Finite, PoseStamped
+from schemas.geometry import PoseStamped
+
+#: A speed scale: velocity × f, acceleration × f², jerk × f³ (0 < f ≤ 4).
+SpeedFactor = Annotated[float, msgspec.Meta(gt=0.0, le=4.0)]
 
 
 class ObjectGrabberGoal(msgspec.Struct, forbid_unknown_fields=True):
@@ -14,7 +19,7 @@ class ObjectGrabberGoal(msgspec.Struct, forbid_unknown_fields=True):
     object_id: int = 0
     object_frame: PoseStamped | None = None
     grasp_option: int = 0
-    speed_factor: Finite = 1.0
+    speed_factor: SpeedFactor = 1.0
 
 
 class ObjectGrabberResult(msgspec.Struct):

@@ -26,6 +26,7 @@ import zenoh.handlers
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import (
     BusTimeoutError,
+    GoalInterrupted,
     GoalRejectedError,
     NoServiceError,
     ServerGoneError,
@@ -318,12 +319,17 @@ class ClientGoal(Generic[Result]):
         self._client = client
         self._feedback_sub = sub
 
-    def result(self, timeout: float | None = None) -> GoalOutcome[Result]:
-        """Block until the goal ends; ServerGoneError if the server dies, BusTimeoutError."""
-        try:
-            return self._client._wait_result(self.goal_id, timeout)
-        finally:
-            self.close()
+    def result(
+        self, timeout: float | None = None, interrupt: threading.Event | None = None
+    ) -> GoalOutcome[Result]:
+        """Block until the goal ends; ServerGoneError if the server dies, BusTimeoutError.
+
+        If ``interrupt`` is set while waiting, :class:`GoalInterrupted` is raised and the goal
+        keeps running (cancel it, then call ``result`` again).
+        """
+        outcome = self._client._wait_result(self.goal_id, timeout, interrupt)
+        self.close()
+        return outcome
 
     def cancel(self) -> CancelReply:
         """Ask the server to cancel this goal."""
@@ -412,7 +418,9 @@ class ActionClient(Generic[Goal, Result]):
         """Cancel a goal (``""`` = every goal of the server)."""
         return self._cancel.call(GoalIdRequest(goal_id))
 
-    def _wait_result(self, goal_id: str, timeout: float | None) -> GoalOutcome[Result]:
+    def _wait_result(
+        self, goal_id: str, timeout: float | None, interrupt: threading.Event | None = None
+    ) -> GoalOutcome[Result]:
         deadline = None if timeout is None else time.monotonic() + timeout
         gone = threading.Event()
 
@@ -425,6 +433,8 @@ class ActionClient(Generic[Goal, Result]):
         )
         try:
             while True:
+                if interrupt is not None and interrupt.is_set():
+                    raise GoalInterrupted(self.key, goal_id)
                 if gone.is_set() or not self.server_alive():
                     raise ServerGoneError(self.key, goal_id)
                 remaining = None if deadline is None else deadline - time.monotonic()
@@ -435,14 +445,18 @@ class ActionClient(Generic[Goal, Result]):
                     if remaining is None
                     else min(self._query_timeout, remaining)
                 )
-                outcome = self._ask_result(goal_id, per_query, gone)
+                outcome = self._ask_result(goal_id, per_query, gone, interrupt)
                 if outcome is not None:
                     return outcome
         finally:
             token_sub.undeclare()
 
     def _ask_result(
-        self, goal_id: str, timeout: float, gone: threading.Event
+        self,
+        goal_id: str,
+        timeout: float,
+        gone: threading.Event,
+        interrupt: threading.Event | None,
     ) -> GoalOutcome[Result] | None:
         done = threading.Event()
         box: list[Any] = []
@@ -462,6 +476,8 @@ class ActionClient(Generic[Goal, Result]):
         while not done.wait(0.05):
             if gone.is_set():
                 raise ServerGoneError(self.key, goal_id)
+            if interrupt is not None and interrupt.is_set():
+                raise GoalInterrupted(self.key, goal_id)
             if time.monotonic() > end:
                 return None
         if not box:

@@ -55,3 +55,12 @@ class GoalRejectedError(BusError):
 
 class BusTimeoutError(BusError):
     """A bounded wait ran out."""
+
+
+class GoalInterrupted(BusError):
+    """A wait for a goal's result was interrupted by the caller; the goal is still running."""
+
+    def __init__(self, action: str, goal_id: str) -> None:
+        self.action = action
+        self.goal_id = goal_id
+        super().__init__(f"stopped waiting for goal {goal_id} of {action!r}")

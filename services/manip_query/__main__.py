@@ -1,0 +1,42 @@
+"""The grasp-knowledge service: ``python -m services.manip_query --fleet F``.
+
+``{"object_id", "gripper_id", "query_code", "grasp_option", "approach_option", "depart_option"}``
+→ ``{"valid_reply", "grasp_strategy_options", "gripper_pose_options"}``. Poses are the object
+frame relative to the generic gripper frame; the same three relative poses (approach, grasp,
+depart) applied to a *desired* object pose give the drop-off poses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from compose.fleet import FleetSpec
+from objectgrabber.bus.errors import ServiceError
+from objectgrabber.bus.node import Node, run_node
+from schemas.manip_query import ManipQueryReply, ManipQueryRequest
+from services.manip_query.errors import ManipQueryError
+from services.manip_query.knowledge import answer, default_catalogues
+
+
+def handle(request: ManipQueryRequest) -> ManipQueryReply:
+    """Answer one question, mapping knowledge errors onto structured error replies."""
+    try:
+        return answer(request)
+    except ManipQueryError as exc:
+        raise ServiceError(exc.code, str(exc)) from exc
+
+
+def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
+    """Load the catalogues once and serve queries (cheap: answered inline)."""
+    default_catalogues()
+    node.service("manip_query", ManipQueryRequest, handle)
+
+
+def main() -> int:
+    """Entry point."""
+    return run_node("manip_query", setup, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

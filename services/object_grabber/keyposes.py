@@ -1,0 +1,38 @@
+"""Key poses of a grab or a drop-off from an object pose and manip_query's relative poses.
+
+manip_query returns ``T_grip_obj`` (the object frame relative to the generic gripper frame);
+for an object pose ``T_ref_obj`` the gripper goes to ``T_ref_grip = T_ref_obj · inv(T_grip_obj)``.
+The same three relative poses serve placing: applied to the *desired* object pose they give the
+drop-off approach, place and depart poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from objectgrabber import transforms as tf
+from schemas.geometry import Header, Pose, PoseStamped
+
+
+@dataclass(frozen=True)
+class KeyPoses:
+    """Gripper poses in the object pose's frame: approach, grasp (or place) and depart."""
+
+    approach: PoseStamped
+    grasp: PoseStamped
+    depart: PoseStamped
+
+
+def gripper_pose(object_pose: PoseStamped, grip_obj: Pose) -> PoseStamped:
+    """The generic gripper frame's pose that puts the object at ``object_pose``."""
+    t = tf.from_pose(object_pose.pose) @ tf.inverse(tf.from_pose(grip_obj))
+    return PoseStamped(tf.to_pose(t), Header(object_pose.header.frame_id, object_pose.header.stamp))
+
+
+def key_poses(object_pose: PoseStamped, approach: Pose, grasp: Pose, depart: Pose) -> KeyPoses:
+    """The three gripper poses for one option (index-aligned relative poses)."""
+    return KeyPoses(
+        gripper_pose(object_pose, approach),
+        gripper_pose(object_pose, grasp),
+        gripper_pose(object_pose, depart),
+    )

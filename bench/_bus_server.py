@@ -33,8 +33,14 @@ def main() -> None:
     def execute(handle: GoalHandle[ObjectGrabberGoal]) -> ObjectGrabberResult:
         return ObjectGrabberResult(0, "")
 
-    act = ActionServer(session, "bench/action", ObjectGrabberGoal, execute,
-                       lambda m: ObjectGrabberResult(18, m), one_at_a_time=True)
+    act = ActionServer(
+        session,
+        "bench/action",
+        ObjectGrabberGoal,
+        execute,
+        lambda m: ObjectGrabberResult(18, m),
+        one_at_a_time=True,
+    )
     token = session.liveliness().declare_token("bench/ready")
     print("ready", flush=True)
     threading.Event().wait(float(sys.argv[2]) if len(sys.argv) > 2 else 600)

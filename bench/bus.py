@@ -50,8 +50,12 @@ def time_calls(session: Any, key: str, payload: bytes, encoding: str, n: int) ->
 
 
 def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
-    server = subprocess.Popen([sys.executable, str(ROOT / "bench" / "_bus_server.py"), endpoint],
-                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    server = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "_bus_server.py"), endpoint],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         assert server.stdout is not None and server.stdout.readline().strip() == "ready"
         session = open_client([endpoint])
@@ -68,9 +72,15 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
                 bare += time_calls(session, "bench/bare", payload, enc, n // 10)
                 svc += time_calls(session, "bench/svc", payload, enc, n // 10)
             b, s = stats(bare), stats(svc)
-            rows.append({"figure": f"service call ({fmt})", **s,
-                         "baseline": f"bare queryable {b['median_ms']:.3f} ms",
-                         "ratio": s["median_ms"] / b["median_ms"], "goal": "<= 1.2"})
+            rows.append(
+                {
+                    "figure": f"service call ({fmt})",
+                    **s,
+                    "baseline": f"bare queryable {b['median_ms']:.3f} ms",
+                    "ratio": s["median_ms"] / b["median_ms"],
+                    "goal": "<= 1.2",
+                }
+            )
         client = ActionClient(session, "bench/action", ObjectGrabberResult)
         for _ in range(20):
             client.run({"action_code": 0}, timeout=5)
@@ -81,9 +91,15 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
             goals.append(time.perf_counter() - t)
         g = stats(goals)
         bare_json = rows[0]["ratio"] and float(rows[0]["baseline"].split()[2])
-        rows.append({"figure": "empty action goal (send_goal → result)", **g,
-                     "baseline": f"bare queryable {bare_json:.3f} ms",
-                     "ratio": g["median_ms"] / bare_json, "goal": "-"})
+        rows.append(
+            {
+                "figure": "empty action goal (send_goal → result)",
+                **g,
+                "baseline": f"bare queryable {bare_json:.3f} ms",
+                "ratio": g["median_ms"] / bare_json,
+                "goal": "-",
+            }
+        )
         session.close()
         return rows
     finally:
@@ -99,15 +115,23 @@ def bench_fleet_start(endpoint: str, fleet: str) -> dict[str, Any] | None:
     t = time.perf_counter()
     with Fleet(fleet, endpoint=endpoint):
         ready = time.perf_counter() - t
-    return {"figure": f"fleet {fleet} start-up to ready", "median_ms": ready * 1e3,
-            "p99_ms": float("nan"), "baseline": "-", "ratio": float("nan"), "goal": "<= 2000 ms"}
+    return {
+        "figure": f"fleet {fleet} start-up to ready",
+        "median_ms": ready * 1e3,
+        "p99_ms": float("nan"),
+        "baseline": "-",
+        "ratio": float("nan"),
+        "goal": "<= 2000 ms",
+    }
 
 
 def print_table(rows: list[dict[str, Any]]) -> None:
     print(f"{'figure':<42} {'median':>10} {'p99':>10} {'ratio':>7}  {'goal':<10} baseline")
     for r in rows:
-        print(f"{r['figure']:<42} {r['median_ms']:>8.3f}ms {r['p99_ms']:>8.3f}ms "
-              f"{r['ratio']:>7.2f}  {r['goal']:<10} {r['baseline']}")
+        print(
+            f"{r['figure']:<42} {r['median_ms']:>8.3f}ms {r['p99_ms']:>8.3f}ms "
+            f"{r['ratio']:>7.2f}  {r['goal']:<10} {r['baseline']}"
+        )
 
 
 def main() -> int:
@@ -117,8 +141,11 @@ def main() -> int:
     parser.add_argument("--no-fleet", action="store_true", help="skip the fleet start-up figure")
     args = parser.parse_args()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen([sys.executable, "-m", "objectgrabber.cli.main", "router",
-                               "--listen", endpoint], stdout=subprocess.DEVNULL, cwd=ROOT)
+    router = subprocess.Popen(
+        [sys.executable, "-m", "objectgrabber.cli.main", "router", "--listen", endpoint],
+        stdout=subprocess.DEVNULL,
+        cwd=ROOT,
+    )
     try:
         deadline = time.monotonic() + 10
         while True:

@@ -20,7 +20,7 @@ class ManipQueryClient:
         )
 
     def query(self, request: ManipQueryRequest) -> ManipQueryReply:
-        """Any question; ServiceError ``unknown_object`` / ``unknown_gripper`` / ``invalid_request``."""
+        """Any question; ServiceError unknown_object, unknown_gripper or invalid_request."""
         return self._client.call(request)
 
     def grasp_strategies(self, object_id: int, gripper_id: int) -> list[int]:

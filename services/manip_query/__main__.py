@@ -19,12 +19,29 @@ from services.manip_query.errors import ManipQueryError
 from services.manip_query.knowledge import answer, default_catalogues
 
 
+#: Answers by question: the catalogues are fixed for the life of the process.
+_answers: dict[tuple[int, ...], ManipQueryReply] = {}
+
+
 def handle(request: ManipQueryRequest) -> ManipQueryReply:
-    """Answer one question, mapping knowledge errors onto structured error replies."""
-    try:
-        return answer(request)
-    except ManipQueryError as exc:
-        raise ServiceError(exc.code, str(exc)) from exc
+    """Answer one question (memoised), mapping knowledge errors onto structured error replies."""
+    key = (
+        request.object_id,
+        request.gripper_id,
+        request.query_code,
+        request.grasp_option,
+        request.approach_option,
+        request.depart_option,
+    )
+    reply = _answers.get(key)
+    if reply is None:
+        try:
+            reply = answer(request)
+        except ManipQueryError as exc:
+            raise ServiceError(exc.code, str(exc)) from exc
+        if len(_answers) < 100_000:
+            _answers[key] = reply
+    return reply
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:

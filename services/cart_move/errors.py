@@ -10,6 +10,11 @@ class MotionError(Exception):
 class UnreachableError(MotionError):
     """No joint configuration puts the tool at the requested pose (within joint limits)."""
 
+    def __init__(self, message: str, best_q: object = None) -> None:
+        super().__init__(message)
+        #: The closest configuration found (joints [rad]), when there is one.
+        self.best_q = best_q
+
 
 class PathNotValidError(MotionError):
     """A path cannot be followed: a Cartesian waypoint failed, or the joints would jump."""

@@ -277,7 +277,8 @@ class ArmKinematics:
             raise UnreachableError(
                 f"IK from the seed did not converge: residual {perr * 1e3:.3f} mm / "
                 f"{math.degrees(rerr):.4f} deg, expected ≤ {_ACCEPT_POSITION * 1e3:.3f} mm "
-                f"/ {math.degrees(_ACCEPT_ROTATION):.4f} deg"
+                f"/ {math.degrees(_ACCEPT_ROTATION):.4f} deg",
+                best_q=q,
             )
         return self.shift_toward(q, np.asarray(seed, dtype=float))
 

@@ -41,7 +41,7 @@ def translation(dx: float, dy: float, dz: float) -> Pose:
 
 def quaternion_xyzw(pose: Pose) -> NDArray[np.float64]:
     """The orientation of ``pose`` as a unit quaternion (x, y, z, w)."""
-    return np.asarray(Rotation.from_matrix(pose[:3, :3]).as_quat(), dtype=float)
+    return np.asarray(pin.Quaternion(np.asarray(pose[:3, :3])).coeffs(), dtype=float)
 
 
 def inverse(pose: Pose) -> Pose:

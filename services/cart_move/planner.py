@@ -1,0 +1,280 @@
+"""Motion plans for cart_move: joint moves, moves to a tool pose, straight lines, waiting pose.
+
+A :class:`MotionPlanner` ties the pieces together: IK (:mod:`.kinematics`), straight-line paths
+(:mod:`.cartesian_path`), ruckig timing (:mod:`.timing`) and, when it has a
+:class:`~services.cart_move.collision.CollisionChecker`, a collision check of every plan against
+the checker's world. Every plan starts at a given ``q_start`` (the caller passes the current
+joints or a plan's end) and is a :class:`Plan`: sampled times, positions, velocities and
+accelerations at a uniform step ≤ ``dt``.
+
+Tool poses are poses of ``generic_gripper_frame`` in ``world`` (= ``system_ref_frame``), 4×4.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.cart_move.cartesian_path import CartesianPath, plan_line
+from services.cart_move.collision import AllowedContacts, CollisionChecker
+from services.cart_move.errors import CollisionError, MotionError
+from services.cart_move.kinematics import ArmKinematics, Joints
+from services.cart_move.poses import Pose
+from services.cart_move.timing import (
+    DEFAULT_DT,
+    Limits,
+    Trajectory,
+    check_speed_factor,
+    joint_profile,
+    minimum_time,
+    path_profile,
+    sample,
+    time_rescale,
+)
+from services.cart_move.world import AttachedObject
+
+FloatArray = NDArray[np.float64]
+
+
+class PlanKind(enum.StrEnum):
+    """What a plan does (the cart_move command that made it)."""
+
+    JOINT = "joint"  # joint move to q_goal
+    JOINT_TO_POSE = "joint_to_pose"  # IK, then a joint move
+    LINE = "line"  # straight tool line to a pose
+    LINE_DP = "line_dp"  # straight tool line by [dx, dy, dz]
+    WAITING = "waiting"  # joint move to the waiting pose
+
+
+@dataclass(frozen=True)
+class CollisionQuery:
+    """How to check one plan: the held object (if any) and the intended contacts."""
+
+    attached: AttachedObject | None = None
+    allowed: AllowedContacts = field(default_factory=AllowedContacts)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A timed joint trajectory from ``q_start`` to ``q_end`` [rad] and what it is for.
+
+    ``bound`` [s] is the time-optimal lower bound of the motion (minimum rest-to-rest time
+    between its end configurations under the same limits, no path constraint).
+    """
+
+    kind: PlanKind
+    joint_names: tuple[str, ...]
+    trajectory: Trajectory
+    q_start: Joints
+    q_end: Joints
+    bound: float
+    speed_factor: float = 1.0
+    goal_pose: Pose | None = None
+
+    @property
+    def duration(self) -> float:
+        """Total time [s]."""
+        return self.trajectory.duration
+
+    @property
+    def times(self) -> FloatArray:
+        """Sample times from the start [s] (n)."""
+        return self.trajectory.times
+
+    @property
+    def positions(self) -> FloatArray:
+        """Joint positions [rad] (n×dof)."""
+        return self.trajectory.positions
+
+    @property
+    def velocities(self) -> FloatArray:
+        """Joint velocities [rad/s] (n×dof)."""
+        return self.trajectory.velocities
+
+    @property
+    def accelerations(self) -> FloatArray:
+        """Joint accelerations [rad/s²] (n×dof)."""
+        return self.trajectory.accelerations
+
+
+def _stationary(q: Joints, dt: float) -> Trajectory:
+    """A single-sample trajectory at ``q`` (nothing to move)."""
+    frozen = np.asarray(q, dtype=float)
+
+    def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        n = times.size
+        return np.tile(frozen, (n, 1)), np.zeros((n, frozen.size)), np.zeros((n, frozen.size))
+
+    return sample(evaluate, 0.0, 1.0, dt)
+
+
+class MotionPlanner:
+    """Plans the cart_move motions of one robot (not thread-safe: one planning thread)."""
+
+    def __init__(
+        self,
+        kinematics: ArmKinematics,
+        checker: CollisionChecker | None = None,
+        dt: float = DEFAULT_DT,
+        ik_restarts: int = 8,
+        collision_resolution: float = 0.02,
+    ) -> None:
+        """``dt`` [s] sampling step; ``collision_resolution`` [rad] between checked configs."""
+        self.kin = kinematics
+        self.checker = checker
+        self.dt = dt
+        self.ik_restarts = ik_restarts
+        self.collision_resolution = collision_resolution
+        arm = kinematics.spec.arm
+        self.limits = Limits.of(arm.velocity_limits, arm.acceleration_limits, arm.jerk_limits)
+        self._rng = np.random.default_rng(12345)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The arm's joint names, in plan order."""
+        return self.kin.joint_names
+
+    def tool_pose(self, q: Sequence[float] | Joints) -> Pose:
+        """World pose of the tool (``generic_gripper_frame``) at joints ``q`` [rad]."""
+        return self.kin.fk(self.kin.check_joints(q, "q"))
+
+    # ------------------------------------------------------------------ checks
+
+    def _check(self, positions: FloatArray, query: CollisionQuery | None, what: str) -> None:
+        if self.checker is None:
+            return
+        q = query or CollisionQuery()
+        try:
+            self.checker.check_path(
+                positions, q.attached, q.allowed, resolution=self.collision_resolution
+            )
+        except CollisionError as exc:
+            raise CollisionError(f"{what}: {exc}", exc.sample, exc.pair) from exc
+
+    def _plan(
+        self,
+        kind: PlanKind,
+        trajectory: Trajectory,
+        q_start: Joints,
+        q_end: Joints,
+        limits: Limits,
+        speed_factor: float,
+        goal_pose: Pose | None = None,
+    ) -> Plan:
+        return Plan(
+            kind,
+            self.joint_names,
+            trajectory,
+            np.array(q_start, dtype=float),
+            np.array(q_end, dtype=float),
+            minimum_time(q_start, q_end, limits),
+            speed_factor,
+            goal_pose,
+        )
+
+    # ------------------------------------------------------------ joint moves
+
+    def plan_joint(
+        self,
+        q_start: Sequence[float] | Joints,
+        q_goal: Sequence[float] | Joints,
+        speed_factor: float = 1.0,
+        collision: CollisionQuery | None = None,
+        kind: PlanKind = PlanKind.JOINT,
+    ) -> Plan:
+        """Jerk-limited, time-synchronised joint move ``q_start`` → ``q_goal`` [rad]."""
+        check_speed_factor(speed_factor)
+        q0 = self.kin.check_joints(q_start, "q_start")
+        q1 = self.kin.check_joints(q_goal, "q_goal")
+        limits = self.limits.scaled(speed_factor)
+        if np.allclose(q0, q1, rtol=0.0, atol=1e-12):
+            trajectory = _stationary(q1, self.dt)
+        else:
+            trajectory = joint_profile(q0, q1, limits, self.dt)
+        self._check(trajectory.positions, collision, f"joint move to {np.round(q1, 4).tolist()}")
+        return self._plan(kind, trajectory, q0, q1, limits, speed_factor)
+
+    def plan_waiting(
+        self,
+        q_start: Sequence[float] | Joints,
+        speed_factor: float = 1.0,
+        collision: CollisionQuery | None = None,
+    ) -> Plan:
+        """Joint move to the robot's waiting pose."""
+        return self.plan_joint(
+            q_start, self.kin.waiting_pose, speed_factor, collision, PlanKind.WAITING
+        )
+
+    def plan_joint_to_pose(
+        self,
+        q_start: Sequence[float] | Joints,
+        goal: Pose,
+        speed_factor: float = 1.0,
+        collision: CollisionQuery | None = None,
+    ) -> Plan:
+        """IK for tool pose ``goal`` (world), then a joint move; the nearest collision-free
+        IK solution (weighted joint distance from ``q_start``) wins."""
+        check_speed_factor(speed_factor)
+        q0 = self.kin.check_joints(q_start, "q_start")
+        solutions = self.kin.ik_solutions(goal, q0, restarts=self.ik_restarts, rng=self._rng)
+        failures: list[str] = []
+        for solution in solutions:
+            try:
+                plan = self.plan_joint(q0, solution.q, speed_factor, collision)
+            except CollisionError as exc:
+                failures.append(str(exc))
+                continue
+            return replace(plan, kind=PlanKind.JOINT_TO_POSE, goal_pose=np.array(goal))
+        raise CollisionError(
+            f"every joint move to the tool pose collides ({len(solutions)} IK solutions "
+            f"tried); nearest: {failures[0]}"
+        )
+
+    # ---------------------------------------------------------- straight lines
+
+    def plan_line(
+        self,
+        q_start: Sequence[float] | Joints,
+        goal: Pose,
+        speed_factor: float = 1.0,
+        collision: CollisionQuery | None = None,
+        kind: PlanKind = PlanKind.LINE,
+    ) -> Plan:
+        """Straight tool line from FK(``q_start``) to tool pose ``goal`` (world)."""
+        check_speed_factor(speed_factor)
+        q0 = self.kin.check_joints(q_start, "q_start")
+        limits = self.limits.scaled(speed_factor)
+        start_pose = self.kin.fk(q0)
+        if np.allclose(start_pose, goal, rtol=0.0, atol=1e-9):
+            return self._plan(kind, _stationary(q0, self.dt), q0, q0, limits, speed_factor, goal)
+        path: CartesianPath = plan_line(self.kin, q0, goal)
+        p = goal[:3, 3]
+        self._check(path.q, collision, f"straight line to ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m")
+        trajectory = path_profile(path.at, path.derivatives(), path.length, limits, self.dt)
+        return self._plan(kind, trajectory, q0, path.q[-1], limits, speed_factor, np.array(goal))
+
+    def plan_line_dp(
+        self,
+        q_start: Sequence[float] | Joints,
+        dp: Sequence[float],
+        speed_factor: float = 1.0,
+        collision: CollisionQuery | None = None,
+    ) -> Plan:
+        """Straight tool line by ``dp`` = [dx, dy, dz] [m] in world, orientation kept."""
+        if len(dp) != 3 or not all(np.isfinite(dp)):
+            raise MotionError(f"arm_dp must be 3 finite numbers [dx, dy, dz] m, got {list(dp)}")
+        q0 = self.kin.check_joints(q_start, "q_start")
+        goal = self.kin.fk(q0)
+        goal[:3, 3] += np.asarray(dp, dtype=float)
+        return self.plan_line(q0, goal, speed_factor, collision, PlanKind.LINE_DP)
+
+    # ------------------------------------------------------------------ timing
+
+    def rescale(self, plan: Plan, stretch: float) -> Plan:
+        """``plan`` slowed down by ``stretch`` (> 1 slower); faster only within the limits."""
+        trajectory = time_rescale(plan.trajectory, stretch, self.limits)
+        return replace(plan, trajectory=trajectory)

@@ -1,0 +1,348 @@
+"""Jerk-limited timing with ruckig: joint-space profiles, straight-line paths, time bounds.
+
+ruckig's PyPI version computes state-to-state trajectories only (no intermediate waypoints), so:
+
+* a joint-space move is one time-synchronised multi-joint rest-to-rest profile;
+* a straight-line Cartesian move is one profile of its path parameter s ∈ [0, L], with limits on
+  ṡ, s̈ and s⃛ derived from the path's derivatives q'(s), q''(s), q'''(s) (chain rule
+  q̇ = q' ṡ, q̈ = q'' ṡ² + q' s̈, q⃛ = q''' ṡ³ + 3 q'' ṡ s̈ + q' s⃛) so that every joint stays within
+  its velocity, acceleration and jerk limit everywhere on the path.
+
+``speed_factor`` f scales velocity by f, acceleration by f² and jerk by f³: every duration is
+divided by f exactly. Trajectories are sampled at a uniform step ≤ ``dt`` from their analytic
+profile, which they keep, so :func:`time_rescale` resamples rather than interpolates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import ruckig
+from numpy.typing import NDArray
+
+from services.cart_move.errors import TimingError
+
+FloatArray = NDArray[np.float64]
+#: Evaluates an unscaled profile at times [s] → positions, velocities, accelerations (n×dof).
+Evaluator = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
+
+#: Default sampling step of planned trajectories [s].
+DEFAULT_DT = 0.01
+_OK = (ruckig.Result.Working, ruckig.Result.Finished)
+#: Fractions of the largest ṡ, and of the largest s̈ it leaves, tried by :func:`path_limits`.
+_SPLIT_VELOCITY = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1)
+_SPLIT_ACCELERATION = (1.0, 0.85, 0.7, 0.55, 0.4, 0.25)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-joint velocity [rad/s], acceleration [rad/s²] and jerk [rad/s³] limits."""
+
+    velocity: FloatArray
+    acceleration: FloatArray
+    jerk: FloatArray
+
+    @classmethod
+    def of(
+        cls, velocity: Sequence[float], acceleration: Sequence[float], jerk: Sequence[float]
+    ) -> Limits:
+        """Limits from three equally long sequences of positive numbers."""
+        lim = cls(
+            np.asarray(velocity, dtype=float),
+            np.asarray(acceleration, dtype=float),
+            np.asarray(jerk, dtype=float),
+        )
+        sizes = {lim.velocity.size, lim.acceleration.size, lim.jerk.size}
+        if len(sizes) != 1:
+            raise TimingError(f"limits of unequal sizes {sorted(sizes)}, expected one size")
+        for name in ("velocity", "acceleration", "jerk"):
+            values = getattr(lim, name)
+            if not np.all(np.isfinite(values)) or np.any(values <= 0):
+                raise TimingError(f"{name} limits must be positive and finite, got {values}")
+        return lim
+
+    def scaled(self, speed_factor: float) -> Limits:
+        """Limits for ``speed_factor`` f: velocity·f, acceleration·f², jerk·f³."""
+        check_speed_factor(speed_factor)
+        f = float(speed_factor)
+        return Limits(self.velocity * f, self.acceleration * f**2, self.jerk * f**3)
+
+
+def check_speed_factor(speed_factor: float) -> None:
+    """Raise :class:`TimingError` unless 0 < ``speed_factor`` ≤ 1 (a fraction of the limits)."""
+    if not math.isfinite(speed_factor) or not 0.0 < speed_factor <= 1.0:
+        raise TimingError(f"speed_factor must be in (0, 1], got {speed_factor}")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A timed trajectory sampled at uniform ``times`` [s] (n), with n×dof arrays [rad, /s, /s²].
+
+    ``evaluate`` is the unstretched analytic profile; sample i is ``evaluate(times[i] / stretch)``
+    with velocities divided by ``stretch`` and accelerations by ``stretch``².
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    velocities: FloatArray
+    accelerations: FloatArray
+    evaluate: Evaluator = field(repr=False)
+    base_duration: float
+    stretch: float = 1.0
+    dt: float = DEFAULT_DT
+
+    @property
+    def duration(self) -> float:
+        """Total time [s]."""
+        return self.base_duration * self.stretch
+
+
+def sample(
+    evaluate: Evaluator, base_duration: float, stretch: float = 1.0, dt: float = DEFAULT_DT
+) -> Trajectory:
+    """Sample ``evaluate`` (stretched in time by ``stretch``) at a uniform step ≤ ``dt`` [s]."""
+    if not dt > 0:
+        raise TimingError(f"sampling step dt must be positive, got {dt}")
+    duration = base_duration * stretch
+    count = max(1, math.ceil(duration / dt - 1e-9))
+    times = np.linspace(0.0, duration, count + 1)
+    q, qd, qdd = evaluate(times / stretch)
+    return Trajectory(
+        times, q, qd / stretch, qdd / stretch**2, evaluate, base_duration, stretch, dt
+    )
+
+
+def time_rescale(
+    trajectory: Trajectory, stretch: float, limits: Limits | None = None
+) -> Trajectory:
+    """``trajectory`` slowed down by ``stretch`` (> 1 slower, < 1 faster), resampled.
+
+    With ``limits``, a faster result that would exceed a velocity or acceleration limit raises
+    :class:`TimingError` naming the smallest stretch that fits.
+    """
+    if not math.isfinite(stretch) or stretch <= 0:
+        raise TimingError(f"time_scale_stretch_factor must be positive and finite, got {stretch}")
+    total = trajectory.stretch * stretch
+    if limits is not None and total < 1.0:
+        v = np.max(np.abs(trajectory.velocities) * trajectory.stretch / limits.velocity)
+        a = np.max(np.abs(trajectory.accelerations) * trajectory.stretch**2 / limits.acceleration)
+        needed = max(float(v), float(math.sqrt(a)))
+        if total < needed - 1e-9:
+            raise TimingError(
+                f"stretch {stretch} would exceed the joint limits: the smallest total stretch "
+                f"is {needed:.4f} (now {trajectory.stretch:.4f}), i.e. a factor ≥ "
+                f"{needed / trajectory.stretch:.4f}"
+            )
+    return sample(trajectory.evaluate, trajectory.base_duration, total, trajectory.dt)
+
+
+# ------------------------------------------------------------------------ joint-space moves
+
+
+def _rest_to_rest(
+    start: FloatArray, goal: FloatArray, limits: Limits
+) -> tuple[ruckig.Trajectory, int]:
+    dof = int(start.size)
+    if goal.size != dof or limits.velocity.size != dof:
+        raise TimingError(
+            f"start has {dof} joints, goal {goal.size}, limits {limits.velocity.size}: "
+            "expected the same number"
+        )
+    otg = ruckig.Ruckig(dof)
+    inp = ruckig.InputParameter(dof)
+    inp.current_position = start.tolist()
+    inp.current_velocity = [0.0] * dof
+    inp.current_acceleration = [0.0] * dof
+    inp.target_position = goal.tolist()
+    inp.target_velocity = [0.0] * dof
+    inp.target_acceleration = [0.0] * dof
+    inp.max_velocity = limits.velocity.tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    inp.synchronization = ruckig.Synchronization.Time
+    traj = ruckig.Trajectory(dof)
+    result = otg.calculate(inp, traj)
+    if result not in _OK:
+        raise TimingError(f"ruckig could not time the move {start} → {goal}: {result}")
+    return traj, dof
+
+
+def _ruckig_evaluator(traj: ruckig.Trajectory, dof: int) -> Evaluator:
+    def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        n = times.size
+        q, qd, qdd = np.empty((n, dof)), np.empty((n, dof)), np.empty((n, dof))
+        for i, t in enumerate(times):
+            q[i], qd[i], qdd[i] = traj.at_time(float(t))
+        return q, qd, qdd
+
+    return evaluate
+
+
+def joint_profile(
+    start: Sequence[float] | FloatArray,
+    goal: Sequence[float] | FloatArray,
+    limits: Limits,
+    dt: float = DEFAULT_DT,
+) -> Trajectory:
+    """Time-synchronised jerk-limited rest-to-rest move ``start`` → ``goal`` [rad]."""
+    q0 = np.asarray(start, dtype=float)
+    q1 = np.asarray(goal, dtype=float)
+    traj, dof = _rest_to_rest(q0, q1, limits)
+    return sample(_ruckig_evaluator(traj, dof), float(traj.duration), 1.0, dt)
+
+
+def minimum_time(
+    start: Sequence[float] | FloatArray, goal: Sequence[float] | FloatArray, limits: Limits
+) -> float:
+    """Time-optimal lower bound [s]: the slowest joint's own minimum rest-to-rest time."""
+    q0 = np.asarray(start, dtype=float)
+    q1 = np.asarray(goal, dtype=float)
+    if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
+        return 0.0
+    traj, _ = _rest_to_rest(q0, q1, limits)
+    return float(max(traj.independent_min_durations))
+
+
+# ---------------------------------------------------------------- path-parameter timing
+
+
+@dataclass(frozen=True)
+class PathDerivatives:
+    """Samples of a path q(s) and its derivatives at ``s`` [m]: q' [rad/m], q'' , q'''."""
+
+    s: FloatArray
+    d1: FloatArray
+    d2: FloatArray
+    d3: FloatArray
+
+
+@dataclass(frozen=True)
+class PathLimits:
+    """Limits on the path parameter: ṡ [m/s], s̈ [m/s²], s⃛ [m/s³]."""
+
+    velocity: float
+    acceleration: float
+    jerk: float
+
+
+class _PathBudget:
+    """The joint-limit budget along a path, as arrays ready for many candidate s-limits."""
+
+    def __init__(self, deriv: PathDerivatives, limits: Limits) -> None:
+        d1, d2, d3 = np.abs(deriv.d1), np.abs(deriv.d2), np.abs(deriv.d3)
+        moving = d1 > 1e-12
+        self.inv_d1 = np.where(moving, 1.0 / np.where(moving, d1, 1.0), 0.0)
+        self.moving = moving
+        self.d2, self.d3 = d2, d3
+        self.a, self.j = limits.acceleration, limits.jerk
+        ratio = np.where(moving, limits.velocity * self.inv_d1, np.inf)
+        self.v_max = float(np.min(ratio))
+
+    def largest_acceleration(self, v: float) -> float:
+        """Largest s-acceleration with |q''| v² + |q'| s_dd ≤ a everywhere (≤ 0: v too fast)."""
+        room = self.a - self.d2 * v**2
+        if float(np.min(room)) <= 0.0:
+            return 0.0
+        return float(np.min((room * self.inv_d1)[self.moving]))
+
+    def largest_jerk(self, v: float, a: float) -> float:
+        """Largest s-jerk with |q'''| v³ + 3 |q''| v a + |q'| s_ddd ≤ j everywhere."""
+        room = self.j - self.d3 * v**3 - 3.0 * self.d2 * (v * a)
+        if float(np.min(room)) <= 0.0:
+            return 0.0
+        return float(np.min((room * self.inv_d1)[self.moving]))
+
+
+class _OneDof:
+    """A reusable 1-DOF rest-to-rest ruckig problem s: 0 → ``length`` (the s-limit search)."""
+
+    def __init__(self, length: float) -> None:
+        self.otg = ruckig.Ruckig(1)
+        self.inp = ruckig.InputParameter(1)
+        self.inp.current_position = [0.0]
+        self.inp.target_position = [length]
+        self.traj = ruckig.Trajectory(1)
+
+    def duration(self, lim: PathLimits) -> float:
+        """Shortest time [s] under ``lim`` (infinite if ruckig refuses)."""
+        self.inp.max_velocity = [lim.velocity]
+        self.inp.max_acceleration = [lim.acceleration]
+        self.inp.max_jerk = [lim.jerk]
+        if self.otg.calculate(self.inp, self.traj) not in _OK:
+            return math.inf
+        return float(self.traj.duration)
+
+
+def path_limits(deriv: PathDerivatives, limits: Limits, length: float) -> PathLimits:
+    """The (ṡ, s̈, s⃛) limits that keep every joint within ``limits`` and make the move fastest.
+
+    The three joint constraints share one budget: a faster ṡ leaves less acceleration for s̈,
+    and both leave less jerk for s⃛. A small grid over the split picks the shortest ruckig time.
+    """
+    budget = _PathBudget(deriv, limits)
+    if not math.isfinite(budget.v_max):
+        raise TimingError("the path does not move any joint: nothing to time")
+    problem = _OneDof(length)
+    best: PathLimits | None = None
+    best_time = math.inf
+    for cv in _SPLIT_VELOCITY:
+        v = cv * budget.v_max
+        a_max = budget.largest_acceleration(v)
+        if a_max <= 0:
+            continue
+        for ca in _SPLIT_ACCELERATION:
+            a = ca * a_max
+            j = budget.largest_jerk(v, a)
+            if j <= 0:
+                continue
+            candidate = PathLimits(v, a, j)
+            duration = problem.duration(candidate)
+            if duration < best_time:
+                best, best_time = candidate, duration
+    if best is None:
+        raise TimingError(
+            "no path-parameter limits keep the joints within their limits: the path's curvature "
+            f"needs more than the available acceleration/jerk (max |q''| = "
+            f"{float(np.max(np.abs(deriv.d2))):.3g} rad/m², max |q'''| = "
+            f"{float(np.max(np.abs(deriv.d3))):.3g} rad/m³)"
+        )
+    return best
+
+
+def path_profile(
+    path: Callable[[FloatArray, int], FloatArray],
+    deriv: PathDerivatives,
+    length: float,
+    limits: Limits,
+    dt: float = DEFAULT_DT,
+) -> Trajectory:
+    """Time a path q(s), s ∈ [0, ``length``] [m], by one ruckig profile of s.
+
+    ``path(s, k)`` returns the k-th derivative of q at the path parameters ``s`` (n×dof);
+    ``deriv`` holds dense samples of q', q'', q''' used to derive the s-limits.
+    """
+    if not length > 0:
+        raise TimingError(f"path length must be positive, got {length}")
+    lim = path_limits(deriv, limits, length)
+    traj, _ = _rest_to_rest(
+        np.zeros(1), np.array([length]), Limits.of([lim.velocity], [lim.acceleration], [lim.jerk])
+    )
+
+    def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        n = times.size
+        s, sd, sdd = np.empty(n), np.empty(n), np.empty(n)
+        for i, t in enumerate(times):
+            p, v, a = traj.at_time(float(t))
+            s[i], sd[i], sdd[i] = p[0], v[0], a[0]
+        s = np.clip(s, 0.0, length)
+        q = path(s, 0)
+        d1 = path(s, 1)
+        d2 = path(s, 2)
+        qd = d1 * sd[:, None]
+        qdd = d2 * (sd**2)[:, None] + d1 * sdd[:, None]
+        return q, qd, qdd
+
+    return sample(evaluate, float(traj.duration), 1.0, dt)

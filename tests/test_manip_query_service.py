@@ -9,8 +9,8 @@ import textwrap
 from collections.abc import Iterator
 
 import pytest
-
 from conftest import Bus, run_cli
+
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.sdk.manip_query import ManipQueryClient
 from schemas.codes import QueryCode

@@ -18,7 +18,6 @@ from schemas.manip_query import ManipQueryReply, ManipQueryRequest
 from services.manip_query.errors import ManipQueryError
 from services.manip_query.knowledge import answer, default_catalogues
 
-
 #: Answers by question: the catalogues are fixed for the life of the process.
 _answers: dict[tuple[int, ...], ManipQueryReply] = {}
 

@@ -95,7 +95,12 @@ class VacuumHardware(msgspec.Struct, tag_field="kind", tag="vacuum", forbid_unkn
 
 
 class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_unknown_fields=True):
-    """Parallel-jaw fingers: joint = multiplier · gap + offset [m]; force cap [N]."""
+    """Parallel-jaw fingers, per finger joint [m] = multiplier · gap [m] + offset [m].
+
+    ``min_gap`` / ``max_gap`` [m] bound the gap between the finger pads; ``max_effort`` is the
+    force limit per finger [N] (commands are clamped to it); ``speed`` is the gap's closing and
+    opening speed [m/s]; ``friction`` the fingers' lateral friction coefficient in simulation.
+    """
 
     joints: list[str]
     multipliers: list[float]
@@ -103,6 +108,19 @@ class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_un
     offsets: tuple[float, ...] = (0.0, 0.0)
     max_gap: float = 0.0
     min_gap: float = 0.0
+    speed: float = 0.1
+    friction: float = 1.0
+
+    def __post_init__(self) -> None:
+        n = len(self.joints)
+        if len(self.multipliers) != n or len(self.offsets) != n:
+            raise ValueError(f"fingers: {n} joints need {n} multipliers and {n} offsets")
+        if any(m == 0.0 for m in self.multipliers):
+            raise ValueError("fingers: multipliers must be non-zero")
+        if not 0.0 <= self.min_gap < self.max_gap:
+            raise ValueError(
+                f"fingers: expected 0 <= min_gap < max_gap, got {self.min_gap}, {self.max_gap}"
+            )
 
 
 GripperHardware = Annotated[VacuumHardware | FingersHardware, msgspec.Meta(title="hardware")]

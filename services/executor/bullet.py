@@ -71,6 +71,16 @@ def connect(gui: bool = False) -> Any:
         return BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
 
 
+def vec3(values: Sequence[float]) -> Vec3:
+    """Three floats [m] as a tuple."""
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+def quat(values: Sequence[float]) -> Quat:
+    """A quaternion (x, y, z, w) as a tuple of floats."""
+    return (float(values[0]), float(values[1]), float(values[2]), float(values[3]))
+
+
 def to_bullet(pose: Pose) -> tuple[Vec3, Quat]:
     """A :class:`Pose` as PyBullet's (position [m], quaternion (x, y, z, w))."""
     p, q = pose.position, pose.orientation

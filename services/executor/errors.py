@@ -19,7 +19,9 @@ class UnknownModelError(ExecutorError, KeyError):
     def __init__(self, name: str, known: list[str]) -> None:
         self.name = name
         self.known = list(known)
-        super().__init__(f"unknown model {name!r}; known models: {', '.join(self.known) or '(none)'}")
+        super().__init__(
+            f"unknown model {name!r}; known models: {', '.join(self.known) or '(none)'}"
+        )
 
     def __str__(self) -> str:  # KeyError would otherwise print the message with quotes
         return str(self.args[0])
@@ -35,6 +37,10 @@ class ProtectedModelError(ExecutorError):
 
 class InvalidModelError(ExecutorError):
     """A model description with a bad shape, size, mass or colour."""
+
+
+class InvalidSnapshotError(ExecutorError, ValueError):
+    """A snapshot request with a bad camera (eye / target not 3 values, or equal)."""
 
 
 class NoSuchHardwareError(ExecutorError):

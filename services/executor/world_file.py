@@ -44,7 +44,7 @@ SIZE_LENGTHS = {"box": 3, "cylinder": 2}
 
 
 class ShapeSpec(msgspec.Struct, forbid_unknown_fields=True):
-    """One collision and visual shape: box size [x, y, z] m or cylinder size [diameter, height] m."""
+    """A collision and visual shape: box size [x, y, z] m or cylinder size [diameter, height] m."""
 
     shape: Literal["box", "cylinder"]
     size: list[float]
@@ -56,8 +56,9 @@ class ShapeSpec(msgspec.Struct, forbid_unknown_fields=True):
         expected = SIZE_LENGTHS[self.shape]
         if len(self.size) != expected:
             what = "[x, y, z]" if self.shape == "box" else "[diameter, height]"
-            raise ValueError(f"a {self.shape} needs {expected} size values {what} [m], "
-                             f"got {len(self.size)}")
+            raise ValueError(
+                f"a {self.shape} needs {expected} size values {what} [m], got {len(self.size)}"
+            )
         if not all(0.0 < s <= 100.0 for s in self.size):
             raise ValueError(f"shape sizes must be in (0, 100] m, got {self.size}")
 
@@ -113,8 +114,10 @@ def load_world(world: str | Path) -> WorldSpec:
     if path.suffix != ".toml":
         path = WORLDS_DIR / f"{world}.toml"
     if not path.is_file():
-        raise WorldFileError(f"no world file {str(world)!r}; known worlds: "
-                             f"{', '.join(known_worlds())} (or give a path to a .toml file)")
+        raise WorldFileError(
+            f"no world file {str(world)!r}; known worlds: "
+            f"{', '.join(known_worlds())} (or give a path to a .toml file)"
+        )
     try:
         return msgspec.convert(tomllib.loads(path.read_text()), WorldSpec)
     except (tomllib.TOMLDecodeError, msgspec.ValidationError) as exc:

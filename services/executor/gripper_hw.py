@@ -1,0 +1,258 @@
+"""Gripper hardware in PyBullet, at the level a real arm driver exposes it.
+
+- :class:`Vacuum` ("sticky fingers"): while enabled and empty it attaches the nearest movable
+  model whose surface is within ``attach_distance`` of the cup face centre (the hardware link's
+  origin), if its mass is within capacity, with a fixed constraint. It holds what it caught until
+  disabled (or until the world moves or deletes that model). No seal is modelled: contact at the
+  face centre is enough, the cup may overhang the object.
+- :class:`Fingers` (parallel jaw): a commanded gap [m] with a force cap [N] per finger. PyBullet
+  ignores ``<mimic>``: gear constraints couple every finger joint to the first one (as the real
+  gripper's single motor does), and each joint is position-controlled toward its mapped target at
+  the hardware's speed. Without the coupling two equal opposing forces leave the pair free to
+  drift sideways, and a held block slides along the closing axis. ``stalled`` means the fingers
+  stopped on something before reaching the target.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from robots.spec import FingersHardware, VacuumHardware
+from schemas.sim import FingersState, VacuumState
+from services.executor.bullet import pybullet
+from services.executor.robot_body import RobotBody
+
+#: Radius [m] of the probe sphere used to measure distances from the cup face centre.
+_PROBE_RADIUS = 1e-4
+#: Gravity [m/s^2] used to size the vacuum's holding force.
+_G = 9.81
+
+
+class Vacuum:
+    """A virtual vacuum cup on ``hardware.link``."""
+
+    def __init__(self, client: Any, robot: RobotBody, hardware: VacuumHardware) -> None:
+        p = pybullet()
+        self.client = client
+        self.robot = robot
+        self.hardware = hardware
+        self.link = robot.link(hardware.link)
+        self.cup_links = robot.rigid_group(self.link)
+        self._probe = client.createCollisionShape(p.GEOM_SPHERE, radius=_PROBE_RADIUS)
+        self.enabled = False
+        self.holding = ""
+        self.note = ""
+        self._held_body = -1
+        self._constraint = -1
+
+    def state(self) -> VacuumState:
+        """Whether suction is on and which model it holds (``""``: none)."""
+        return VacuumState(enabled=self.enabled, holding=self.holding)
+
+    def set_enabled(self, enable: bool, models: Mapping[str, int]) -> VacuumState:
+        """Switch suction; on enable, try to attach at once. ``models``: movable name → body."""
+        if not enable:
+            self.release()
+            self.enabled = False
+            self.note = "vacuum off"
+            return self.state()
+        self.enabled = True
+        self.update(models)
+        return self.state()
+
+    def update(self, models: Mapping[str, int]) -> None:
+        """While enabled and empty, attach a model at the cup face (called every physics step)."""
+        if not self.enabled or self.holding:
+            return
+        face = self.robot.link_frame(self.link)[0]
+        nearest: tuple[float, str, int] | None = None
+        for name, body in models.items():
+            points = self.client.getClosestPoints(
+                bodyA=-1,
+                bodyB=body,
+                distance=self.hardware.attach_distance,
+                collisionShapeA=self._probe,
+                collisionShapePositionA=face,
+            )
+            if points:
+                distance = min(pt[8] for pt in points) + _PROBE_RADIUS
+                if nearest is None or distance < nearest[0]:
+                    nearest = (distance, name, body)
+        if nearest is None:
+            self.note = "nothing within reach of the cup"
+            return
+        distance, name, body = nearest
+        mass = float(self.client.getDynamicsInfo(body, -1)[0])
+        if mass > self.hardware.capacity:
+            self.note = (
+                f"{name} ({mass:g} kg) is over the vacuum's {self.hardware.capacity:g} kg capacity"
+            )
+            return
+        self._attach(name, body)
+        self.note = f"holding {name} ({mass:g} kg, caught {distance * 1000:.1f} mm from the face)"
+
+    def _attach(self, name: str, body: int) -> None:
+        p = pybullet()
+        c = self.client
+        parent_position, parent_orientation = self.robot.link_com(self.link)
+        child_position, child_orientation = c.getBasePositionAndOrientation(body)
+        inv_position, inv_orientation = c.invertTransform(parent_position, parent_orientation)
+        rel_position, rel_orientation = c.multiplyTransforms(
+            inv_position, inv_orientation, child_position, child_orientation
+        )
+        self._constraint = c.createConstraint(
+            self.robot.body,
+            self.link,
+            body,
+            -1,
+            p.JOINT_FIXED,
+            [0.0, 0.0, 0.0],
+            parentFramePosition=rel_position,
+            childFramePosition=[0.0, 0.0, 0.0],
+            parentFrameOrientation=rel_orientation,
+            childFrameOrientation=[0.0, 0.0, 0.0, 1.0],
+        )
+        c.changeConstraint(self._constraint, maxForce=20.0 * _G * self.hardware.capacity)
+        for link in self.cup_links:  # the object rests on the cup: no fight with the contact
+            c.setCollisionFilterPair(self.robot.body, body, link, -1, 0)
+        self.holding = name
+        self._held_body = body
+
+    def release(self) -> str:
+        """Let go of the held model, if any; returns its name (``""``: none)."""
+        name = self.holding
+        if self._constraint >= 0:
+            self.client.removeConstraint(self._constraint)
+            for link in self.cup_links:
+                self.client.setCollisionFilterPair(self.robot.body, self._held_body, link, -1, 1)
+        self._constraint = -1
+        self._held_body = -1
+        self.holding = ""
+        return name
+
+    def forget(self, body: int) -> None:
+        """The world moves or deletes ``body``: let go of it if held."""
+        if body == self._held_body:
+            self.release()
+            self.note = "the held model was moved or deleted"
+
+
+class Fingers:
+    """Parallel-jaw fingers driven through the mapped finger joints."""
+
+    #: Gap speed [m/s] under which the fingers count as stopped.
+    STOP_SPEED = 0.002
+    #: Distance [m] from the target within which the fingers count as arrived.
+    ARRIVED = 0.001
+    #: Time [s] after a command before a stop can count as a stall.
+    SETTLE_TIME = 0.05
+
+    def __init__(self, client: Any, robot: RobotBody, hardware: FingersHardware) -> None:
+        self.client = client
+        self.robot = robot
+        self.hardware = hardware
+        self.joints = robot.gripper_joints
+        self._multipliers = np.array(hardware.multipliers, dtype=float)
+        self._offsets = np.array(hardware.offsets, dtype=float)
+        self.target = hardware.max_gap
+        self.max_effort = hardware.max_effort
+        self.stalled = False
+        self.moving = False
+        self._since_command = 0.0
+        self._couple()
+        self.pad_links = sorted({link for j in self.joints for link in robot.descendants(j)})
+        for link in self.pad_links:
+            client.changeDynamics(
+                robot.body, link, lateralFriction=hardware.friction, frictionAnchor=1
+            )
+
+    def _couple(self) -> None:
+        """Gear constraints q_0 + r·q_j = o_0 + r·o_j, r = −m_0 / m_j (PyBullet's convention)."""
+        p = pybullet()
+        first, m0, o0 = self.joints[0], self._multipliers[0], self._offsets[0]
+        for joint, m, o in zip(
+            self.joints[1:], self._multipliers[1:], self._offsets[1:], strict=True
+        ):
+            ratio = float(-m0 / m)
+            gear = self.client.createConstraint(
+                self.robot.body,
+                first,
+                self.robot.body,
+                joint,
+                p.JOINT_GEAR,
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0],
+            )
+            self.client.changeConstraint(
+                gear,
+                gearRatio=ratio,
+                erp=0.2,
+                relativePositionTarget=float(o0 + ratio * o),
+                maxForce=10.0 * self.hardware.max_effort,
+            )
+
+    def joint_targets(self, gap: float) -> list[float]:
+        """Finger joint positions [m] for a pad gap [m]."""
+        return (self._multipliers * gap + self._offsets).tolist()
+
+    def gap(self) -> float:
+        """Current gap between the pads [m] (exact for asymmetric fingers too)."""
+        q, _ = self.robot.measure(self.joints)
+        return float(np.mean((q - self._offsets) / self._multipliers))
+
+    def gap_speed(self) -> float:
+        """Current gap rate [m/s] (positive: opening)."""
+        _, v = self.robot.measure(self.joints)
+        return float(np.mean(v / self._multipliers))
+
+    def state(self) -> FingersState:
+        """Gap [m], whether stalled on something, target [m] and whether still moving."""
+        return FingersState(
+            position=self.gap(), stalled=self.stalled, target=self.target, moving=self.moving
+        )
+
+    def command(self, gap: float, max_effort: float) -> FingersState:
+        """Move toward ``gap`` [m] (clamped to the hardware's range) pushing at most
+        ``max_effort`` [N] per finger."""
+        self.target = float(np.clip(gap, self.hardware.min_gap, self.hardware.max_gap))
+        self.max_effort = float(max_effort)
+        self._since_command = 0.0
+        self.stalled = False
+        self.moving = abs(self.gap() - self.target) > self.ARRIVED
+        self.apply()
+        return self.state()
+
+    def apply(self) -> None:
+        """Send the motor commands (every physics step)."""
+        p = pybullet()
+        speed = self.hardware.speed * np.abs(self._multipliers)
+        for joint, target, v_max in zip(
+            self.joints, self.joint_targets(self.target), speed, strict=True
+        ):
+            self.client.setJointMotorControl2(
+                self.robot.body,
+                joint,
+                p.POSITION_CONTROL,
+                targetPosition=target,
+                force=self.max_effort,
+                maxVelocity=float(v_max),
+            )
+
+    def update(self, dt: float) -> None:
+        """Refresh ``moving`` / ``stalled`` after a physics step of ``dt`` [s]."""
+        self._since_command += dt
+        gap = self.gap()
+        arrived = abs(gap - self.target) <= self.ARRIVED
+        stopped = abs(self.gap_speed()) < self.STOP_SPEED
+        self.stalled = (not arrived) and stopped and self._since_command >= self.SETTLE_TIME
+        self.moving = not arrived and not self.stalled
+
+    def open_now(self) -> None:
+        """Put the fingers fully open at once (world reset)."""
+        self.robot.reset_joints(self.joints, self.joint_targets(self.hardware.max_gap))
+        self.command(self.hardware.max_gap, self.hardware.max_effort)
+        self.moving = False

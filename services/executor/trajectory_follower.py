@@ -1,0 +1,214 @@
+"""Following one timed trajectory at the physics rate: setpoints, feedback, cancel and end checks.
+
+:class:`TrajectoryExecution` is a small state machine driven by the simulation: every physics
+step the world hands it the measured joints and gets the setpoint for the step. It knows no
+PyBullet, so it can be tested alone.
+
+- EXECUTING: setpoints from the :class:`TimedTrajectory`; the tracking error (desired − measured)
+  is kept for feedback. An error above ``path_tolerance`` aborts with PATH_TOLERANCE_VIOLATED and
+  holds the measured joints (the arm is blocked: stop pushing).
+- after the last point: the setpoint holds the final point; the goal is reached as soon as every
+  joint is within ``goal_tolerance`` of it, else after ``goal_time`` it aborts with
+  GOAL_TOLERANCE_VIOLATED naming the worst joint. 0.01 rad per joint covers an arm held up by
+  ≤ 1 mm of contact at the tool (a drop-off presses 0.4 mm into the table) for every lever ≥ 0.1 m.
+- CANCELING: a smooth stop from the setpoint at cancel time (velocity ramps down along a
+  smoothstep; peak deceleration within the acceleration limits, speeds never above the setpoint's),
+  then CANCELED with error code 0 as ROS' joint_trajectory_controller reports it.
+
+Methods are not thread-safe on their own: the world calls them under its lock.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas.codes import GoalStatus, TrajectoryError
+from schemas.trajectory import FollowJointTrajectoryFeedback, FollowJointTrajectoryResult
+from services.executor.timed_trajectory import FloatArray, TimedTrajectory
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Path and goal tolerances [rad] and the settling time allowed after the last point [s]."""
+
+    path_tolerance: float = 0.2
+    goal_tolerance: float = 0.01
+    goal_time: float = 1.0
+
+
+class StopProfile:
+    """A synchronised stop from positions ``q0`` [rad] and velocities ``v0`` [rad/s].
+
+    v(τ) = v0 · (1 − 3τ² + 2τ³) for τ = t / T, so the peak deceleration is 1.5 |v0| / T; T is the
+    smallest duration that keeps it within ``a_max`` [rad/s²] on every joint. Stop distance
+    v0 · T / 2.
+    """
+
+    def __init__(self, q0: FloatArray, v0: FloatArray, a_max: FloatArray) -> None:
+        self.q0 = q0.copy()
+        self.v0 = v0.copy()
+        self.duration = float(np.max(1.5 * np.abs(v0) / a_max)) if len(v0) else 0.0
+
+    def sample(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Positions [rad] and velocities [rad/s] at ``t`` [s] after the stop began."""
+        if self.duration <= 0.0 or t >= self.duration:
+            return self.q0 + self.v0 * self.duration / 2, np.zeros_like(self.v0)
+        tau = max(t, 0.0) / self.duration
+        q = self.q0 + self.v0 * self.duration * (tau - tau**3 + tau**4 / 2)
+        v = self.v0 * (1 - 3 * tau**2 + 2 * tau**3)
+        return q, v
+
+
+class TrajectoryExecution:
+    """One trajectory being followed; created by the world, polled by the service."""
+
+    def __init__(
+        self,
+        trajectory: TimedTrajectory,
+        accel_limits: FloatArray,
+        tolerances: Tolerances,
+        dt: float,
+        started_at: float,
+    ) -> None:
+        self.trajectory = trajectory
+        self.tolerances = tolerances
+        self.started_at = started_at
+        self._accel = accel_limits[trajectory.indices]
+        self._dt = dt
+        self._elapsed = 0.0
+        self._status = GoalStatus.EXECUTING
+        self._setpoint = trajectory.sample(0.0)
+        self._error = np.zeros(len(trajectory.indices))
+        self._progress = 0.0
+        self._stop: StopProfile | None = None
+        self._stop_elapsed = 0.0
+        self._cancel_requested = False
+        self._result: FollowJointTrajectoryResult | None = None
+        self._done = threading.Event()
+
+    # --- read side (service threads; values are replaced, never mutated in place) ---
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The trajectory's joints, in the order of its feedback errors."""
+        return self.trajectory.names
+
+    @property
+    def status(self) -> GoalStatus:
+        """EXECUTING, CANCELING, SUCCEEDED, CANCELED or ABORTED."""
+        return self._status
+
+    @property
+    def done(self) -> bool:
+        """True once the execution has ended (result available)."""
+        return self._done.is_set()
+
+    @property
+    def result(self) -> FollowJointTrajectoryResult | None:
+        """The result (control_msgs error code and message) once done, else None."""
+        return self._result
+
+    def feedback(self) -> FollowJointTrajectoryFeedback:
+        """Progress (0–1), time since start [s] and tracking error per joint [rad]."""
+        return FollowJointTrajectoryFeedback(
+            progress=self._progress, time=self._elapsed, error=[float(e) for e in self._error]
+        )
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until done or ``timeout`` [s, wall clock]; True when done."""
+        return self._done.wait(timeout)
+
+    # --- write side (the simulation thread, under the world's lock) ---
+    def request_cancel(self) -> None:
+        """Begin a smooth stop at the next step (no effect once done)."""
+        if not self.done:
+            self._cancel_requested = True
+
+    def abort(
+        self,
+        message: str,
+        hold: FloatArray,
+        code: int = int(TrajectoryError.PATH_TOLERANCE_VIOLATED),
+    ) -> None:
+        """End now with ABORTED and ``code``; the arm holds ``hold`` [rad]."""
+        self._setpoint = (hold.copy(), np.zeros_like(hold))
+        self._finish(GoalStatus.ABORTED, code, message)
+
+    def advance(self, measured: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Given the measured arm joints [rad] now, the setpoint (positions [rad], velocities
+        [rad/s]) of the trajectory joints for the coming step."""
+        q = measured[self.trajectory.indices]
+        if self.done:
+            return self._setpoint
+        if self._cancel_requested and self._stop is None:
+            self._status = GoalStatus.CANCELING
+            self._stop = StopProfile(self._setpoint[0], self._setpoint[1], self._accel)
+        if self._stop is not None:
+            return self._advance_stop(q)
+        desired = self.trajectory.sample(self._elapsed)[0]
+        self._error = desired - q
+        duration = self.trajectory.duration
+        worst = int(np.argmax(np.abs(self._error)))
+        if self._elapsed <= duration:
+            if abs(self._error[worst]) > self.tolerances.path_tolerance:
+                self.abort(self._joint_message("path tolerance violated", worst), q)
+                return self._setpoint
+            self._progress = min(self._elapsed / duration, 1.0) if duration > 0 else 1.0
+        elif abs(self._error[worst]) <= self.tolerances.goal_tolerance:
+            self._finish(
+                GoalStatus.SUCCEEDED,
+                int(TrajectoryError.SUCCESSFUL),
+                f"reached the goal in {self._elapsed:.3f} s (largest error "
+                f"{abs(self._error[worst]):.2g} rad on {self.trajectory.names[worst]!r})",
+            )
+            return self._setpoint
+        elif self._elapsed - duration > self.tolerances.goal_time:
+            self._finish(
+                GoalStatus.ABORTED,
+                int(TrajectoryError.GOAL_TOLERANCE_VIOLATED),
+                self._joint_message(
+                    "goal tolerance violated",
+                    worst,
+                    self.tolerances.goal_tolerance,
+                    f" {self.tolerances.goal_time} s after the last point",
+                ),
+            )
+            return self._setpoint
+        self._elapsed += self._dt
+        self._setpoint = self.trajectory.sample(self._elapsed)
+        return self._setpoint
+
+    def _advance_stop(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        assert self._stop is not None
+        self._error = self._setpoint[0] - q
+        if self._stop_elapsed >= self._stop.duration:
+            self._setpoint = self._stop.sample(self._stop.duration)
+            self._finish(
+                GoalStatus.CANCELED,
+                int(TrajectoryError.SUCCESSFUL),
+                f"canceled at {self._elapsed:.3f} s; stopped in {self._stop.duration:.3f} s",
+            )
+            return self._setpoint
+        self._stop_elapsed += self._dt
+        self._elapsed += self._dt
+        self._setpoint = self._stop.sample(self._stop_elapsed)
+        return self._setpoint
+
+    def _joint_message(
+        self, what: str, worst: int, tolerance: float | None = None, when: str = ""
+    ) -> str:
+        tol = self.tolerances.path_tolerance if tolerance is None else tolerance
+        return (
+            f"{what}{when}: joint {self.trajectory.names[worst]!r} is "
+            f"{abs(self._error[worst]):.4g} rad from its setpoint (tolerance {tol} rad) at "
+            f"t = {self._elapsed:.3f} s"
+        )
+
+    def _finish(self, status: GoalStatus, code: int, message: str) -> None:
+        self._status = status
+        if status == GoalStatus.SUCCEEDED:
+            self._progress = 1.0
+        self._result = FollowJointTrajectoryResult(error_code=code, message=message)
+        self._done.set()

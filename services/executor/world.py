@@ -1,0 +1,500 @@
+"""The simulated world of the executor: one PyBullet client with the robot, the world file's
+models and the gripper hardware, stepped at the physics rate.
+
+Load order is fixed (so body ids are reproducible): the robot (derived URDF, fixed base at the
+spec's ``base`` pose, arm at its waiting pose, fingers open), then the world file's models in file
+order (``table``, ``toy_block``), then the floor plane (not a model).
+
+Models are named: the robot by its robot name (e.g. ``"ur10"``), the others by their world-file
+or spawn names. Policies:
+
+- The robot can be read (its base pose) but not moved or deleted (:class:`ProtectedModelError`):
+  its base pose is robot data that the frames service serves too.
+- Any other model can be moved, deleted and spawned. Moving or deleting the model the vacuum holds
+  lets go of it first.
+- :meth:`SimWorld.reset` restores the world as loaded: world-file models come back at their first
+  poses (re-created if deleted), spawned models stay and go back to their spawn poses, a running
+  trajectory ends ABORTED, the arm is put at its waiting pose, the vacuum is off and the fingers
+  open. Simulated time keeps running (it is the fleet's clock and never goes back).
+
+Threading: every public method takes one re-entrant lock, so a service may call queries from its
+query threads while one simulation thread calls :meth:`SimWorld.step` in a loop; keep ``n`` small
+(a few steps) so queries wait at most that long. Rate control (real time or faster) is the
+caller's: :attr:`SimWorld.dt` is the step [s], :attr:`SimWorld.sim_time` the simulated clock [s].
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from robots.spec import FingersHardware, RobotSpec, VacuumHardware, load_robot
+from robots.urdf import derived_urdf
+from schemas.geometry import Pose
+from schemas.sim import FingersState, HardwareState, VacuumState
+from schemas.trajectory import JointState, JointTrajectory
+from services.executor import render
+from services.executor.bullet import (
+    Quat,
+    Vec3,
+    connect,
+    from_bullet,
+    pybullet,
+    quat,
+    quiet_stdout,
+    to_bullet,
+)
+from services.executor.errors import (
+    ArmBusyError,
+    InvalidModelError,
+    ModelExistsError,
+    NoSuchHardwareError,
+    ProtectedModelError,
+    UnknownModelError,
+)
+from services.executor.gripper_hw import Fingers, Vacuum
+from services.executor.robot_body import RobotBody
+from services.executor.timed_trajectory import validate_trajectory
+from services.executor.trajectory_follower import Tolerances, TrajectoryExecution
+from services.executor.world_file import ModelPose, ModelSpec, ShapeSpec, WorldSpec, load_world
+
+DEFAULT_COLOR = (0.8, 0.3, 0.2, 1.0)
+
+
+@dataclass
+class _Model:
+    """A model in the world: its description, body id and first pose."""
+
+    spec: ModelSpec
+    body: int
+    first_pose: tuple[Vec3, Quat]
+    from_world_file: bool
+
+
+class SimWorld:
+    """The PyBullet world of one robot (see the module docstring for policies and threading)."""
+
+    def __init__(
+        self,
+        robot: str,
+        world: str | Path = "cafe_table",
+        gui: bool = False,
+        tolerances: Tolerances | None = None,
+    ) -> None:
+        self.lock = threading.RLock()
+        self.spec: RobotSpec = load_robot(robot)
+        self.world: WorldSpec = load_world(world)
+        self.tolerances = tolerances or Tolerances()
+        self.dt = 1.0 / self.world.physics.rate
+        self._steps = 0
+        p = pybullet()
+        self.client: Any = connect(gui)
+        c = self.client
+        c.setGravity(*self.world.physics.gravity)
+        c.setTimeStep(self.dt)
+        urdf = derived_urdf(robot)
+        self.robot = RobotBody(c, self.spec, urdf)
+        if self.spec.render.link_color is not None:
+            render.colour_plain_links(
+                c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
+            )
+        self._waiting = np.array(self.spec.arm.waiting_pose, dtype=float)
+        self._q_cmd = self._waiting.copy()
+        self._v_cmd = np.zeros_like(self._q_cmd)
+        self.robot.reset_arm(self._waiting)
+        hardware = self.spec.gripper_hardware
+        self.vacuum = (
+            Vacuum(c, self.robot, hardware) if isinstance(hardware, VacuumHardware) else None
+        )
+        self.fingers = (
+            Fingers(c, self.robot, hardware) if isinstance(hardware, FingersHardware) else None
+        )
+        if self.fingers is not None:
+            self.fingers.open_now()
+        self._models: dict[str, _Model] = {}
+        for model in self.world.models:
+            self._models[model.name] = self._create(model, from_world_file=True)
+        if self.world.physics.ground:
+            self._add_ground(p)
+        self._execution: TrajectoryExecution | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Disconnect the PyBullet client."""
+        with self.lock:
+            if self.client is not None:
+                self.client.disconnect()
+                self.client = None
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def robot_name(self) -> str:
+        """The robot's name (also its model name)."""
+        return self.spec.name
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time since load [s]."""
+        return self._steps * self.dt
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> float:
+        """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s]."""
+        with self.lock:
+            for _ in range(n):
+                self._step_once()
+            return self.sim_time
+
+    def step_until(self, done: Callable[[], bool], max_time: float) -> bool:
+        """Step until ``done()`` or ``max_time`` [s, simulated] has passed; True when done."""
+        end = self._steps + math.ceil(max_time / self.dt)
+        while self._steps < end:
+            with self.lock:
+                if done():
+                    return True
+                self._step_once()
+        with self.lock:
+            return done()
+
+    def _step_once(self) -> None:
+        execution = self._execution
+        if execution is not None and not execution.done:
+            positions, _ = self.robot.measure_arm()
+            q, v = execution.advance(positions)
+            idx = execution.trajectory.indices
+            self._q_cmd[idx] = q
+            self._v_cmd[:] = 0.0
+            self._v_cmd[idx] = v
+            self.robot.command_arm(self._q_cmd, self._v_cmd)
+        self.client.stepSimulation()
+        self._steps += 1
+        if self.vacuum is not None and self.vacuum.enabled and not self.vacuum.holding:
+            self.vacuum.update(self._movable())
+        if self.fingers is not None:
+            self.fingers.update(self.dt)
+
+    # ------------------------------------------------------------------ models
+    def list_models(self) -> list[str]:
+        """Model names: the robot first, then the others in load / spawn order."""
+        with self.lock:
+            return [self.robot_name, *self._models]
+
+    def get_model_state(self, name: str) -> Pose:
+        """Pose of model ``name`` in ``world`` (the robot: its root link's frame)."""
+        with self.lock:
+            if name == self.robot_name:
+                return from_bullet(*self.robot.base_frame())
+            body = self._model(name).body
+            return from_bullet(*self.client.getBasePositionAndOrientation(body))
+
+    def set_model_state(self, name: str, pose: Pose) -> None:
+        """Put model ``name`` at ``pose`` (``world``) at rest. The robot cannot be moved."""
+        with self.lock:
+            if name == self.robot_name:
+                raise ProtectedModelError(
+                    f"the robot {name!r} has a fixed base (robots/{name}/robot.toml [base]); "
+                    f"movable models: {', '.join(self._models) or '(none)'}"
+                )
+            model = self._model(name)
+            position, orientation = _checked(pose, name)
+            if self.vacuum is not None:
+                self.vacuum.forget(model.body)
+            self.client.resetBasePositionAndOrientation(model.body, position, orientation)
+            self.client.resetBaseVelocity(model.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+    def spawn_model(
+        self,
+        name: str,
+        shape: str,
+        size: Sequence[float],
+        mass: float,
+        pose: Pose,
+        color: Sequence[float] = DEFAULT_COLOR,
+        friction: float = 0.5,
+    ) -> None:
+        """Add a box (size [x, y, z] m) or cylinder along z (size [diameter, height] m) of
+        ``mass`` [kg] (0: static) at ``pose`` in ``world``, with lateral ``friction``."""
+        with self.lock:
+            if name == self.robot_name or name in self._models:
+                raise ModelExistsError(
+                    f"a model named {name!r} already exists; models: "
+                    f"{', '.join(self.list_models())}"
+                )
+            if not name:
+                raise InvalidModelError("a model needs a non-empty name")
+            position, orientation = _checked(pose, name)
+            euler = self.client.getEulerFromQuaternion(orientation)
+            try:
+                spec = msgspec.convert(
+                    {
+                        "name": name,
+                        "mass": mass,
+                        "friction": friction,
+                        "pose": {"xyz": list(position), "rpy": list(euler)},
+                        "shapes": [{"shape": shape, "size": list(size), "color": list(color)}],
+                    },
+                    ModelSpec,
+                )
+            except msgspec.ValidationError as exc:
+                raise InvalidModelError(f"cannot spawn {name!r}: {exc}") from exc
+            model = self._create(spec, from_world_file=False)
+            model.first_pose = (position, orientation)  # exact, not via roll-pitch-yaw
+            self.client.resetBasePositionAndOrientation(model.body, position, orientation)
+            self._models[name] = model
+
+    def delete_model(self, name: str) -> None:
+        """Remove model ``name`` (any but the robot; :meth:`reset` brings world-file ones back)."""
+        with self.lock:
+            if name == self.robot_name:
+                raise ProtectedModelError(
+                    f"the robot {name!r} cannot be deleted; deletable models: "
+                    f"{', '.join(self._models) or '(none)'}"
+                )
+            model = self._model(name)
+            if self.vacuum is not None:
+                self.vacuum.forget(model.body)
+            self.client.removeBody(model.body)
+            del self._models[name]
+
+    def reset(self) -> None:
+        """Restore the world as loaded (see the module docstring); time keeps running."""
+        with self.lock:
+            if self._execution is not None and not self._execution.done:
+                hold = self._waiting[self._execution.trajectory.indices]
+                self._execution.abort(
+                    "the world was reset while the trajectory was executing", hold
+                )
+            if self.vacuum is not None:
+                self.vacuum.set_enabled(False, {})
+            for spec in self.world.models:
+                if spec.name not in self._models:
+                    self._models[spec.name] = self._create(spec, from_world_file=True)
+            for model in self._models.values():
+                self.client.resetBasePositionAndOrientation(model.body, *model.first_pose)
+                self.client.resetBaseVelocity(model.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+            self._q_cmd = self._waiting.copy()
+            self._v_cmd = np.zeros_like(self._q_cmd)
+            self.robot.reset_arm(self._waiting)
+            if self.fingers is not None:
+                self.fingers.open_now()
+
+    def _model(self, name: str) -> _Model:
+        if name not in self._models:
+            raise UnknownModelError(name, self.list_models())
+        return self._models[name]
+
+    def _movable(self) -> dict[str, int]:
+        return {name: m.body for name, m in self._models.items() if m.spec.mass > 0.0}
+
+    def _create(self, spec: ModelSpec, from_world_file: bool) -> _Model:
+        p = pybullet()
+        c = self.client
+        collision_kwargs: dict[str, list[Any]] = {
+            "shapeTypes": [],
+            "halfExtents": [],
+            "radii": [],
+            "lengths": [],
+            "collisionFramePositions": [],
+            "collisionFrameOrientations": [],
+        }
+        visual_kwargs: dict[str, list[Any]] = {
+            "shapeTypes": [],
+            "halfExtents": [],
+            "radii": [],
+            "lengths": [],
+            "rgbaColors": [],
+            "visualFramePositions": [],
+            "visualFrameOrientations": [],
+        }
+        for shape in spec.shapes:
+            kind, half, radius, length = _geometry(p, shape)
+            orientation = c.getQuaternionFromEuler(shape.rpy)
+            for kwargs in (collision_kwargs, visual_kwargs):
+                kwargs["shapeTypes"].append(kind)
+                kwargs["halfExtents"].append(half)
+                kwargs["radii"].append(radius)
+                kwargs["lengths"].append(length)
+            collision_kwargs["collisionFramePositions"].append(shape.xyz)
+            collision_kwargs["collisionFrameOrientations"].append(orientation)
+            visual_kwargs["visualFramePositions"].append(shape.xyz)
+            visual_kwargs["visualFrameOrientations"].append(orientation)
+            visual_kwargs["rgbaColors"].append(list(shape.color))
+        collision = c.createCollisionShapeArray(**collision_kwargs)
+        visual = c.createVisualShapeArray(**visual_kwargs)
+        position, orientation = _pose_of(c, spec.pose)
+        body = c.createMultiBody(
+            baseMass=spec.mass,
+            baseCollisionShapeIndex=collision,
+            baseVisualShapeIndex=visual,
+            basePosition=position,
+            baseOrientation=orientation,
+        )
+        # Friction anchors: without them a resting box creeps ~0.05 mm/s across the table.
+        c.changeDynamics(body, -1, lateralFriction=spec.friction, frictionAnchor=1)
+        return _Model(
+            spec=spec,
+            body=body,
+            first_pose=(position, orientation),
+            from_world_file=from_world_file,
+        )
+
+    def _add_ground(self, p: Any) -> None:
+        c = self.client
+        with quiet_stdout():  # "No default visual for URDF_GEOM_PLANE": drawn as a checkerboard
+            plane = c.createCollisionShape(p.GEOM_PLANE)
+            visual = c.createVisualShape(p.GEOM_PLANE)
+            self._ground = c.createMultiBody(0.0, plane, visual, [0.0, 0.0, 0.0])
+        for link in self.robot.rigid_group(-1):  # Baxter's pedestal dips under the floor plane
+            c.setCollisionFilterPair(self.robot.body, self._ground, link, -1, 0)
+
+    # ------------------------------------------------------------------ arm
+    @property
+    def arm_joints(self) -> list[str]:
+        """The arm's joint names, in command order."""
+        return list(self.spec.arm.joints)
+
+    def arm_positions(self) -> list[float]:
+        """Measured arm joint positions [rad]."""
+        with self.lock:
+            return self.robot.measure_arm()[0].tolist()
+
+    def joint_state(self) -> JointState:
+        """Arm joints (then finger joints [m], for fingers) with positions and velocities."""
+        with self.lock:
+            joints = self.robot.arm_joints + self.robot.gripper_joints
+            names = self.spec.arm.joints + list(getattr(self.spec.gripper_hardware, "joints", []))
+            q, v = self.robot.measure(joints)
+            return JointState(
+                stamp=self.sim_time, name=list(names), position=q.tolist(), velocity=v.tolist()
+            )
+
+    def link_pose(self, link: str) -> Pose:
+        """World pose of robot link ``link``'s frame (e.g. ``"generic_gripper_frame"``)."""
+        with self.lock:
+            return from_bullet(*self.robot.link_frame(self.robot.link(link)))
+
+    @property
+    def execution(self) -> TrajectoryExecution | None:
+        """The latest trajectory execution (running or finished), if any."""
+        return self._execution
+
+    def follow_trajectory(self, trajectory: JointTrajectory) -> TrajectoryExecution:
+        """Validate ``trajectory`` against the arm's current state and start it at the next step.
+
+        Raises :class:`InvalidTrajectoryError` (naming joint and point) or :class:`ArmBusyError`.
+        """
+        with self.lock:
+            if self._execution is not None and not self._execution.done:
+                raise ArmBusyError("a trajectory is executing; cancel it or wait for its result")
+            current = self.robot.measure_arm()[0]
+            timed = validate_trajectory(trajectory, self.robot.limits, current)
+            self._execution = TrajectoryExecution(
+                timed, self.robot.acceleration_limits, self.tolerances, self.dt, self.sim_time
+            )
+            return self._execution
+
+    def cancel_trajectory(self) -> bool:
+        """Stop the running trajectory smoothly (within the acceleration limits); False when
+        nothing was running."""
+        with self.lock:
+            if self._execution is None or self._execution.done:
+                return False
+            self._execution.request_cancel()
+            return True
+
+    # ------------------------------------------------------------------ gripper hardware
+    def set_vacuum(self, enable: bool) -> VacuumState:
+        """Switch the vacuum; on enable it attaches a model at the cup face within capacity."""
+        with self.lock:
+            return self._vacuum().set_enabled(enable, self._movable())
+
+    def set_fingers(self, position: float, max_effort: float | None = None) -> FingersState:
+        """Move the fingers to a gap of ``position`` [m] pushing at most ``max_effort`` [N] per
+        finger (default and ceiling: the hardware's limit)."""
+        with self.lock:
+            fingers = self._fingers()
+            limit = fingers.hardware.max_effort
+            effort = limit if max_effort is None else min(max(max_effort, 0.0), limit)
+            return fingers.command(position, effort)
+
+    def hardware_state(self) -> HardwareState:
+        """What the gripper hardware is doing and holding."""
+        with self.lock:
+            return HardwareState(
+                vacuum=None if self.vacuum is None else self.vacuum.state(),
+                fingers=None if self.fingers is None else self.fingers.state(),
+            )
+
+    def vacuum_state(self) -> VacuumState:
+        """The vacuum's state; :class:`NoSuchHardwareError` on a robot with fingers."""
+        with self.lock:
+            return self._vacuum().state()
+
+    def fingers_state(self) -> FingersState:
+        """The fingers' state; :class:`NoSuchHardwareError` on a robot with a vacuum."""
+        with self.lock:
+            return self._fingers().state()
+
+    def _vacuum(self) -> Vacuum:
+        if self.vacuum is None:
+            raise NoSuchHardwareError(
+                f"{self.robot_name} has fingers, not a vacuum; use set_fingers / fingers_state"
+            )
+        return self.vacuum
+
+    def _fingers(self) -> Fingers:
+        if self.fingers is None:
+            raise NoSuchHardwareError(
+                f"{self.robot_name} has a vacuum, not fingers; use set_vacuum / vacuum_state"
+            )
+        return self.fingers
+
+    # ------------------------------------------------------------------ pictures
+    def snapshot(
+        self,
+        width: int = 640,
+        height: int = 480,
+        eye: Sequence[float] = (),
+        target: Sequence[float] = (),
+    ) -> bytes:
+        """A PNG of the scene from ``eye`` toward ``target`` [m, world] (empty: a default view)."""
+        with self.lock:
+            return render.snapshot_png(self.client, width, height, eye, target)
+
+
+def _geometry(p: Any, shape: ShapeSpec) -> tuple[int, list[float], float, float]:
+    """PyBullet shape type, half extents, radius and length of a world-file shape."""
+    if shape.shape == "box":
+        return p.GEOM_BOX, [s / 2 for s in shape.size], 0.0, 0.0
+    diameter, height = shape.size
+    return p.GEOM_CYLINDER, [0.0, 0.0, 0.0], diameter / 2, height
+
+
+def _pose_of(client: Any, pose: ModelPose) -> tuple[Vec3, Quat]:
+    position = (pose.xyz[0], pose.xyz[1], pose.xyz[2])
+    return position, quat(client.getQuaternionFromEuler(pose.rpy))
+
+
+def _checked(pose: Pose, name: str) -> tuple[Vec3, Quat]:
+    position, orientation = to_bullet(pose)
+    if not all(math.isfinite(v) for v in (*position, *orientation)):
+        raise InvalidModelError(f"pose for {name!r} has a non-finite value: {pose}")
+    return position, orientation

@@ -1,0 +1,500 @@
+"""The executor's PyBullet world: loading, models, trajectories, cancel, reset, gripper hardware.
+
+One world per robot for the whole module (loading Baxter takes ~1.3 s); every test starts with
+``reset()``. Every loop is bounded in simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from schemas.codes import GoalStatus, TrajectoryError
+from schemas.geometry import Point, Pose, Quaternion
+from schemas.trajectory import FollowJointTrajectoryResult, JointTrajectory, TrajectoryPoint
+from services.executor.errors import (
+    ArmBusyError,
+    InvalidJointsError,
+    InvalidModelError,
+    InvalidTrajectoryError,
+    ModelExistsError,
+    NoSuchHardwareError,
+    ProtectedModelError,
+    UnknownModelError,
+)
+from services.executor.trajectory_follower import TrajectoryExecution
+from services.executor.world import SimWorld
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK_REST = (0.5, -0.35, 0.7925)
+BLOCK_YAW = 2.0011
+TOOL = "generic_gripper_frame"
+
+
+@pytest.fixture(scope="module", params=["ur10", "baxter"])
+def loaded(request: pytest.FixtureRequest):
+    world = SimWorld(request.param)
+    yield world
+    world.close()
+
+
+@pytest.fixture
+def world(loaded: SimWorld) -> SimWorld:
+    loaded.reset()
+    loaded.step(24)
+    return loaded
+
+
+# ---------------------------------------------------------------------------- helpers
+def quintic(names: list[str], q0, q1, duration: float, n: int = 20) -> JointTrajectory:
+    """Rest-to-rest quintic from q0 to q1 [rad] in ``duration`` [s], ``n`` + 1 timed points."""
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    points = []
+    for k in range(n + 1):
+        s = k / n
+        b = 10 * s**3 - 15 * s**4 + 6 * s**5
+        db = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+        ddb = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
+        points.append(
+            TrajectoryPoint(
+                positions=(q0 + (q1 - q0) * b).tolist(),
+                velocities=((q1 - q0) * db).tolist(),
+                accelerations=((q1 - q0) * ddb).tolist(),
+                time_from_start=s * duration,
+            )
+        )
+    return JointTrajectory(joint_names=names, points=points)
+
+
+def run(world: SimWorld, trajectory: JointTrajectory, slack: float = 2.0) -> TrajectoryExecution:
+    """Follow ``trajectory`` to its end (bounded by its duration + ``slack`` [s])."""
+    execution = world.follow_trajectory(trajectory)
+    duration = trajectory.points[-1].time_from_start
+    assert world.step_until(lambda: execution.done, duration + slack)
+    return execution
+
+
+def nudged(world: SimWorld, delta: float) -> np.ndarray:
+    """The current joints moved by ``delta`` [rad] each, toward the side with room to spare."""
+    q = np.array(world.arm_positions())
+    up = q + delta <= world.robot.limits.upper - 0.05
+    return np.where(up, q + delta, q - delta)
+
+
+def move_to(world: SimWorld, q, duration: float = 2.0) -> TrajectoryExecution:
+    return run(world, quintic(world.arm_joints, world.arm_positions(), q, duration))
+
+
+def ik(world: SimWorld, position, quaternion) -> np.ndarray:
+    """Arm joints putting the tool frame at ``position`` / ``quaternion`` (PyBullet's IK, seeded
+    from the current joints; the joint states are restored afterwards)."""
+    c, robot = world.client, world.robot
+    movable = [
+        j for j in range(c.getNumJoints(robot.body)) if c.getJointInfo(robot.body, j)[2] != 4
+    ]
+    saved = [c.getJointState(robot.body, j)[:2] for j in movable]
+    lower = [c.getJointInfo(robot.body, j)[8] for j in movable]
+    upper = [c.getJointInfo(robot.body, j)[9] for j in movable]
+    link = robot.link(TOOL)
+    for _ in range(5):
+        solution = c.calculateInverseKinematics(
+            robot.body,
+            link,
+            list(position),
+            list(quaternion),
+            lowerLimits=lower,
+            upperLimits=upper,
+            jointRanges=[u - lo for lo, u in zip(lower, upper, strict=True)],
+            restPoses=[c.getJointState(robot.body, j)[0] for j in movable],
+            maxNumIterations=200,
+            residualThreshold=1e-7,
+        )
+        for j, value in zip(movable, solution, strict=True):
+            c.resetJointState(robot.body, j, value)
+    reached = np.array(c.getLinkState(robot.body, link, computeForwardKinematics=True)[4])
+    for j, (q, v) in zip(movable, saved, strict=True):
+        c.resetJointState(robot.body, j, q, v)
+    assert np.linalg.norm(reached - position) < 1e-4, "IK did not converge"
+    return np.array([solution[movable.index(j)] for j in robot.arm_joints])
+
+
+def tool_target(world: SimWorld, model: str, offset_z: float, above: float) -> tuple:
+    """Tool pose over ``model`` from above: tool z down, tool x against the model's x; the model
+    origin is ``offset_z`` along the tool z, the tool ``above`` [m] higher still."""
+    pose = world.get_model_state(model)
+    r_obj = Rotation.from_quat(pose.orientation.as_list())
+    r_tool = r_obj * Rotation.from_quat([0.0, 1.0, 0.0, 0.0]).inv()
+    position = np.array(pose.position.as_list()) - r_tool.apply([0.0, 0.0, offset_z])
+    return position + np.array([0.0, 0.0, above]), r_tool.as_quat()
+
+
+def grasp_offset(world: SimWorld) -> float:
+    """Where the block's origin is along the tool z at the grasp: its top face (vacuum) or its
+    centre (fingers)."""
+    return 0.0175 if world.vacuum is not None else 0.0
+
+
+def pick_block(world: SimWorld) -> None:
+    """Approach, grasp (vacuum on / fingers closed) and lift the toy block by 0.1 m."""
+    offset = grasp_offset(world)
+    approach = ik(world, *tool_target(world, "toy_block", offset, 0.1))
+    assert move_to(world, approach, 2.5).status == GoalStatus.SUCCEEDED
+    hover = 0.002 if world.vacuum is not None else 0.0
+    grasp = ik(world, *tool_target(world, "toy_block", offset, hover))
+    assert move_to(world, grasp, 1.5).status == GoalStatus.SUCCEEDED
+    if world.vacuum is not None:
+        assert world.set_vacuum(True).holding == "toy_block"
+    else:
+        world.set_fingers(0.0, 20.0)
+        assert world.step_until(lambda: world.fingers_state().stalled, 1.0)
+    assert move_to(world, approach, 1.5).status == GoalStatus.SUCCEEDED
+
+
+def result_of(execution: TrajectoryExecution) -> FollowJointTrajectoryResult:
+    assert execution.result is not None, "the execution has not ended"
+    return execution.result
+
+
+def block_position(world: SimWorld) -> np.ndarray:
+    return np.array(world.get_model_state("toy_block").position.as_list())
+
+
+def yaw_of(pose: Pose) -> float:
+    return float(Rotation.from_quat(pose.orientation.as_list()).as_euler("xyz")[2])
+
+
+def pose(x: float, y: float, z: float, yaw: float = 0.0) -> Pose:
+    qx, qy, qz, qw = Rotation.from_euler("z", yaw).as_quat()
+    return Pose(position=Point(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+# ---------------------------------------------------------------------------- loading, models
+def test_block_rests_on_table_and_arm_waits(world: SimWorld) -> None:
+    world.step(240)
+    assert world.list_models() == [world.robot_name, "table", "toy_block"]
+    block = world.get_model_state("toy_block")
+    assert block_position(world) == pytest.approx(BLOCK_REST, abs=1e-3)
+    assert block.position.z == pytest.approx(0.7925, abs=2e-4)
+    assert yaw_of(block) == pytest.approx(BLOCK_YAW, abs=1e-3)
+    assert world.arm_positions() == pytest.approx(world.spec.arm.waiting_pose, abs=1e-3)
+    base = world.get_model_state(world.robot_name).position.as_list()
+    assert base == pytest.approx(world.spec.base.xyz, abs=1e-6)
+    assert world.get_model_state("table").position.as_list() == pytest.approx([0.85, 0.0, 0.0])
+
+
+def test_joint_state_and_clock(world: SimWorld) -> None:
+    t0 = world.sim_time
+    assert world.step(240) == pytest.approx(t0 + 1.0)
+    state = world.joint_state()
+    assert state.stamp == pytest.approx(world.sim_time)
+    fingers = list(getattr(world.spec.gripper_hardware, "joints", []))
+    assert state.name == world.arm_joints + fingers
+    assert len(state.position) == len(state.velocity) == len(state.name)
+
+
+def test_unknown_model_lists_the_known_ones(world: SimWorld) -> None:
+    for call in (
+        lambda: world.get_model_state("teapot"),
+        lambda: world.set_model_state("teapot", pose(0, 0, 1)),
+        lambda: world.delete_model("teapot"),
+    ):
+        with pytest.raises(UnknownModelError) as info:
+            call()
+        for name in ("teapot", world.robot_name, "table", "toy_block"):
+            assert name in str(info.value)
+
+
+def test_robot_is_protected_and_names_are_unique(world: SimWorld) -> None:
+    with pytest.raises(ProtectedModelError):
+        world.delete_model(world.robot_name)
+    with pytest.raises(ProtectedModelError):
+        world.set_model_state(world.robot_name, pose(0, 0, 0))
+    with pytest.raises(ModelExistsError, match="toy_block"):
+        world.spawn_model("toy_block", "box", [0.1, 0.1, 0.1], 1.0, pose(0.7, 0.2, 0.9))
+    with pytest.raises(InvalidModelError, match="diameter, height"):
+        world.spawn_model("can", "cylinder", [0.06, 0.12, 0.1], 0.3, pose(0.7, 0.2, 0.9))
+
+
+def test_set_spawn_delete(world: SimWorld) -> None:
+    world.set_model_state("toy_block", pose(0.7, 0.1, 0.7925, 0.5))
+    world.spawn_model("can", "cylinder", [0.066, 0.12], 0.35, pose(0.9, 0.2, 0.836))
+    world.step(120)
+    assert block_position(world) == pytest.approx([0.7, 0.1, 0.7925], abs=1e-3)
+    assert yaw_of(world.get_model_state("toy_block")) == pytest.approx(0.5, abs=1e-3)
+    assert world.get_model_state("can").position.z == pytest.approx(0.775 + 0.06, abs=1e-3)
+    assert "can" in world.list_models()
+    world.delete_model("can")
+    assert "can" not in world.list_models()
+
+
+def test_reset_restores_the_world(world: SimWorld) -> None:
+    world.set_model_state("toy_block", pose(0.8, 0.2, 1.0))
+    world.spawn_model("crate", "box", [0.1, 0.1, 0.1], 1.0, pose(0.9, -0.2, 0.83))
+    world.delete_model("table")
+    q1 = nudged(world, 0.3)
+    execution = world.follow_trajectory(quintic(world.arm_joints, world.arm_positions(), q1, 2.0))
+    world.step(240)  # the block and the crate fall, the arm is on its way
+    if world.fingers is not None:
+        world.set_fingers(0.02)
+    world.reset()
+    assert execution.done and execution.status == GoalStatus.ABORTED
+    assert "reset" in result_of(execution).message
+    assert world.list_models() == [world.robot_name, "toy_block", "crate", "table"]
+    world.step(120)
+    assert block_position(world) == pytest.approx(BLOCK_REST, abs=1e-3)
+    assert yaw_of(world.get_model_state("toy_block")) == pytest.approx(BLOCK_YAW, abs=1e-3)
+    assert world.get_model_state("crate").position.as_list() == pytest.approx(
+        [0.9, -0.2, 0.825], abs=2e-3
+    )
+    assert world.arm_positions() == pytest.approx(world.spec.arm.waiting_pose, abs=1e-3)
+    if world.fingers is None:
+        assert not world.vacuum_state().enabled
+    else:
+        assert world.fingers_state().position == pytest.approx(
+            world.fingers.hardware.max_gap, abs=1e-4
+        )
+    world.delete_model("crate")
+
+
+def test_snapshot_is_a_png(world: SimWorld) -> None:
+    png = world.snapshot(160, 120)
+    assert png.startswith(b"\x89PNG\r\n\x1a\n")
+    assert int.from_bytes(png[16:20], "big") == 160 and int.from_bytes(png[20:24], "big") == 120
+
+
+def test_stdout_stays_clean() -> None:
+    code = "from services.executor.world import SimWorld; SimWorld('ur10').step(2)"
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        timeout=60,
+        env={"PYTHONPATH": str(ROOT), "PATH": ""},
+        check=True,
+    )
+    assert done.stdout == b""
+
+
+# ---------------------------------------------------------------------------- trajectories
+def test_trajectory_executes_and_reaches_its_goal(world: SimWorld) -> None:
+    q0 = np.array(world.arm_positions())
+    q1 = nudged(world, 0.25)
+    trajectory = quintic(world.arm_joints, q0, q1, 1.5)
+    execution = world.follow_trajectory(trajectory)
+    with pytest.raises(ArmBusyError):
+        world.follow_trajectory(trajectory)
+    worst = 0.0
+
+    def track() -> bool:
+        nonlocal worst
+        worst = max(worst, *map(abs, execution.feedback().error))
+        return execution.done
+
+    assert world.step_until(track, 3.5)
+    assert execution.status == GoalStatus.SUCCEEDED
+    assert result_of(execution).error_code == TrajectoryError.SUCCESSFUL
+    assert world.arm_positions() == pytest.approx(q1.tolist(), abs=2e-3)
+    feedback = execution.feedback()
+    assert feedback.progress == 1.0 and feedback.time >= 1.5
+    assert worst < 0.02
+
+
+def test_subset_of_joints_and_late_first_point(world: SimWorld) -> None:
+    q0 = world.arm_positions()
+    names = world.arm_joints[1:3]
+    goal = [q0[1] + 0.2, q0[2] - 0.2]
+    trajectory = JointTrajectory(
+        joint_names=names,
+        points=[
+            TrajectoryPoint(positions=[q0[1], q0[2]], time_from_start=0.5),
+            TrajectoryPoint(positions=goal, time_from_start=1.5),
+        ],
+    )
+    assert run(world, trajectory).status == GoalStatus.SUCCEEDED
+    q = world.arm_positions()
+    assert q[1:3] == pytest.approx(goal, abs=2e-3)
+    assert q[0] == pytest.approx(q0[0], abs=2e-3) and q[3:] == pytest.approx(q0[3:], abs=2e-3)
+
+
+def test_cancel_decelerates_within_limits(world: SimWorld) -> None:
+    velocity_limits = np.array(world.spec.arm.velocity_limits)
+    accel_limits = np.array(world.spec.arm.acceleration_limits)
+    q0 = np.array(world.arm_positions())
+    q1 = q0.copy()
+    q1[0] += min(2.4, 0.9 * (world.robot.limits.upper[0] - q0[0]))  # a long sweep of joint 0
+    # quintic: peak speed 1.875 D / T (90 % of the limit), peak acceleration 5.77 D / T^2
+    duration = 1.875 * (q1[0] - q0[0]) / (0.9 * velocity_limits[0])
+    assert 5.78 * (q1[0] - q0[0]) / duration**2 < accel_limits[0]
+    execution = world.follow_trajectory(quintic(world.arm_joints, q0, q1, duration, n=40))
+    assert world.step_until(lambda: execution.feedback().progress >= 0.45, duration)
+    v_cancel = world.robot.measure_arm()[1]
+    assert abs(v_cancel[0]) > 0.5 * velocity_limits[0]
+    assert world.cancel_trajectory()
+    speeds: list[np.ndarray] = []
+
+    def record() -> bool:
+        speeds.append(world.robot.measure_arm()[1])
+        return execution.done
+
+    assert world.step_until(record, 3.0)
+    assert execution.status == GoalStatus.CANCELED
+    assert result_of(execution).error_code == TrajectoryError.SUCCESSFUL
+    speeds_array = np.array(speeds)
+    stop_time = len(speeds) * world.dt
+    bound = 1.5 * np.max(np.abs(v_cancel) / accel_limits)
+    assert stop_time <= bound + 0.1
+    assert np.all(np.abs(speeds_array) <= velocity_limits * 1.05)
+    smoothed = np.convolve(speeds_array[:, 0], np.ones(6) / 6, mode="valid")
+    decel = np.abs(np.diff(smoothed)) / world.dt
+    assert decel.max() <= accel_limits[0] * 1.25
+    world.step(48)
+    assert np.all(np.abs(world.robot.measure_arm()[1]) < 0.01)
+    stop = world.arm_positions()[0]
+    assert q0[0] < stop < q1[0]  # stopped on the way, not snapped back or to the goal
+
+
+def _bad(world: SimWorld, case: str) -> tuple[JointTrajectory, str, str]:
+    """A bad trajectory and the two strings its error message must contain."""
+    names = world.arm_joints
+    q0 = world.arm_positions()
+    good = quintic(names, q0, nudged(world, 0.1), 1.0, n=4)
+    points = [
+        TrajectoryPoint(
+            positions=list(p.positions),
+            time_from_start=p.time_from_start,
+            velocities=list(p.velocities),
+            accelerations=list(p.accelerations),
+        )
+        for p in good.points
+    ]
+    joint = names[2]
+    if case == "unknown joint":
+        return (
+            JointTrajectory(joint_names=[*names[:-1], "elbow_of_doom"], points=points),
+            "elbow_of_doom",
+            names[0],
+        )
+    if case == "nan":
+        points[2].positions[2] = math.nan
+        return JointTrajectory(names, points), "point 2", joint
+    if case == "times":
+        points[3].time_from_start = points[2].time_from_start
+        return JointTrajectory(names, points), "point 3", "increase"
+    if case == "limits":
+        upper = float(world.robot.limits.upper[2])
+        points[4].positions[2] = upper + 0.2
+        return JointTrajectory(names, points), "point 4", joint
+    if case == "start":
+        for p in points:
+            p.positions[2] += 0.2
+        return JointTrajectory(names, points), "point 0", joint
+    if case == "ragged":
+        points[1].velocities = points[1].velocities[:-1]
+        return JointTrajectory(names, points), "point 1", "velocities"
+    raise AssertionError(case)
+
+
+@pytest.mark.parametrize("case", ["unknown joint", "nan", "times", "limits", "start", "ragged"])
+def test_bad_trajectories_name_joint_and_point(world: SimWorld, case: str) -> None:
+    trajectory, first, second = _bad(world, case)
+    error = InvalidJointsError if case == "unknown joint" else InvalidTrajectoryError
+    with pytest.raises(error) as info:
+        world.follow_trajectory(trajectory)
+    assert first in str(info.value) and second in str(info.value)
+    expected = (
+        TrajectoryError.INVALID_JOINTS if case == "unknown joint" else TrajectoryError.INVALID_GOAL
+    )
+    assert info.value.error_code == expected
+    assert world.execution is None or world.execution.done
+
+
+def test_drop_off_pressing_into_the_table_counts_as_reached(world: SimWorld) -> None:
+    pick_block(world)
+    lifted = block_position(world)
+    assert lifted[2] == pytest.approx(BLOCK_REST[2] + 0.1, abs=5e-3)
+    # Lower the tool so the block ends 0.4 mm below its resting height (into the table).
+    tool = world.link_pose(TOOL)
+    down = lifted[2] - (BLOCK_REST[2] - 0.0004)
+    target = np.array(tool.position.as_list()) - [0.0, 0.0, down]
+    place = ik(world, target, tool.orientation.as_list())
+    execution = move_to(world, place, 1.5)
+    assert execution.status == GoalStatus.SUCCEEDED, execution.result
+    # Pushing 3 cm into the table is not reaching the goal.
+    deep = ik(world, target - [0.0, 0.0, 0.03], tool.orientation.as_list())
+    execution = move_to(world, deep, 1.0)
+    assert execution.status == GoalStatus.ABORTED
+    assert result_of(execution).error_code in {
+        int(TrajectoryError.PATH_TOLERANCE_VIOLATED),
+        int(TrajectoryError.GOAL_TOLERANCE_VIOLATED),
+    }
+
+
+# ---------------------------------------------------------------------------- gripper hardware
+def test_wrong_hardware_is_refused(world: SimWorld) -> None:
+    with pytest.raises(NoSuchHardwareError):
+        if world.vacuum is not None:
+            world.set_fingers(0.01)
+        else:
+            world.set_vacuum(True)
+
+
+def test_vacuum_attaches_only_at_the_block(world: SimWorld) -> None:
+    if world.vacuum is None:
+        pytest.skip("fingers")
+    assert world.set_vacuum(True).holding == ""  # at the waiting pose: nothing at the cup
+    world.step(24)
+    assert world.vacuum_state().holding == ""
+    world.set_vacuum(False)
+    pick_block(world)
+    assert world.vacuum_state().holding == "toy_block"
+    assert block_position(world)[2] == pytest.approx(BLOCK_REST[2] + 0.1, abs=5e-3)
+    world.set_vacuum(False)
+    assert world.step_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 1.0)
+    world.step(120)
+    assert block_position(world)[2] == pytest.approx(BLOCK_REST[2], abs=1e-3)
+
+
+def test_vacuum_refuses_over_capacity(world: SimWorld) -> None:
+    if world.vacuum is None:
+        pytest.skip("fingers")
+    world.spawn_model("anvil", "box", [0.1, 0.1, 0.05], 20.0, pose(0.7, 0.0, 0.8, 0.3))
+    world.step(60)
+    above = ik(world, *tool_target(world, "anvil", 0.025, 0.1))
+    assert move_to(world, above).status == GoalStatus.SUCCEEDED
+    touch = ik(world, *tool_target(world, "anvil", 0.025, 0.002))
+    assert move_to(world, touch, 1.0).status == GoalStatus.SUCCEEDED
+    state = world.set_vacuum(True)
+    assert state.enabled and state.holding == ""
+    assert "capacity" in world.vacuum.note
+    world.set_vacuum(False)
+    world.delete_model("anvil")
+
+
+def test_fingers_close_on_the_block_and_lift_it(world: SimWorld) -> None:
+    if world.fingers is None:
+        pytest.skip("vacuum")
+    hardware = world.fingers.hardware
+    assert world.fingers_state().position == pytest.approx(hardware.max_gap, abs=1e-4)
+    pick_block(world)
+    fingers = world.fingers_state()
+    assert fingers.stalled and fingers.position == pytest.approx(0.035, abs=3e-3)
+    world.step(240)  # held by friction alone for one more second
+    assert block_position(world) == pytest.approx(np.add(BLOCK_REST, [0.0, 0.0, 0.1]), abs=5e-3)
+    world.set_fingers(hardware.max_gap)
+    assert world.step_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 1.0)
+
+
+def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
+    if world.fingers is None:
+        pytest.skip("vacuum")
+    world.set_fingers(0.0)
+    assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
+    fingers = world.fingers_state()
+    assert not fingers.stalled
+    assert fingers.position == pytest.approx(world.fingers.hardware.min_gap, abs=1e-3)

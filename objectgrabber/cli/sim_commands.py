@@ -1,0 +1,79 @@
+"""CLI commands for the simulator: ``grabber sim snapshot|models|reset|pose``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from objectgrabber.cli.common import EXIT_USAGE, CliExit, emit, session, to_plain
+from objectgrabber.sdk.sim import SimClient
+from schemas.sim import Snapshot
+
+
+def _vector(text: str | None) -> list[float]:
+    if not text:
+        return []
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError as exc:
+        raise CliExit(EXIT_USAGE, f"expected x,y,z, got {text!r}") from exc
+    if len(values) != 3:
+        raise CliExit(EXIT_USAGE, f"expected three numbers x,y,z, got {text!r}")
+    return values
+
+
+def cmd_snapshot(args: argparse.Namespace) -> int:
+    """Save a PNG picture of a fleet's simulated scene."""
+    request = Snapshot(args.width, args.height, _vector(args.eye), _vector(args.target))
+    with session(args) as s:
+        png = SimClient(s, args.fleet, timeout=args.timeout).snapshot(request)
+    Path(args.output).write_bytes(png)
+    print(f"wrote {args.output} ({len(png)} bytes, {args.width}x{args.height})")
+    return 0
+
+
+def cmd_models(args: argparse.Namespace) -> int:
+    """List the models of the world with their poses."""
+    with session(args) as s:
+        sim = SimClient(s, args.fleet, timeout=args.timeout)
+        poses = {name: to_plain(sim.get_model_state(name)) for name in sim.list_models()}
+    if args.json:
+        emit(args, poses)
+    else:
+        for name, pose in poses.items():
+            p, q = pose["position"], pose["orientation"]
+            print(
+                f"{name:<14} position ({p['x']:+.4f}, {p['y']:+.4f}, {p['z']:+.4f})  "
+                f"orientation ({q['x']:+.4f}, {q['y']:+.4f}, {q['z']:+.4f}, {q['w']:+.4f})"
+            )
+    return 0
+
+
+def cmd_reset(args: argparse.Namespace) -> int:
+    """Reset the world: models back to their first poses, arm to waiting, gripper open."""
+    with session(args) as s:
+        SimClient(s, args.fleet, timeout=args.timeout).reset()
+    print(json.dumps({"reset": args.fleet}) if args.json else f"fleet {args.fleet}: world reset")
+    return 0
+
+
+def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Register the simulator commands."""
+    p = sub.add_parser("sim", help="the simulated world: pictures, models, reset")
+    ssub = p.add_subparsers(dest="sim_command", required=True)
+    snap = ssub.add_parser("snapshot", parents=[common], help="save a PNG of the scene")
+    snap.add_argument("fleet")
+    snap.add_argument("-o", "--output", default="scene.png", help="PNG file (default scene.png)")
+    snap.add_argument("--width", type=int, default=640)
+    snap.add_argument("--height", type=int, default=480)
+    snap.add_argument("--eye", help="camera position x,y,z in world [m]")
+    snap.add_argument("--target", help="point the camera looks at x,y,z [m]")
+    snap.set_defaults(func=cmd_snapshot)
+    models = ssub.add_parser("models", parents=[common], help="list models and their poses")
+    models.add_argument("fleet")
+    models.set_defaults(func=cmd_models)
+    reset = ssub.add_parser("reset", parents=[common], help="reset the world")
+    reset.add_argument("fleet")
+    reset.set_defaults(func=cmd_reset)

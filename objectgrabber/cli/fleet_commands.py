@@ -143,17 +143,16 @@ def cmd_logs(args: argparse.Namespace) -> int:
     """Print (and with ``--follow`` keep printing) the logs of a fleet's latest run."""
     root = run_root(args.run_dir)
     if args.run:
-        run: Path | None = (
-            Path(args.run) if Path(args.run).is_dir() else root / args.fleet / args.run
-        )
+        run = Path(args.run) if Path(args.run).is_dir() else root / args.fleet / args.run
         if not run.is_dir():
             raise CliExit(EXIT_USAGE, f"no run {args.run!r} of fleet {args.fleet} in {root}")
     else:
-        run = latest_run(args.fleet, root)
-        if run is None:
+        latest = latest_run(args.fleet, root)
+        if latest is None:
             raise CliExit(
                 EXIT_NO_SERVICE, f"fleet {args.fleet!r} never ran here (no logs in {root})"
             )
+        run = latest
     files = log_files(run)
     if args.service:
         if args.service not in files:

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "objectgrabber.cli.action_commands",
     "objectgrabber.cli.fleet_commands",
     "objectgrabber.cli.sim_commands",
+    "objectgrabber.cli.layer_commands",
     "objectgrabber.cli.demo_commands",
 )
 

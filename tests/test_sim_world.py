@@ -27,9 +27,12 @@ from services.executor.errors import (
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
+    WorldFileError,
 )
-from services.executor.trajectory_follower import TrajectoryExecution
+from services.executor.timed_trajectory import ArmLimits, validate_trajectory
+from services.executor.trajectory_follower import StopProfile, TrajectoryExecution
 from services.executor.world import SimWorld
+from services.executor.world_file import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK_REST = (0.5, -0.35, 0.7925)
@@ -279,6 +282,7 @@ def test_stdout_stays_clean() -> None:
         check=True,
     )
     assert done.stdout == b""
+    assert b"pybullet build time" not in done.stderr
 
 
 # ---------------------------------------------------------------------------- trajectories
@@ -302,7 +306,7 @@ def test_trajectory_executes_and_reaches_its_goal(world: SimWorld) -> None:
     assert world.arm_positions() == pytest.approx(q1.tolist(), abs=2e-3)
     feedback = execution.feedback()
     assert feedback.progress == 1.0 and feedback.time >= 1.5
-    assert worst < 0.02
+    assert worst < 0.005
 
 
 def test_subset_of_joints_and_late_first_point(world: SimWorld) -> None:
@@ -498,3 +502,75 @@ def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     fingers = world.fingers_state()
     assert not fingers.stalled
     assert fingers.position == pytest.approx(world.fingers.hardware.min_gap, abs=1e-3)
+
+
+# ---------------------------------------------------------------------------- pure parts
+LIMITS = ArmLimits(joints=("a", "b"), lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
+
+
+def _points(*rows: tuple) -> JointTrajectory:
+    """Points from (time, positions, velocities, accelerations) rows for joints a, b."""
+    return JointTrajectory(
+        joint_names=["a", "b"],
+        points=[
+            TrajectoryPoint(
+                positions=list(q), time_from_start=t, velocities=list(v), accelerations=list(a)
+            )
+            for t, q, v, a in rows
+        ],
+    )
+
+
+@pytest.mark.parametrize("order", ["linear", "cubic", "quintic"])
+def test_interpolation_passes_through_the_points(order: str) -> None:
+    none: tuple[list[float], ...] = ([], [], [])
+    v = none if order == "linear" else ([0.0, 0.0], [0.5, -0.2], [0.0, 0.0])
+    a = ([0.0, 0.0], [1.0, 0.3], [0.0, 0.0]) if order == "quintic" else none
+    trajectory = _points(
+        (0.0, (0.0, 0.0), v[0], a[0]), (1.0, (0.3, 0.1), v[1], a[1]), (2.0, (0.5, 0.5), v[2], a[2])
+    )
+    timed = validate_trajectory(trajectory, LIMITS, np.zeros(2))
+    for t, q in ((0.0, [0.0, 0.0]), (1.0, [0.3, 0.1]), (2.0, [0.5, 0.5])):
+        assert timed.sample(t)[0] == pytest.approx(q, abs=1e-12)
+    if order == "linear":
+        assert timed.sample(0.5)[1] == pytest.approx([0.3, 0.1])
+    else:
+        assert timed.sample(1.0)[1] == pytest.approx([0.5, -0.2], abs=1e-9)
+    if order == "quintic":  # acceleration by finite differences
+        h = 1e-5
+        acc = (timed.sample(1.0 + h)[1] - timed.sample(1.0 - h)[1]) / (2 * h)
+        assert acc == pytest.approx([1.0, 0.3], abs=1e-3)
+    assert timed.sample(5.0)[0] == pytest.approx([0.5, 0.5]) and not timed.sample(5.0)[1].any()
+
+
+def test_late_first_point_starts_from_the_current_joints() -> None:
+    timed = validate_trajectory(
+        _points((1.0, (0.02, 0.0), [], []), (2.0, (0.5, 0.0), [], [])), LIMITS, np.zeros(2)
+    )
+    assert timed.times.tolist() == [0.0, 1.0, 2.0]
+    assert timed.sample(0.0)[0] == pytest.approx([0.0, 0.0])
+
+
+def test_stop_profile_respects_the_acceleration_limits() -> None:
+    v0 = np.array([1.2, -0.4])
+    a_max = np.array([2.0, 4.0])
+    stop = StopProfile(np.zeros(2), v0, a_max)
+    ts = np.linspace(0.0, stop.duration, 2001)
+    v = np.array([stop.sample(t)[1] for t in ts])
+    acc = np.abs(np.diff(v, axis=0)) / (ts[1] - ts[0])
+    assert np.all(acc <= a_max * 1.001)
+    assert np.all(np.abs(v) <= np.abs(v0) + 1e-12)
+    assert stop.sample(stop.duration)[0] == pytest.approx(v0 * stop.duration / 2)
+
+
+def test_world_file_errors_say_what_is_known(tmp_path: Path) -> None:
+    with pytest.raises(WorldFileError, match="cafe_table"):
+        load_world("moon_base")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'name = "bad"\n[[models]]\nname = "can"\npose = { xyz = [0, 0, 1] }\n'
+        'shapes = [{ shape = "cylinder", size = [0.1, 0.2, 0.3] }]\n'
+    )
+    with pytest.raises(WorldFileError, match="diameter, height"):
+        load_world(bad)
+    assert [m.name for m in load_world("cafe_table").models] == ["table", "toy_block"]

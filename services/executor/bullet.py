@@ -1,11 +1,11 @@
 """PyBullet plumbing: a quiet import and connection, and pose conversions.
 
-PyBullet's C code prints a banner and loader warnings with ``printf`` on file descriptor 1.
-:func:`quiet_stdout` points fd 1 at a temporary file while PyBullet runs such code, flushes the C
-library's buffer before restoring it and logs what was caught at DEBUG level, so the process's
-stdout stays clean and nothing is lost. It acts on the whole process: other threads that print to
-stdout meanwhile are caught too, which is why it is used only while importing, connecting and
-loading.
+PyBullet's C code prints a banner (stdout or stderr, depending on the build) and loader warnings
+with ``printf`` on file descriptor 1. :func:`quiet_stdout` points fd 1 at a temporary file while
+PyBullet runs such code, flushes the C library's buffer before restoring it and logs what was
+caught at DEBUG level, so the process's stdout stays clean and nothing is lost. It acts on the
+whole process: other threads that print to stdout meanwhile are caught too, which is why it is
+used only while importing, connecting and loading.
 """
 
 from __future__ import annotations
@@ -35,29 +35,39 @@ def _libc() -> Any:
 
 
 @contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Send everything written to fd 1 inside the block to the DEBUG log instead of stdout."""
+def quiet_stdout(also_stderr: bool = False) -> Iterator[None]:
+    """Send what is written to fd 1 (and fd 2 if ``also_stderr``) inside the block to the log:
+    DEBUG normally, WARNING when the block raises (the exception itself propagates)."""
+    fds = (1, 2) if also_stderr else (1,)
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = {fd: os.dup(fd) for fd in fds}
+    failed = False
     with tempfile.TemporaryFile(mode="w+b") as sink:
-        os.dup2(sink.fileno(), 1)
+        for fd in fds:
+            os.dup2(sink.fileno(), fd)
         try:
             yield
+        except BaseException:
+            failed = True
+            raise
         finally:
             _libc().fflush(None)
             sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
+            sys.stderr.flush()
+            for fd, copy in saved.items():
+                os.dup2(copy, fd)
+                os.close(copy)
             sink.seek(0)
             caught = sink.read().decode(errors="replace").strip()
             if caught:
-                _log.debug("pybullet: %s", caught)
+                _log.log(logging.WARNING if failed else logging.DEBUG, "pybullet: %s", caught)
 
 
 @cache
 def pybullet() -> ModuleType:
-    """The ``pybullet`` module, imported without its banner on stdout."""
-    with quiet_stdout():
+    """The ``pybullet`` module, imported without its build-time banner (stdout or stderr)."""
+    with quiet_stdout(also_stderr=True):
         import pybullet as module
     return module
 

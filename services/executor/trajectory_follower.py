@@ -9,9 +9,11 @@ PyBullet, so it can be tested alone.
   holds the measured joints (the arm is blocked: stop pushing).
 - after the last point: the setpoint holds the final point; the goal is reached as soon as every
   joint is within ``goal_tolerance`` of it, else after ``goal_time`` it aborts with
-  GOAL_TOLERANCE_VIOLATED naming the worst joint. 0.01 rad per joint covers an arm held up by
-  ≤ 1 mm of contact at the tool (a drop-off presses 0.4 mm into the table) for every lever ≥ 0.1 m.
-- CANCELING: a smooth stop from the setpoint at cancel time (velocity ramps down along a
+  GOAL_TOLERANCE_VIOLATED naming the worst joint, and holds the measured joints. The default
+  0.01 rad per joint accepts an arm held up by ≤ 1 mm of contact at the tool (a drop-off presses
+  0.4 mm into the table) for every lever ≥ 0.1 m; measured: 0.4 mm costs ≤ 0.00025 rad, 1 mm
+  ≤ 0.0006 rad, while a tool pushed 3 cm into the table misses by > 0.05 rad.
+- CANCELING: a smooth stop from the desired state at cancel time (velocity ramps down along a
   smoothstep; peak deceleration within the acceleration limits, speeds never above the setpoint's),
   then CANCELED with error code 0 as ROS' joint_trajectory_controller reports it.
 
@@ -138,17 +140,22 @@ class TrajectoryExecution:
 
     def advance(self, measured: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Given the measured arm joints [rad] now, the setpoint (positions [rad], velocities
-        [rad/s]) of the trajectory joints for the coming step."""
+        [rad/s]) of the trajectory joints for the coming step.
+
+        The setpoint is the desired state *now*: PyBullet's position motor ends a step at
+        target + target velocity · dt, i.e. on the desired state of the step's end.
+        """
         q = measured[self.trajectory.indices]
         if self.done:
             return self._setpoint
         if self._cancel_requested and self._stop is None:
             self._status = GoalStatus.CANCELING
-            self._stop = StopProfile(self._setpoint[0], self._setpoint[1], self._accel)
+            now_q, now_v = self.trajectory.sample(self._elapsed)
+            self._stop = StopProfile(now_q, now_v, self._accel)
         if self._stop is not None:
             return self._advance_stop(q)
-        desired = self.trajectory.sample(self._elapsed)[0]
-        self._error = desired - q
+        desired = self.trajectory.sample(self._elapsed)
+        self._error = desired[0] - q
         duration = self.trajectory.duration
         worst = int(np.argmax(np.abs(self._error)))
         if self._elapsed <= duration:
@@ -157,6 +164,7 @@ class TrajectoryExecution:
                 return self._setpoint
             self._progress = min(self._elapsed / duration, 1.0) if duration > 0 else 1.0
         elif abs(self._error[worst]) <= self.tolerances.goal_tolerance:
+            self._setpoint = desired
             self._finish(
                 GoalStatus.SUCCEEDED,
                 int(TrajectoryError.SUCCESSFUL),
@@ -165,26 +173,24 @@ class TrajectoryExecution:
             )
             return self._setpoint
         elif self._elapsed - duration > self.tolerances.goal_time:
-            self._finish(
-                GoalStatus.ABORTED,
-                int(TrajectoryError.GOAL_TOLERANCE_VIOLATED),
-                self._joint_message(
-                    "goal tolerance violated",
-                    worst,
-                    self.tolerances.goal_tolerance,
-                    f" {self.tolerances.goal_time} s after the last point",
-                ),
+            message = self._joint_message(
+                "goal tolerance violated",
+                worst,
+                self.tolerances.goal_tolerance,
+                f" {self.tolerances.goal_time} s after the last point",
             )
+            self.abort(message, q, int(TrajectoryError.GOAL_TOLERANCE_VIOLATED))
             return self._setpoint
+        self._setpoint = desired
         self._elapsed += self._dt
-        self._setpoint = self.trajectory.sample(self._elapsed)
         return self._setpoint
 
     def _advance_stop(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         assert self._stop is not None
-        self._error = self._setpoint[0] - q
+        desired = self._stop.sample(self._stop_elapsed)
+        self._error = desired[0] - q
+        self._setpoint = desired
         if self._stop_elapsed >= self._stop.duration:
-            self._setpoint = self._stop.sample(self._stop.duration)
             self._finish(
                 GoalStatus.CANCELED,
                 int(TrajectoryError.SUCCESSFUL),
@@ -193,7 +199,6 @@ class TrajectoryExecution:
             return self._setpoint
         self._stop_elapsed += self._dt
         self._elapsed += self._dt
-        self._setpoint = self._stop.sample(self._stop_elapsed)
         return self._setpoint
 
     def _joint_message(

@@ -59,6 +59,7 @@ from services.executor.errors import (
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
+    WorldFileError,
 )
 from services.executor.gripper_hw import Fingers, Vacuum
 from services.executor.robot_body import RobotBody
@@ -95,8 +96,26 @@ class SimWorld:
         self.tolerances = tolerances or Tolerances()
         self.dt = 1.0 / self.world.physics.rate
         self._steps = 0
-        p = pybullet()
+        if robot in {m.name for m in self.world.models}:
+            raise WorldFileError(
+                f"world {self.world.name!r} has a model named {robot!r}, the robot's name; "
+                "rename the model"
+            )
+        self._waiting = np.array(self.spec.arm.waiting_pose, dtype=float)
+        self._q_cmd = self._waiting.copy()
+        self._v_cmd = np.zeros_like(self._q_cmd)
+        self._models: dict[str, _Model] = {}
+        self._execution: TrajectoryExecution | None = None
         self.client: Any = connect(gui)
+        try:
+            self._load(robot)
+        except BaseException:
+            self.client.disconnect()
+            raise
+
+    def _load(self, robot: str) -> None:
+        """Robot, then the world file's models in order, then the floor."""
+        p = pybullet()
         c = self.client
         c.setGravity(*self.world.physics.gravity)
         c.setTimeStep(self.dt)
@@ -106,9 +125,6 @@ class SimWorld:
             render.colour_plain_links(
                 c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
             )
-        self._waiting = np.array(self.spec.arm.waiting_pose, dtype=float)
-        self._q_cmd = self._waiting.copy()
-        self._v_cmd = np.zeros_like(self._q_cmd)
         self.robot.reset_arm(self._waiting)
         hardware = self.spec.gripper_hardware
         self.vacuum = (
@@ -119,12 +135,10 @@ class SimWorld:
         )
         if self.fingers is not None:
             self.fingers.open_now()
-        self._models: dict[str, _Model] = {}
         for model in self.world.models:
             self._models[model.name] = self._create(model, from_world_file=True)
         if self.world.physics.ground:
             self._add_ground(p)
-        self._execution: TrajectoryExecution | None = None
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:

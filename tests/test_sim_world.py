@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -248,7 +249,7 @@ def test_reset_restores_the_world(world: SimWorld) -> None:
     world.reset()
     assert execution.done and execution.status == GoalStatus.ABORTED
     assert "reset" in result_of(execution).message
-    assert world.list_models() == [world.robot_name, "toy_block", "crate", "table"]
+    assert world.list_models() == [world.robot_name, "table", "toy_block", "crate"]
     world.step(120)
     assert block_position(world) == pytest.approx(BLOCK_REST, abs=1e-3)
     assert yaw_of(world.get_model_state("toy_block")) == pytest.approx(BLOCK_YAW, abs=1e-3)
@@ -263,6 +264,32 @@ def test_reset_restores_the_world(world: SimWorld) -> None:
             world.fingers.hardware.max_gap, abs=1e-4
         )
     world.delete_model("crate")
+
+
+def test_queries_from_other_threads_while_stepping(world: SimWorld) -> None:
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def simulate() -> None:
+        try:
+            while not stop.is_set():
+                world.step(4)
+        except BaseException as exc:  # reported by the assertion below
+            errors.append(exc)
+
+    thread = threading.Thread(target=simulate)
+    t0 = world.sim_time
+    thread.start()
+    try:
+        stamps = []
+        for _ in range(100):
+            stamps.append(world.joint_state().stamp)
+            assert world.get_model_state("toy_block").position.z == pytest.approx(0.7925, abs=1e-3)
+    finally:
+        stop.set()
+        thread.join(timeout=10.0)
+    assert not thread.is_alive() and not errors
+    assert stamps == sorted(stamps) and world.sim_time > t0
 
 
 def test_snapshot_is_a_png(world: SimWorld) -> None:

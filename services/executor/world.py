@@ -298,9 +298,12 @@ class SimWorld:
                 )
             if self.vacuum is not None:
                 self.vacuum.set_enabled(False, {})
-            for spec in self.world.models:
-                if spec.name not in self._models:
-                    self._models[spec.name] = self._create(spec, from_world_file=True)
+            restored = {
+                spec.name: self._models.get(spec.name) or self._create(spec, from_world_file=True)
+                for spec in self.world.models
+            }  # world-file models in file order (re-created if deleted), then spawned ones
+            spawned = {n: m for n, m in self._models.items() if not m.from_world_file}
+            self._models = restored | spawned
             for model in self._models.values():
                 self.client.resetBasePositionAndOrientation(model.body, *model.first_pose)
                 self.client.resetBaseVelocity(model.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])

@@ -52,6 +52,8 @@ DEFAULT_RESOLUTION = 0.02
 _ALWAYS_SAMPLES = 200
 _ALWAYS_SHARE = 0.95
 _PAIRS_FILE = Path(__file__).with_name("self_collision.toml")
+#: Where unused held-object bodies wait, far from everything [m].
+_PARKED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -1000.0], [0, 0, 0, 1.0]])
 #: Contacts closer than this are reported by PyBullet at all [m] (bounds ``clearance``).
 _BREAKING_THRESHOLD = 0.02
 
@@ -130,6 +132,7 @@ class CollisionChecker:
         self._filter_robot_pairs()
         self._obstacles: dict[str, _Body] = {}
         self._attached: _Body | None = None
+        self._held_bodies: dict[tuple[str, tuple[float, ...]], _Body] = {}
         self._attached_offset: tuple[list[float], list[float]] = ([0.0] * 3, [0.0, 0.0, 0.0, 1.0])
 
     # ----------------------------------------------------------------- structure
@@ -341,14 +344,16 @@ class CollisionChecker:
         return _Body(uid, shape, tuple(float(s) for s in size), name)
 
     def _set_attached(self, attached: AttachedObject | None) -> None:
-        if attached is None:
-            if self._attached is not None:
-                pybullet.removeBody(self._attached.uid, physicsClientId=self._client)
-                self._attached = None
+        """Make ``attached`` the held body (bodies are kept per shape and parked when unused)."""
+        key = None if attached is None else (attached.shape, tuple(float(v) for v in attached.size))
+        current = self._attached
+        if current is not None and (current.shape, current.size) != key:
+            _place(self._client, current.uid, _PARKED)
+            self._attached = None
+        if attached is None or key is None:
             return
-        body = self._attached
-        if body is None or body.shape != attached.shape or body.size != tuple(attached.size):
-            self._set_attached(None)
+        body = self._held_bodies.get(key)
+        if body is None:
             # A (never simulated) mass makes PyBullet report its contacts with static bodies.
             body = self._make_body(attached.name, attached.shape, attached.size, mass=1.0)
             for link in range(-1, pybullet.getNumJoints(self._robot)):
@@ -356,8 +361,9 @@ class CollisionChecker:
                     pybullet.setCollisionFilterPair(
                         body.uid, self._robot, -1, link, 0, physicsClientId=self._client
                     )
-            self._attached = body
+            self._held_bodies[key] = body
         body.name = attached.name
+        self._attached = body
         offset = attached.T_tool_object
         self._attached_offset = (offset[:3, 3].tolist(), quaternion_xyzw(offset).tolist())
 

@@ -52,7 +52,10 @@ _MAX_STEP_ROTATION = 0.6  # [rad]
 #: Two solutions closer than this in every joint are the same solution [rad].
 _DISTINCT = 1e-3
 #: Posture iterations stop once the joints move less than this per iteration [rad].
-_POSTURE_SETTLED = 1e-7
+_POSTURE_SETTLED = 1e-6
+#: Whole turns tried by :meth:`ArmKinematics.shift_toward` (±2 covers a ±2π joint) [rad].
+_TURNS = 2.0 * math.pi * np.arange(-2.0, 3.0)
+_NO_TURN = 2
 #: A start whose error fell by less than this ratio over the window is abandoned.
 _STALL_WINDOW = 8
 _STALL_RATIO = 0.8
@@ -99,6 +102,7 @@ class ArmKinematics:
                 f"joints: {', '.join(sorted(known))}"
             )
         self.dof = len(self.joint_names)
+        self._q_index = np.array([self.robot.get_joint_offset(j) for j in self.joint_names])
         limits = np.array([self.robot.get_joint_limits(j) for j in self.joint_names], dtype=float)
         self.lower: Joints = limits[:, 0].copy()
         self.upper: Joints = limits[:, 1].copy()
@@ -155,11 +159,10 @@ class ArmKinematics:
     # ---------------------------------------------------------------- joints
 
     def _set_arm(self, q: Joints) -> None:
-        for joint, value in zip(self.joint_names, q, strict=True):
-            self.robot.set_joint(joint, float(value))
+        self.robot.state.q[self._q_index] = q
 
     def _get_arm(self) -> Joints:
-        return np.array([self.robot.get_joint(j) for j in self.joint_names], dtype=float)
+        return np.array(self.robot.state.q[self._q_index], dtype=float)
 
     def check_joints(self, q: Sequence[float] | Joints, what: str = "joints") -> Joints:
         """``q`` as an array; raise :class:`JointLimitError` if its size or limits are wrong."""
@@ -191,16 +194,14 @@ class ArmKinematics:
 
     def shift_toward(self, q: Joints, reference: Joints) -> Joints:
         """``q`` with joints moved by multiples of 2π toward ``reference`` where limits allow."""
-        out = np.array(q, dtype=float)
-        for i in range(self.dof):
-            turns = np.round((reference[i] - out[i]) / (2.0 * math.pi))
-            for k in sorted(range(int(turns) - 1, int(turns) + 2), key=lambda k: abs(k - turns)):
-                candidate = out[i] + 2.0 * math.pi * k
-                if self.lower[i] - 1e-9 <= candidate <= self.upper[i] + 1e-9:
-                    if abs(candidate - reference[i]) < abs(out[i] - reference[i]):
-                        out[i] = candidate
-                    break
-        return out
+        candidates = np.asarray(q, dtype=float)[:, None] + _TURNS[None, :]
+        valid = (candidates >= self.lower[:, None] - 1e-9) & (
+            candidates <= self.upper[:, None] + 1e-9
+        )
+        valid[:, _NO_TURN] = True  # q itself is always a candidate
+        gap = np.where(valid, np.abs(candidates - np.asarray(reference)[:, None]), np.inf)
+        best = np.argmin(gap, axis=1)
+        return np.asarray(candidates[np.arange(self.dof), best], dtype=float)
 
     def random_joints(self, rng: np.random.Generator | None = None) -> Joints:
         """A random configuration within the limits (at most ±π per joint) [rad]."""

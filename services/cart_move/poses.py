@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -55,12 +56,14 @@ def inverse(pose: Pose) -> Pose:
 
 def position_error(a: Pose, b: Pose) -> float:
     """Distance between the origins of two poses [m]."""
-    return float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+    d = a[:3, 3] - b[:3, 3]
+    return math.sqrt(float(d @ d))
 
 
 def rotation_error(a: Pose, b: Pose) -> float:
     """Angle of the rotation between two orientations [rad]."""
-    return float(np.linalg.norm(pin.log3(a[:3, :3].T @ b[:3, :3])))
+    w = pin.log3(a[:3, :3].T @ b[:3, :3])
+    return math.sqrt(float(w @ w))
 
 
 def interpolate(a: Pose, b: Pose, fractions: Sequence[float] | NDArray[np.float64]) -> list[Pose]:

@@ -120,16 +120,22 @@ def time_rescale(
 ) -> Trajectory:
     """``trajectory`` slowed down by ``stretch`` (> 1 slower, < 1 faster), resampled.
 
-    With ``limits``, a faster result that would exceed a velocity or acceleration limit raises
+    With ``limits``, a faster result that would exceed a velocity, acceleration or jerk limit raises
     :class:`TimingError` naming the smallest stretch that fits.
     """
     if not math.isfinite(stretch) or stretch <= 0:
         raise TimingError(f"time_scale_stretch_factor must be positive and finite, got {stretch}")
     total = trajectory.stretch * stretch
     if limits is not None and total < 1.0:
-        v = np.max(np.abs(trajectory.velocities) * trajectory.stretch / limits.velocity)
-        a = np.max(np.abs(trajectory.accelerations) * trajectory.stretch**2 / limits.acceleration)
-        needed = max(float(v), float(math.sqrt(a)))
+        k = trajectory.stretch
+        v = float(np.max(np.abs(trajectory.velocities) * k / limits.velocity))
+        a = float(np.max(np.abs(trajectory.accelerations) * k**2 / limits.acceleration))
+        j = 0.0
+        if trajectory.times.size > 1:
+            h = float(trajectory.times[1] - trajectory.times[0])
+            jerk = np.abs(np.diff(trajectory.accelerations, axis=0)) / h
+            j = float(np.max(jerk * k**3 / limits.jerk))
+        needed = max(v, math.sqrt(a), j ** (1.0 / 3.0))
         if total < needed - 1e-9:
             raise TimingError(
                 f"stretch {stretch} would exceed the joint limits: the smallest total stretch "

@@ -1,0 +1,549 @@
+"""The supervisor behind ``grabber up``: one fleet's router, services, logs and states.
+
+It makes sure a router answers at the fleet's endpoint (see :mod:`compose.router_keeper`),
+starts each service as ``python -m <module> --fleet NAME --fleet-file PATH --connect EP <args>``
+as soon as everything it depends on is ready, and counts a service ready when its liveliness
+token ``grabber/<fleet>/<service>`` appears. A service that does not get there within its
+``ready_timeout`` (or exits first) stops the whole start-up with an error that shows its last log
+lines. Once the fleet is up, a service that exits is restarted after 0.5 s, 1 s, 2 s … (at most
+``max_restarts`` times in a row; a service that stayed ready for :data:`STABLE_AFTER` seconds
+starts counting again), then marked ``failed``.
+
+States: ``waiting`` (for its dependencies), ``starting``, ``ready``, ``restarting``, ``failed``,
+``stopped``, and ``stale``: the process runs but its token is gone, e.g. it is frozen
+(SIGSTOP) and its Zenoh session's lease expired. The supervisor gives its services a lease of
+:data:`DEFAULT_LEASE` seconds (Zenoh's default is 10 s) through a generated
+``GRABBER_ZENOH_CONFIG`` file, so a frozen service turns stale within that time.
+
+The states are served as JSON on ``grabber/<fleet>/_supervisor/state`` (``grabber list``) and
+written to ``supervisor.json`` in the fleet's run folder (:mod:`compose.runfolder`), which is
+also how ``grabber down`` finds the supervisor's PID. On SIGINT / SIGTERM / SIGHUP the services
+are stopped in reverse start order (SIGINT, SIGTERM, SIGKILL; a second signal hurries it), then
+the router if we started it.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any, TextIO
+
+import zenoh
+
+from compose.errors import (
+    FleetRunningError,
+    ReadinessTimeoutError,
+    ServiceStartError,
+    SupervisorError,
+)
+from compose.fleet import FleetSpec, ServiceSpec
+from compose.logs import Console, LogSink, pump
+from compose.process import create_time, describe_exit, spawn, stop_group
+from compose.router_keeper import RouterKeeper
+from compose.runfolder import FleetLock, new_run, read_state, remove_state, write_state
+from objectgrabber.bus.session import CONFIG_ENV, ENDPOINT_ENV, open_client
+from schemas import keys
+
+#: Zenoh lease given to supervised services [s]; 0 keeps Zenoh's default (10 s).
+DEFAULT_LEASE = 3.0
+#: Grace period when stopping a service [s]: SIGINT, SIGTERM at half of it, SIGKILL at the end.
+DEFAULT_GRACE = 5.0
+#: First restart delay [s]; doubles with every restart in a row, up to BACKOFF_MAX.
+BACKOFF_FIRST = 0.5
+BACKOFF_MAX = 8.0
+#: A service ready this long [s] before it exits has its restart count reset.
+STABLE_AFTER = 30.0
+TICK = 0.05
+
+
+class ServiceState(enum.StrEnum):
+    """What the supervisor knows about one service."""
+
+    WAITING = "waiting"
+    STARTING = "starting"
+    READY = "ready"
+    RESTARTING = "restarting"
+    STALE = "stale"
+    FAILED = "failed"
+    STOPPED = "stopped"
+
+
+def supervisor_key(fleet: str, what: str) -> str:
+    """``grabber/<fleet>/_supervisor/<what>``."""
+    return keys.service_key(fleet, f"_supervisor/{what}")
+
+
+@dataclass
+class _Service:
+    name: str
+    spec: ServiceSpec
+    sink: LogSink
+    state: ServiceState = ServiceState.WAITING
+    proc: subprocess.Popen[bytes] | None = None
+    create_time: float | None = None
+    pump: threading.Thread | None = None
+    spawned_at: float = 0.0
+    ready_at: float | None = None
+    restarts: int = 0
+    next_start: float = 0.0
+    last_exit: int | None = None
+    history: list[str] = field(default_factory=list)
+
+
+class Supervisor:
+    """Runs one fleet until it is told to stop; see the module docstring."""
+
+    def __init__(
+        self,
+        spec: FleetSpec,
+        root: Path,
+        *,
+        name: str | None = None,
+        endpoints: Sequence[str] | None = None,
+        lease: float = DEFAULT_LEASE,
+        grace: float = DEFAULT_GRACE,
+        console: TextIO | None = None,
+    ) -> None:
+        self.spec = spec
+        self.name = keys.check_name(name or spec.name)
+        self.root = root
+        self.endpoints = list(endpoints or [spec.router.endpoint])
+        self.lease = lease
+        self.grace = grace
+        self.order = spec.start_order()
+        self.run_dir: Path | None = None
+        self.status = "starting"
+        self._stream = console if console is not None else sys.stdout
+        self._console = Console(None)
+        self._sink: LogSink | None = None
+        self._services: dict[str, _Service] = {}
+        self._lock = threading.Lock()
+        self._tokens: dict[str, float] = {}
+        self._wake = threading.Event()
+        self._stop_requested = False
+        self._hurry = False
+        self._stopping = False
+        self._session: zenoh.Session | None = None
+        self._declared: list[Any] = []
+        self._router: RouterKeeper | None = None
+        self._child_env: dict[str, str] = {}
+        self._started = time.monotonic()
+        self._started_wall = datetime.now().astimezone().isoformat(timespec="seconds")
+        self._create_time = create_time(os.getpid())
+
+    # ----------------------------------------------------------------- public
+
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to stop the fleet (a second request hurries: SIGKILL)."""
+        if self._stop_requested:
+            self._hurry = True
+        self._stop_requested = True
+
+    def states(self) -> dict[str, str]:
+        """``{service: state}`` now."""
+        with self._lock:
+            return {n: str(self._services[n].state) for n in self.order if n in self._services}
+
+    def run(self) -> int:
+        """Start the fleet, supervise it until stopped, stop it. Raises on a failed start-up."""
+        lock = FleetLock(self.name, self.root)
+        lock.acquire(read_state(self.name, self.root))
+        try:
+            self._open_run()
+            previous = self._install_signals()
+            try:
+                return self._run()
+            finally:
+                self._shutdown()
+                self._restore_signals(previous)
+        finally:
+            remove_state(self.name, self.root)
+            lock.release()
+
+    # ---------------------------------------------------------------- set-up
+
+    def _open_run(self) -> None:
+        self.run_dir = new_run(self.name, self.root)
+        width = max([len(n) for n in self.order] + [len("supervisor")])
+        self._console = Console(self._stream, width)
+        self._sink = LogSink(self.run_dir / "supervisor.log", "supervisor", self._console)
+        for name in self.order:
+            sink = LogSink(self.run_dir / f"{name}.log", name, self._console)
+            self._services[name] = _Service(name, self.spec.services[name], sink)
+        self._child_env = self._make_child_env()
+        self._router = RouterKeeper(
+            self.endpoints,
+            self.spec.router.peers,
+            self.spec.router.config,
+            sink=lambda: LogSink(self._run_path("router.log"), "router", self._console),
+            event=self._event,
+        )
+        self._save()
+
+    def _run_path(self, name: str) -> Path:
+        assert self.run_dir is not None
+        return self.run_dir / name
+
+    def _make_child_env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        env[ENDPOINT_ENV] = ",".join(self.endpoints)
+        if self.lease > 0:
+            ms = round(self.lease * 1000)
+            user_file = os.environ.get(CONFIG_ENV)
+            if user_file:
+                conf = zenoh.Config.from_file(user_file)
+                conf.insert_json5("transport/link/tx/lease", str(ms))
+                text = str(conf)
+            else:
+                text = json.dumps({"transport": {"link": {"tx": {"lease": ms}}}})
+            path = self._run_path("zenoh-client.json5")
+            path.write_text(text)
+            path.chmod(0o600)
+            env[CONFIG_ENV] = str(path)
+        return env
+
+    def _install_signals(self) -> dict[int, Any]:
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.request_stop()
+
+        previous: dict[int, Any] = {}
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            previous[sig] = signal.signal(sig, handler)
+        return previous
+
+    @staticmethod
+    def _restore_signals(previous: dict[int, Any]) -> None:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+    # ------------------------------------------------------------------- run
+
+    def _run(self) -> int:
+        assert self._router is not None
+        self._event(
+            f"fleet {self.name}: {self.spec.path} (robot {self.spec.robot}), services "
+            f"{', '.join(self.order)}; endpoint {', '.join(self.endpoints)}; "
+            f"run folder {self.run_dir}; supervisor pid {os.getpid()}"
+        )
+        try:
+            self._router.ensure()
+            self._save()
+            self._session = open_client(self.endpoints)
+            self._check_name_free()
+            self._declare()
+            if not self._start_all():
+                return 0
+        except SupervisorError as exc:
+            self.status = "failed"
+            self._event(f"start-up failed: {exc}", echo=False)
+            raise
+        took = time.monotonic() - self._started
+        self.status = "ready"
+        self._event(f"fleet {self.name} ready in {took:.2f} s")
+        self._save()
+        while not self._stop_requested:
+            self._tick(start_phase=False)
+            self._wait()
+        return 0
+
+    def _check_name_free(self) -> None:
+        assert self._session is not None
+        prefix = keys.fleet_prefix(self.name)
+        live = sorted(
+            str(r.ok.key_expr)[len(prefix) + 1 :]
+            for r in self._session.liveliness().get(f"{prefix}/**", timeout=2.0)
+            if r.ok is not None
+        )
+        if "_supervisor" in live:
+            raise FleetRunningError(
+                f"another supervisor of fleet {self.name!r} is connected to the router at "
+                f"{', '.join(self.endpoints)}; use another --name"
+            )
+        if live:
+            raise FleetRunningError(
+                f"fleet {self.name!r} already has live services on the router at "
+                f"{', '.join(self.endpoints)}: {', '.join(live)} (not started by this supervisor); "
+                "stop them or use another --name"
+            )
+
+    def _declare(self) -> None:
+        assert self._session is not None
+        prefix = keys.fleet_prefix(self.name)
+        live = self._session.liveliness()
+        self._declared = [
+            live.declare_subscriber(f"{prefix}/**", self._on_token, history=True),
+            self._session.declare_queryable(supervisor_key(self.name, "state"), self._on_query),
+            live.declare_token(keys.liveliness_key(self.name, "_supervisor")),
+        ]
+
+    def _start_all(self) -> bool:
+        """Start every service in dependency order; False if a stop was requested meanwhile."""
+        while not self._stop_requested:
+            self._tick(start_phase=True)
+            if all(s.state == ServiceState.READY for s in self._services.values()):
+                return True
+            self._wait()
+        return False
+
+    def _wait(self) -> None:
+        self._wake.wait(TICK)
+        self._wake.clear()
+
+    def _connected(self) -> bool:
+        return self._session is not None and bool(self._session.info.routers_zid())
+
+    # ------------------------------------------------------------ the loop
+
+    def _tick(self, start_phase: bool) -> None:
+        assert self._router is not None
+        self._router.check(self._connected)
+        now = time.monotonic()
+        if start_phase:
+            for name in self.order:
+                svc = self._services[name]
+                deps_ready = all(
+                    self._services[d].state == ServiceState.READY for d in svc.spec.depends
+                )
+                if svc.state == ServiceState.WAITING and deps_ready:
+                    self._spawn(svc)
+        for svc in self._services.values():
+            code = svc.proc.poll() if svc.proc is not None else None
+            if svc.state == ServiceState.STARTING:
+                self._check_starting(svc, code, now, start_phase)
+            elif svc.state in (ServiceState.READY, ServiceState.STALE):
+                if code is not None:
+                    self._on_exit(svc, code)
+                elif svc.state == ServiceState.READY and not self._token_live(svc.name):
+                    self._set_state(svc, ServiceState.STALE, "process runs, liveliness token gone")
+                elif svc.state == ServiceState.STALE and self._token_live(svc.name):
+                    self._set_state(svc, ServiceState.READY, "liveliness token is back")
+            elif svc.state == ServiceState.RESTARTING and now >= svc.next_start:
+                self._spawn(svc)
+
+    def _check_starting(
+        self, svc: _Service, code: int | None, now: float, start_phase: bool
+    ) -> None:
+        assert svc.proc is not None
+        if self._token_since(svc.name, svc.spawned_at):
+            svc.ready_at = now
+            again = f", restart {svc.restarts}" if svc.restarts else ""
+            self._set_state(
+                svc,
+                ServiceState.READY,
+                f"in {now - svc.spawned_at:.2f} s, pid {svc.proc.pid}{again}",
+            )
+        elif code is not None:
+            if start_phase:
+                self._collect(svc, code)
+                raise ServiceStartError(
+                    svc.name, f"exited ({describe_exit(code)}) before it was ready", svc.sink.tail()
+                )
+            self._on_exit(svc, code)
+        elif now - svc.spawned_at > svc.spec.ready_timeout:
+            key = keys.liveliness_key(self.name, svc.name)
+            reason = (
+                f"did not become ready within {svc.spec.ready_timeout:g} s "
+                f"(no liveliness token {key})"
+            )
+            if start_phase:
+                raise ReadinessTimeoutError(svc.name, reason, svc.sink.tail())
+            self._event(f"{svc.name} {reason}: stopping pid {svc.proc.pid}")
+            self._on_exit(svc, stop_group(svc.proc, self.grace, lambda: self._hurry))
+
+    def _spawn(self, svc: _Service) -> None:
+        argv = [
+            sys.executable, "-m", svc.spec.module,
+            "--fleet", self.name,
+            "--fleet-file", self.spec.path,
+        ]  # fmt: skip
+        for ep in self.endpoints:
+            argv += ["--connect", ep]
+        argv += svc.spec.args
+        proc = spawn(argv, self._child_env)
+        svc.proc, svc.spawned_at = proc, time.monotonic()
+        svc.create_time = create_time(proc.pid)
+        svc.sink.write(f"--- pid {proc.pid}: {shlex.join(argv[1:])}")
+        svc.pump = threading.Thread(
+            target=pump, args=(proc.stdout, svc.sink), name=f"log-{svc.name}", daemon=True
+        )
+        svc.pump.start()
+        self._set_state(svc, ServiceState.STARTING, f"pid {proc.pid}")
+
+    def _collect(self, svc: _Service, code: int | None) -> None:
+        """Reap a finished process: drain its output and note how it ended."""
+        if svc.pump is not None:
+            svc.pump.join(timeout=2.0)
+            svc.pump = None
+        svc.last_exit = code
+        if svc.proc is not None:
+            svc.sink.write(f"--- pid {svc.proc.pid} {describe_exit(code)}")
+
+    def _on_exit(self, svc: _Service, code: int | None) -> None:
+        self._collect(svc, code)
+        now = time.monotonic()
+        how = describe_exit(code)
+        if self._stopping:
+            self._set_state(svc, ServiceState.STOPPED, how)
+            return
+        if svc.ready_at is not None and now - svc.ready_at >= STABLE_AFTER:
+            svc.restarts = 0
+        svc.ready_at = None
+        if svc.spec.restart == "never":
+            self._set_state(svc, ServiceState.FAILED, f"{how}; restart = never")
+        elif svc.restarts >= svc.spec.max_restarts:
+            self._set_state(
+                svc,
+                ServiceState.FAILED,
+                f"{how}; gave up after {svc.restarts} restart(s) (max_restarts "
+                f"{svc.spec.max_restarts}); last lines: " + " / ".join(svc.sink.tail(5)),
+            )
+        else:
+            svc.restarts += 1
+            delay = min(BACKOFF_FIRST * 2 ** (svc.restarts - 1), BACKOFF_MAX)
+            svc.next_start = now + delay
+            self._set_state(
+                svc,
+                ServiceState.RESTARTING,
+                f"{how}; restart {svc.restarts}/{svc.spec.max_restarts} in {delay:g} s",
+            )
+
+    # ------------------------------------------------------------- shutdown
+
+    def _shutdown(self) -> None:
+        self._stopping = True
+        if self.status != "failed":
+            self.status = "stopping"
+        self._save()
+        hurry: Callable[[], bool] = lambda: self._hurry  # noqa: E731
+        for name in reversed(self.order):
+            svc = self._services.get(name)
+            if svc is None:
+                continue
+            if svc.proc is not None and svc.proc.returncode is None:
+                self._event(f"stopping {name} (pid {svc.proc.pid})")
+                self._collect(svc, stop_group(svc.proc, self.grace, hurry))
+            elif svc.pump is not None:
+                self._collect(svc, svc.proc.returncode if svc.proc else None)
+            if svc.state != ServiceState.FAILED:
+                self._set_state(svc, ServiceState.STOPPED)
+        if self._router is not None:
+            self._router.stop(self.grace, hurry)
+        for obj in reversed(self._declared):
+            obj.undeclare()
+        self._declared.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        if self.status != "failed":
+            self.status = "stopped"
+        self._event(f"fleet {self.name} stopped")
+        for svc in self._services.values():
+            svc.sink.close()
+        if self._console.broken is not None and self._sink is not None:
+            self._sink.write(f"(stdout went away: {self._console.broken})")
+        if self._sink is not None:
+            self._sink.close()
+
+    # ------------------------------------------------------------- state
+
+    def _set_state(self, svc: _Service, state: ServiceState, detail: str = "") -> None:
+        with self._lock:
+            old, svc.state = svc.state, state
+        if old == state:
+            return
+        svc.history.append(str(state))
+        self._event(f"{svc.name}: {old} -> {state}" + (f" ({detail})" if detail else ""))
+        self._save()
+
+    def _event(self, text: str, echo: bool = True) -> None:
+        if self._sink is None:
+            return
+        if echo:
+            self._sink.write(text)
+        else:
+            for line in text.splitlines():
+                self._sink.write(line, echo=False)
+
+    def _snapshot(self) -> dict[str, Any]:
+        router = self._router
+        with self._lock:
+            services = {
+                n: {
+                    "state": str(s.state),
+                    "pid": s.proc.pid if s.proc is not None else None,
+                    "create_time": s.create_time,
+                    "restarts": s.restarts,
+                    "module": s.spec.module,
+                }
+                for n, s in self._services.items()
+            }
+        return {
+            "fleet": self.name,
+            "file": self.spec.path,
+            "status": self.status,
+            "pid": os.getpid(),
+            "create_time": self._create_time,
+            "started": self._started_wall,
+            "run_dir": str(self.run_dir),
+            "endpoints": self.endpoints,
+            "router": {
+                "owned": bool(router and router.owned),
+                "pid": router.pid if router is not None else None,
+                "create_time": router.create_time if router is not None else None,
+            },
+            "services": services,
+        }
+
+    def _save(self) -> None:
+        write_state(self.name, self.root, self._snapshot())
+
+    # ------------------------------------------------------ Zenoh callbacks
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        rest = str(sample.key_expr)[len(keys.fleet_prefix(self.name)) + 1 :]
+        if not rest or rest.startswith("_"):
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._tokens[rest] = time.monotonic()
+            else:
+                self._tokens.pop(rest, None)
+        self._wake.set()
+
+    def _token_live(self, name: str) -> bool:
+        with self._lock:
+            return name in self._tokens
+
+    def _token_since(self, name: str, since: float) -> bool:
+        with self._lock:
+            seen = self._tokens.get(name)
+        return seen is not None and seen >= since
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        snap = self._snapshot()
+        body = {
+            "fleet": snap["fleet"],
+            "status": snap["status"],
+            "services": {n: s["state"] for n, s in snap["services"].items()},
+            "pid": snap["pid"],
+            "run_dir": snap["run_dir"],
+            "router": "own" if snap["router"]["owned"] else "shared",
+        }
+        query.reply(
+            supervisor_key(self.name, "state"),
+            json.dumps(body).encode(),
+            encoding=zenoh.Encoding.APPLICATION_JSON,
+        )

@@ -1,0 +1,1 @@
+"""Test-only service modules for the supervisor tests (run with ``PYTHONPATH=tests``)."""

@@ -1,0 +1,107 @@
+"""The executor's simulation thread: steps the world at a chosen rate and publishes its state.
+
+``rate`` is the simulated-time speed: 1.0 real time, ``inf`` as fast as the machine can, or any
+factor. ``joint_states`` and ``clock`` go out every :data:`STATE_PERIOD` of simulated time, but
+never more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at ``--rate max`` the
+simulated-time rate of the messages drops while the wall-clock rate stays bounded).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+
+from services.executor.world import SimWorld
+
+log = logging.getLogger(__name__)
+
+#: Simulated time between state messages [s] (120 Hz of simulated time).
+STATE_PERIOD = 1.0 / 120.0
+#: Most state messages per wall-clock second.
+MAX_STATE_RATE = 250.0
+#: Physics steps per chunk taken under the world's lock.
+CHUNK = 2
+
+
+def parse_rate(text: str) -> float:
+    """``realtime`` → 1, ``max`` → inf, or a positive factor."""
+    if text == "realtime":
+        return 1.0
+    if text == "max":
+        return math.inf
+    value = float(text)
+    if not value > 0:
+        raise ValueError(f"rate must be 'realtime', 'max' or a positive factor, got {text!r}")
+    return value
+
+
+class SimLoop:
+    """Runs the world on its own thread; ``publish_state`` is called at the state cadence."""
+
+    def __init__(
+        self,
+        world: SimWorld,
+        rate: float,
+        publish_state: Callable[[], None],
+        publish_slow: Callable[[], None],
+    ) -> None:
+        self.world = world
+        self.rate = rate
+        self._publish_state = publish_state
+        self._publish_slow = publish_slow
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sim-loop", daemon=True)
+        self.steps = 0
+        self.wall_started = 0.0
+
+    def start(self) -> None:
+        """Start stepping."""
+        self.wall_started = time.monotonic()
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop stepping (bounded wait for the thread)."""
+        self._stop.set()
+        self._thread.join(5.0)
+
+    close = stop
+
+    def _run(self) -> None:
+        wall0 = time.monotonic()
+        sim0 = self.world.sim_time
+        last_state_sim = -math.inf
+        last_state_wall = -math.inf
+        last_slow_wall = -math.inf
+        min_wall = 1.0 / MAX_STATE_RATE
+        try:
+            while not self._stop.is_set():
+                now_sim = self.world.step(CHUNK)
+                self.steps += CHUNK
+                now_wall = time.monotonic()
+                if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
+                    now_wall - last_state_wall >= min_wall
+                ):
+                    self._publish_state()
+                    last_state_sim, last_state_wall = now_sim, now_wall
+                if now_wall - last_slow_wall >= 1.0 / 30.0:
+                    self._publish_slow()
+                    last_slow_wall = now_wall
+                if math.isfinite(self.rate):
+                    ahead = (now_sim - sim0) / self.rate - (now_wall - wall0)
+                    if ahead > 0:
+                        self._stop.wait(ahead)
+                    elif ahead < -0.5:  # fell behind (e.g. a slow snapshot): do not sprint
+                        wall0 = now_wall - (now_sim - sim0) / self.rate
+                else:
+                    time.sleep(0)  # let the service threads take the GIL between chunks
+        except Exception:
+            log.exception("simulation loop failed")
+            raise
+
+    def speed(self) -> float:
+        """Simulated seconds per wall-clock second since the start."""
+        wall = time.monotonic() - self.wall_started
+        return self.steps * self.world.dt / wall if wall > 0 else 0.0

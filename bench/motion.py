@@ -25,23 +25,31 @@ from services.cart_move.errors import UnreachableError
 from services.cart_move.kinematics import ArmKinematics
 from services.cart_move.planner import CollisionQuery, MotionPlanner, Plan
 from services.cart_move.poses import Pose, inverse, make_pose, translation
-from services.cart_move.world import AttachedObject, Obstacle, cafe_table
+from services.cart_move.world import AttachedObject, Obstacle, obstacles_from_world
 
 BLOCK = (0.2, 0.035, 0.035)
 GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
+#: The simulator's world file without its toy block: the table and the floor.
+TABLE = obstacles_from_world(exclude=("toy_block",))
 
 
 def object_pose(yaw: float) -> Pose:
     return make_pose((0.5, -0.35, 0.7921), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
 
-def median_ms(fn: Callable[[], object], runs: int) -> float:
+def timings_ms(fn: Callable[[], object], runs: int) -> list[float]:
+    """Wall-clock times of ``runs`` calls [ms]."""
     times = []
     for _ in range(runs):
         start = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e3
+        times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
+def median_ms(fn: Callable[[], object], runs: int) -> float:
+    """Median wall-clock time of ``runs`` calls [ms]."""
+    return statistics.median(timings_ms(fn, runs))
 
 
 class Bench:
@@ -65,7 +73,7 @@ class Bench:
 
     def world(self, yaw: float | None) -> None:
         block = [] if yaw is None else [Obstacle("toy_block", "box", BLOCK, object_pose(yaw))]
-        self.checker.set_world([*cafe_table(), *block])
+        self.checker.set_world([*TABLE, *block])
 
     def grab(self) -> list[Plan]:
         pl = self.planner
@@ -146,7 +154,8 @@ def measure(robot: str, b: Bench, runs: int) -> tuple[Row, Row, Row, Row]:
     line = median_ms(lambda: b.planner.plan_line(q_approach, b.grasp, 1.0, touch), runs)
     plain = MotionPlanner(kin)
     line_free = median_ms(lambda: plain.plan_line(q_approach, b.grasp), runs)
-    grab_ms = median_ms(b.grab, runs)
+    grab_times = timings_ms(b.grab, runs)
+    grab_ms, grab_best = statistics.median(grab_times), min(grab_times)
     grab = b.grab()
     drop_ms = median_ms(lambda: b.dropoff(grab[-1].q_end), runs)
     plan = [
@@ -156,6 +165,7 @@ def measure(robot: str, b: Bench, runs: int) -> tuple[Row, Row, Row, Row]:
         f"{line:.1f}",
         f"{line_free:.1f}",
         f"{grab_ms:.1f}",
+        f"{grab_best:.1f}",
         f"{drop_ms:.1f}",
     ]
 
@@ -187,8 +197,18 @@ def main() -> None:
     )
     table(
         "planning [ms, median] (with collision checks unless 'no coll.'; grab = approach "
-        "joint move + 0.1 m grasp line + 0.1 m depart line, goal ≤ 50 ms)",
-        ["robot", "joint→q", "joint→pose", "line 0.1m", "line no coll.", "grab (3)", "dropoff (3)"],
+        "joint move + 0.1 m grasp line + 0.1 m depart line, goal ≤ 50 ms; best = fastest run, "
+        "the figure least disturbed by other load on the machine)",
+        [
+            "robot",
+            "joint→q",
+            "joint→pose",
+            "line 0.1m",
+            "line no coll.",
+            "grab (3)",
+            "grab best",
+            "dropoff (3)",
+        ],
         plan_rows,
     )
     table(

@@ -34,7 +34,7 @@ from services.cart_move.poses import (
     translation,
 )
 from services.cart_move.timing import minimum_time
-from services.cart_move.world import AttachedObject, Obstacle, cafe_table
+from services.cart_move.world import AttachedObject, Obstacle, model_of, obstacles_from_world
 
 ROBOTS = ["ur10", "baxter"]
 BLOCK_SIZE = (0.2, 0.035, 0.035)
@@ -43,6 +43,8 @@ PICK_YAW = 2.0011
 DROP_YAW = math.pi
 #: Object frame relative to the gripper frame (vacuum on the top face, jaws at the centre).
 GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
+#: The simulator's world file without its toy block: the table and the floor.
+TABLE = obstacles_from_world(exclude=("toy_block",))
 
 
 def object_pose(yaw: float) -> Pose:
@@ -116,7 +118,7 @@ def assert_within_limits(plan: Plan, task: Task, speed_factor: float = 1.0) -> N
 def plan_example(task: Task, speed_factor: float = 1.0) -> list[Plan]:
     """waiting → approach (joint) → grasp (line) → depart (line) → drop approach (joint) →
     place (line) → depart (line), each checked against the table and the block."""
-    pl, table = task.planner, cafe_table()
+    pl, table = task.planner, TABLE
     gripper_block = AllowedContacts(always=frozenset({pair("gripper", "toy_block")}))
     task.checker.set_world([*table, task.block(PICK_YAW)])
     approach = pl.plan_joint_to_pose(task.kin.waiting_pose, task.approach, speed_factor)
@@ -234,7 +236,7 @@ def test_example_task_reachable_and_collision_free(task: Task) -> None:
 
 
 def test_descent_stays_on_the_line(task: Task) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     plan = task.planner.plan_line(q_approach, task.grasp)
     a, b = task.approach[:3, 3], task.grasp[:3, 3]
@@ -250,7 +252,7 @@ def test_descent_stays_on_the_line(task: Task) -> None:
 
 @pytest.mark.parametrize("speed_factor", [1.0, 0.5])
 def test_trajectories_respect_limits(task: Task, speed_factor: float) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     pl = task.planner
     joint = pl.plan_joint_to_pose(task.kin.waiting_pose, task.approach, speed_factor)
     line = pl.plan_line(joint.q_end, task.grasp, speed_factor)
@@ -266,7 +268,7 @@ def test_trajectories_respect_limits(task: Task, speed_factor: float) -> None:
 
 
 def test_speed_factor_half_doubles_every_duration(task: Task) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     pl = task.planner
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     for make in (
@@ -281,7 +283,7 @@ def test_speed_factor_half_doubles_every_duration(task: Task) -> None:
 
 
 def test_time_rescale(task: Task) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     pl = task.planner
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     plan = pl.plan_joint(task.kin.waiting_pose, q_approach)
@@ -308,7 +310,7 @@ def test_time_optimal_bound_is_the_slowest_joint() -> None:
 
 
 def test_pose_out_of_reach_raises_with_the_waypoint(task: Task) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     far = task.approach @ translation(0.0, 0.0, 0.0)
     far[:3, 3] += [2.5, 0.0, 0.0]
@@ -320,11 +322,11 @@ def test_pose_out_of_reach_raises_with_the_waypoint(task: Task) -> None:
 
 
 def test_path_through_the_table_is_refused(task: Task) -> None:
-    task.checker.set_world(cafe_table())
+    task.checker.set_world(TABLE)
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     with pytest.raises(CollisionError, match="table") as info:
         task.planner.plan_line_dp(q_approach, [0.0, 0.0, -0.2])
-    assert "table" in info.value.pair
+    assert "table" in {model_of(name) for name in info.value.pair}
     # A joint move that ends under the table top is refused as well.
     below = task.approach @ translation(0.0, 0.0, 0.2)
     with pytest.raises(CollisionError):
@@ -339,7 +341,10 @@ def test_grasp_contact_is_only_allowed_when_intended() -> None:
     grasp = object_pose(PICK_YAW) @ inverse(T_grip_obj)
     approach = grasp @ translation(0.0, 0.0, -0.1)
     checker.set_world(
-        [*cafe_table(), Obstacle("toy_block", "box", BLOCK_SIZE, object_pose(PICK_YAW))]
+        [
+            *TABLE,
+            Obstacle("toy_block", "box", BLOCK_SIZE, object_pose(PICK_YAW)),
+        ]
     )
     q_approach = kin.ik(approach, kin.waiting_pose)
     with pytest.raises(CollisionError) as info:
@@ -349,7 +354,7 @@ def test_grasp_contact_is_only_allowed_when_intended() -> None:
     planner.plan_line(q_approach, grasp, collision=CollisionQuery(None, allowed))
     # The held block may touch the table near the place pose only.
     held = AttachedObject("toy_block", "box", BLOCK_SIZE, T_grip_obj)
-    checker.set_world(cafe_table())
+    checker.set_world(TABLE)
     with pytest.raises(CollisionError, match="table"):
         planner.plan_line(q_approach, grasp, collision=CollisionQuery(held))
     near_end = AllowedContacts(near_end=frozenset({pair("attached", "table")}))

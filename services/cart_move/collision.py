@@ -140,6 +140,7 @@ class CollisionChecker:
     def _read_structure(self) -> None:
         client, robot = self._client, self._robot
         count = pybullet.getNumJoints(robot, physicsClientId=client)
+        self._link_count = count
         base_name = pybullet.getBodyInfo(robot, physicsClientId=client)[0].decode()
         self.link_names: dict[int, str] = {-1: base_name}
         self._joint_index: dict[str, int] = {}
@@ -312,7 +313,7 @@ class CollisionChecker:
                 if obstacle.name not in self._obstacles:
                     body = self._make_body(obstacle.name, obstacle.shape, obstacle.size, mass=0.0)
                     self._obstacles[obstacle.name] = body
-                    for link in range(-1, pybullet.getNumJoints(self._robot)):
+                    for link in range(-1, self._link_count):
                         if link not in self._moving:
                             pybullet.setCollisionFilterPair(
                                 body.uid, self._robot, -1, link, 0, physicsClientId=self._client
@@ -356,7 +357,7 @@ class CollisionChecker:
         if body is None:
             # A (never simulated) mass makes PyBullet report its contacts with static bodies.
             body = self._make_body(attached.name, attached.shape, attached.size, mass=1.0)
-            for link in range(-1, pybullet.getNumJoints(self._robot)):
+            for link in range(-1, self._link_count):
                 if link not in self._moving or self.link_names[link] in self.gripper_links:
                     pybullet.setCollisionFilterPair(
                         body.uid, self._robot, -1, link, 0, physicsClientId=self._client

@@ -1,28 +1,28 @@
 """The world as data for collision checking: boxes and cylinders with poses, and held objects.
 
-Sizes follow the simulator's ``spawn_model`` convention: a box is [x, y, z] m (full extents), a
-cylinder [diameter, height] m along its z. Poses are 4×4 transforms in ``world``.
+Sizes follow the simulator's convention (``spawn_model`` and the world files): a box is
+[x, y, z] m (full extents), a cylinder [diameter, height] m along its z. Poses are 4×4
+transforms in ``world``. :func:`obstacles_from_world` reads the simulator's world file
+(``robots/worlds/<name>.toml``) so both see the same table.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
 from services.cart_move.errors import MotionError
-from services.cart_move.poses import Pose, translation
+from services.cart_move.poses import Pose, pose_from_rpy, translation
+from services.executor.world_file import WorldSpec, load_world
 
 Shape = Literal["box", "cylinder"]
 
-#: The cafe table of the example world (the Gazebo ``cafe_table`` model): top, column, foot.
-TABLE_TOP_SIZE = 0.913  # [m] square
-TABLE_TOP_HEIGHT = 0.775  # [m] z of the top surface
-TABLE_TOP_THICKNESS = 0.04  # [m]
-TABLE_COLUMN_SIZE = (0.042, 0.042, 0.74)  # [m]
-TABLE_FOOT_SIZE = (0.56, 0.56, 0.04)  # [m]
+#: Thickness of the slab standing in for the world file's floor plane [m] (top face at z = 0).
+GROUND_THICKNESS = 0.1
+GROUND_SIZE = 20.0
 
 
 @dataclass(frozen=True)
@@ -63,30 +63,36 @@ def check_shape(name: str, shape: str, size: Sequence[float]) -> None:
         )
 
 
-def cafe_table(x: float = 0.85, y: float = 0.0, name: str = "table") -> list[Obstacle]:
-    """The example world's cafe table centred at (``x``, ``y``) [m] on the floor (z = 0).
+def obstacles_from_world(
+    world: WorldSpec | str = "cafe_table",
+    poses: Mapping[str, Pose] | None = None,
+    exclude: Collection[str] = (),
+) -> list[Obstacle]:
+    """The obstacles of a world file (``robots/worlds/<name>.toml``, or its loaded spec).
 
-    Parts are named ``<name>`` (the top), ``<name>/column`` and ``<name>/foot``; contact rules
-    that name ``<name>`` apply to every part.
+    ``poses`` [4×4, world] override the file's first poses (e.g. live poses from the simulator's
+    ``get_model_state``); models named in ``exclude`` are left out (e.g. a held object). A
+    single-shape model keeps its name; the shapes of a compound model are ``<model>/<i>``, which
+    contact rules naming ``<model>`` cover. The floor plane, when the world has one, is a slab
+    named ``ground`` whose top face is z = 0.
     """
-    top_z = TABLE_TOP_HEIGHT - TABLE_TOP_THICKNESS / 2.0
-    return [
-        Obstacle(
-            name,
-            "box",
-            (TABLE_TOP_SIZE, TABLE_TOP_SIZE, TABLE_TOP_THICKNESS),
-            translation(x, y, top_z),
-        ),
-        Obstacle(
-            f"{name}/column",
-            "box",
-            TABLE_COLUMN_SIZE,
-            translation(x, y, TABLE_COLUMN_SIZE[2] / 2.0),
-        ),
-        Obstacle(
-            f"{name}/foot", "box", TABLE_FOOT_SIZE, translation(x, y, TABLE_FOOT_SIZE[2] / 2.0)
-        ),
-    ]
+    spec = load_world(world) if isinstance(world, str) else world
+    live = poses or {}
+    out: list[Obstacle] = []
+    for model in spec.models:
+        if model.name in exclude:
+            continue
+        T_world_model = live.get(model.name)
+        if T_world_model is None:
+            T_world_model = pose_from_rpy(model.pose.xyz, model.pose.rpy)
+        for index, shape in enumerate(model.shapes):
+            name = model.name if len(model.shapes) == 1 else f"{model.name}/{index}"
+            pose = T_world_model @ pose_from_rpy(shape.xyz, shape.rpy)
+            out.append(Obstacle(name, shape.shape, tuple(shape.size), pose))
+    if spec.physics.ground and "ground" not in exclude:
+        size = (GROUND_SIZE, GROUND_SIZE, GROUND_THICKNESS)
+        out.append(Obstacle("ground", "box", size, translation(0.0, 0.0, -GROUND_THICKNESS / 2)))
+    return out
 
 
 def model_of(name: str) -> str:

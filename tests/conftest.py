@@ -43,7 +43,11 @@ class Proc:
         self.log_path = log
         self._log = log.open("wb")
         self.popen = subprocess.Popen(
-            args, env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
+            args,
+            env=env,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
             cwd=ROOT,
         )
 
@@ -73,8 +77,10 @@ class Bus:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.env = {**os.environ, "GRABBER_ZENOH_CONNECT": self.endpoint}
         self.procs: list[Proc] = []
-        self.router = self.spawn([sys.executable, "-m", "objectgrabber.cli.main", "router",
-                                  "--listen", self.endpoint], "router")
+        self.router = self.spawn(
+            [sys.executable, "-m", "objectgrabber.cli.main", "router", "--listen", self.endpoint],
+            "router",
+        )
         deadline = time.monotonic() + 10
         while True:
             try:
@@ -139,5 +145,9 @@ def run_cli(bus: Bus, *args: str, timeout: float = 30.0) -> subprocess.Completed
     """Run ``grabber ARGS`` against the bus; bounded."""
     return subprocess.run(
         [sys.executable, "-m", "objectgrabber.cli.main", *args],
-        env=bus.env, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+        env=bus.env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
     )

@@ -11,8 +11,8 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-
 from conftest import Bus, run_cli, wait_until
+
 from objectgrabber.bus.action import ActionClient, new_goal_id
 from objectgrabber.bus.errors import GoalRejectedError, ServerGoneError, ServiceError
 from objectgrabber.bus.service import ServiceClient
@@ -34,8 +34,9 @@ def client(bus: Bus) -> ActionClient[Any, CountdownResult]:
 
 def test_accept_feedback_in_order_and_result(server: Bus) -> None:
     seen: list[int] = []
-    outcome = client(server).run({"steps": 8, "period": 0.02}, feedback=lambda f: seen.append(
-        f.remaining), timeout=10)
+    outcome = client(server).run(
+        {"steps": 8, "period": 0.02}, feedback=lambda f: seen.append(f.remaining), timeout=10
+    )
     assert outcome.status == GoalStatus.SUCCEEDED
     assert outcome.result == CountdownResult(0, "done", 8)
     assert seen == [7, 6, 5, 4, 3, 2, 1, 0]
@@ -103,9 +104,14 @@ def test_status_publication(server: Bus) -> None:
     sub = server.session.declare_subscriber(KEY + "/_action/status", on_sample)
     time.sleep(0.2)
     outcome = client(server).run({"steps": 2, "period": 0.02}, timeout=5)
-    assert wait_until(lambda: any(
-        e["goal_id"] == outcome.goal_id and e["status"] == 4
-        for s in statuses for e in s["status_list"]), 2.0)
+    assert wait_until(
+        lambda: any(
+            e["goal_id"] == outcome.goal_id and e["status"] == 4
+            for s in statuses
+            for e in s["status_list"]
+        ),
+        2.0,
+    )
     sub.undeclare()
 
 
@@ -135,8 +141,9 @@ def test_server_killed_mid_goal_is_reported_within_a_second(server: Bus) -> None
 
 
 def test_cli_send_goal_with_feedback_json(server: Bus) -> None:
-    out = run_cli(server, "action", "send-goal", KEY, '{"steps": 3, "period": 0.01}',
-                  "--feedback", "--json")
+    out = run_cli(
+        server, "action", "send-goal", KEY, '{"steps": 3, "period": 0.01}', "--feedback", "--json"
+    )
     assert out.returncode == 0, out.stderr
     lines = [json.loads(line) for line in out.stdout.splitlines()]
     assert lines[0]["accepted"] is True

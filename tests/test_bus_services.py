@@ -13,8 +13,8 @@ from typing import Any
 
 import msgspec
 import pytest
-
 from conftest import Bus, run_cli
+
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import NoServiceError, ServiceError
 from objectgrabber.bus.service import ServiceClient
@@ -154,8 +154,10 @@ def test_bad_input_gets_a_structured_error_and_the_service_keeps_serving(
 
 def test_nan_in_msgpack_is_rejected(fleet: Bus) -> None:
     replies = raw_get(
-        fleet, "grabber/ur10/params/gripper_id/set",
-        msgspec.msgpack.encode({"value": float("nan")}), "application/msgpack",
+        fleet,
+        "grabber/ur10/params/gripper_id/set",
+        msgspec.msgpack.encode({"value": float("nan")}),
+        "application/msgpack",
     )
     # a NaN parameter value is a float where an int is held: refused
     assert not replies[0][0]
@@ -174,8 +176,9 @@ def test_cli_param_and_service_call(fleet: Bus) -> None:
     assert json.loads(out.stdout)["child_frame_id"] == "system_ref_frame"
     out = run_cli(fleet, "service", "call", "frames", json.dumps(REQ), "--fleet", "baxter")
     assert out.returncode == 0, out.stderr
-    out = run_cli(fleet, "service", "call", FRAMES,
-                  '{"target_frame": "nowhere", "source_frame": "world"}')
+    out = run_cli(
+        fleet, "service", "call", FRAMES, '{"target_frame": "nowhere", "source_frame": "world"}'
+    )
     assert out.returncode == 1 and "unknown_frame" in out.stderr
     out = run_cli(fleet, "service", "call", FRAMES, "{not json")
     assert out.returncode == 2
@@ -214,8 +217,9 @@ def test_plain_zenoh_client(fleet: Bus) -> None:
                 out["error"] = json.loads(r.err.payload.to_bytes())
             print(json.dumps(out))
     """)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=30)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=30
+    )
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["param"] == {"name": "gripper_id", "value": 1}

@@ -185,8 +185,9 @@ def test_non_finite_numbers_are_rejected(bad: float) -> None:
 
 def test_unknown_fields_are_rejected() -> None:
     with pytest.raises(msgspec.ValidationError, match="objct_id"):
-        msgspec.json.decode(b'{"objct_id": 1, "gripper_id": 1, "query_code": 0}',
-                            type=ManipQueryRequest)
+        msgspec.json.decode(
+            b'{"objct_id": 1, "gripper_id": 1, "query_code": 0}', type=ManipQueryRequest
+        )
 
 
 def test_goal_ids_must_be_lowercase_uuids() -> None:

@@ -9,8 +9,8 @@ from typing import Any
 
 import msgspec
 import pytest
-
 from conftest import Bus, run_cli, wait_until
+
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
 from objectgrabber.sdk.sim import HardwareClient, SimClient
@@ -54,16 +54,24 @@ def trajectory(fleet: str, start: list[float], delta: float, duration: float) ->
     goal = [q + delta for q in start]
     n = 20
     points = [
-        {"positions": [a + (b - a) * (i / n) ** 2 * (3 - 2 * i / n) for a, b in zip(start, goal)],
-         "time_from_start": duration * i / n}
+        {
+            "positions": [
+                a + (b - a) * (i / n) ** 2 * (3 - 2 * i / n) for a, b in zip(start, goal, strict=True)
+            ],
+            "time_from_start": duration * i / n,
+        }
         for i in range(n + 1)
     ]
     return {"trajectory": {"joint_names": spec.arm.joints, "points": points}}
 
 
 def client(bus: Bus, fleet: str) -> ActionClient[Any, FollowJointTrajectoryResult]:
-    return ActionClient(bus.session, f"grabber/{fleet}/follow_joint_trajectory",
-                        FollowJointTrajectoryResult, FollowJointTrajectoryFeedback)
+    return ActionClient(
+        bus.session,
+        f"grabber/{fleet}/follow_joint_trajectory",
+        FollowJointTrajectoryResult,
+        FollowJointTrajectoryFeedback,
+    )
 
 
 def test_world_at_start(fleet: tuple[Bus, str]) -> None:
@@ -113,17 +121,27 @@ def test_cancel_stops_the_arm(fleet: tuple[Bus, str]) -> None:
 @pytest.mark.parametrize(
     ("mutate", "code", "text"),
     [
-        (lambda g: g["trajectory"]["joint_names"].__setitem__(0, "elbow_of_nobody"), -2,
-         "elbow_of_nobody"),
+        (
+            lambda g: g["trajectory"]["joint_names"].__setitem__(0, "elbow_of_nobody"),
+            -2,
+            "elbow_of_nobody",
+        ),
         (lambda g: g["trajectory"]["points"][3].__setitem__("time_from_start", 0.0), -1, "point"),
         (lambda g: g["trajectory"]["points"][-1]["positions"].__setitem__(1, 40.0), -1, "limit"),
-        (lambda g: [p["positions"].__setitem__(0, p["positions"][0] + 1.0)
-                    for p in g["trajectory"]["points"]], -1, "current"),
+        (
+            lambda g: [
+                p["positions"].__setitem__(0, p["positions"][0] + 1.0)
+                for p in g["trajectory"]["points"]
+            ],
+            -1,
+            "current",
+        ),
     ],
     ids=["unknown_joint", "decreasing_time", "beyond_limits", "jump_from_current"],
 )
-def test_bad_trajectories_are_rejected(fleet: tuple[Bus, str], mutate: Any, code: int,
-                                       text: str) -> None:
+def test_bad_trajectories_are_rejected(
+    fleet: tuple[Bus, str], mutate: Any, code: int, text: str
+) -> None:
     bus, name = fleet
     start = latest_joints(bus, name).position[: len(load_robot(name).arm.joints)]
     goal = trajectory(name, start, -0.05, 0.5)
@@ -165,8 +183,11 @@ def test_models_reset_and_errors(fleet: tuple[Bus, str]) -> None:
     with pytest.raises(ServiceError) as err:
         sim.get_model_state("nothing")
     assert err.value.code == "unknown_model" and "toy_block" in err.value.message
-    sim.spawn_model(SpawnModel("can", "cylinder", [0.066, 0.122], 0.39,
-                               Pose(Point(0.7, 0.2, 0.84), Quaternion())))
+    sim.spawn_model(
+        SpawnModel(
+            "can", "cylinder", [0.066, 0.122], 0.39, Pose(Point(0.7, 0.2, 0.84), Quaternion())
+        )
+    )
     assert "can" in sim.list_models()
     sim.delete_model("can")
     assert "can" not in sim.list_models()
@@ -199,10 +220,21 @@ def test_hardware_state_and_wrong_hardware(fleet: tuple[Bus, str]) -> None:
 
 def test_cli_snapshot(fleet: tuple[Bus, str], tmp_path: Any) -> None:
     bus, name = fleet
-    out = run_cli(bus, "sim", "snapshot", name, "-o", str(tmp_path / "s.png"), "--width", "160",
-                  "--height", "120")
+    out = run_cli(
+        bus,
+        "sim",
+        "snapshot",
+        name,
+        "-o",
+        str(tmp_path / "s.png"),
+        "--width",
+        "160",
+        "--height",
+        "120",
+    )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "s.png").read_bytes().startswith(b"\x89PNG")
-    out = run_cli(bus, "service", "call", f"grabber/{name}/sim/get_model_state",
-                  '{"model_name": "toy_block"}')
+    out = run_cli(
+        bus, "service", "call", f"grabber/{name}/sim/get_model_state", '{"model_name": "toy_block"}'
+    )
     assert out.returncode == 0 and '"position"' in out.stdout

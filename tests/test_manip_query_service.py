@@ -97,8 +97,19 @@ def test_plain_zenoh_get_in_json(fleet: Bus) -> None:
 
 
 def test_cli_accepts_names(fleet: Bus) -> None:
-    out = run_cli(fleet, "manip", "query", "ur10", "--object", "TOY_BLOCK_ID", "--gripper",
-                  "STICKY_FINGERS", "--query", "GET_GRASP_POSE_TRANSFORMS", "--json")
+    out = run_cli(
+        fleet,
+        "manip",
+        "query",
+        "ur10",
+        "--object",
+        "TOY_BLOCK_ID",
+        "--gripper",
+        "STICKY_FINGERS",
+        "--query",
+        "GET_GRASP_POSE_TRANSFORMS",
+        "--json",
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["gripper_pose_options"][0]["position"]["z"] == 0.0175
     out = run_cli(fleet, "manip", "query", "ur10", "--object", "NOPE", "--gripper", "1")

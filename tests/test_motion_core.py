@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from services.cart_move.cartesian_path import plan_line
 from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
 from services.cart_move.errors import (
     CollisionError,
@@ -291,7 +292,7 @@ def test_time_rescale(task: Task) -> None:
     assert slow.duration == pytest.approx(2.0 * plan.duration)
     assert np.allclose(slow.positions[-1], plan.positions[-1])
     assert_within_limits(slow, task)
-    with pytest.raises(TimingError, match="smallest total stretch"):
+    with pytest.raises(TimingError, match="takes a stretch ≥"):
         pl.rescale(plan, 0.5)
 
 
@@ -314,11 +315,36 @@ def test_pose_out_of_reach_raises_with_the_waypoint(task: Task) -> None:
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
     far = task.approach @ translation(0.0, 0.0, 0.0)
     far[:3, 3] += [2.5, 0.0, 0.0]
-    with pytest.raises(PathNotValidError, match="waypoint") as info:
+    with pytest.raises(PathNotValidError, match=r"waypoint \d+ of \d+ .* is unreachable") as info:
         task.planner.plan_line(q_approach, far)
     assert info.value.waypoint is not None and info.value.waypoint > 0
+    assert f"waypoint {info.value.waypoint} of" in str(info.value)
     with pytest.raises(UnreachableError, match="no IK solution"):
         task.planner.plan_joint_to_pose(q_approach, far)
+
+
+def test_joint_jump_between_waypoints_is_refused() -> None:
+    kin = arm_kinematics("ur10")
+    q = kin.ik(translation(0.0, 0.0, 0.0) @ kin.fk(kin.waiting_pose), kin.waiting_pose)
+    goal = kin.fk(q)
+    goal[:3, 3] += [0.0, 0.0, -0.1]
+    # With an absurdly small allowed joint step every step looks like a jump between branches.
+    with pytest.raises(PathNotValidError, match="jumps") as info:
+        plan_line(kin, q, goal, max_joint_step=1e-4)
+    assert info.value.waypoint == 1
+    assert plan_line(kin, q, goal).q.shape[1] == kin.dof
+
+
+def test_zero_length_moves_are_stationary_plans(task: Task) -> None:
+    q = task.kin.waiting_pose
+    for plan in (
+        task.planner.plan_line(q, task.kin.fk(q)),
+        task.planner.plan_joint(q, q),
+        task.planner.plan_line_dp(q, [0.0, 0.0, 0.0]),
+    ):
+        assert plan.duration == 0.0
+        assert plan.positions.shape == (1, task.kin.dof)
+        assert np.allclose(plan.q_end, q)
 
 
 def test_path_through_the_table_is_refused(task: Task) -> None:

@@ -107,8 +107,10 @@ def sample(
     if not dt > 0:
         raise TimingError(f"sampling step dt must be positive, got {dt}")
     duration = base_duration * stretch
-    count = max(1, math.ceil(duration / dt - 1e-9))
-    times = np.linspace(0.0, duration, count + 1)
+    if duration > 0.0:
+        times = np.linspace(0.0, duration, max(1, math.ceil(duration / dt - 1e-9)) + 1)
+    else:
+        times = np.zeros(1)  # nothing to move: one sample
     q, qd, qdd = evaluate(times / stretch)
     return Trajectory(
         times, q, qd / stretch, qdd / stretch**2, evaluate, base_duration, stretch, dt
@@ -138,9 +140,10 @@ def time_rescale(
         needed = max(v, math.sqrt(a), j ** (1.0 / 3.0))
         if total < needed - 1e-9:
             raise TimingError(
-                f"stretch {stretch} would exceed the joint limits: the smallest total stretch "
-                f"is {needed:.4f} (now {trajectory.stretch:.4f}), i.e. a factor ≥ "
-                f"{needed / trajectory.stretch:.4f}"
+                f"time_scale_stretch_factor {stretch} would exceed the joint limits: this "
+                f"plan takes a stretch ≥ {needed / trajectory.stretch:.4f} (unstretched, its "
+                f"peaks are {v:.3f} of the velocity, {a:.3f} of the acceleration and {j:.3f} "
+                "of the jerk limits)"
             )
     return sample(trajectory.evaluate, trajectory.base_duration, total, trajectory.dt)
 

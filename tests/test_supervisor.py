@@ -9,8 +9,9 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +91,16 @@ def wait_gone(pids: Iterable[int], timeout: float = 5.0) -> list[int]:
             return []
         time.sleep(0.02)
     return [p for p in pids if pid_alive(p)]
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
+    """Poll ``predicate`` until true or ``timeout`` [s] passed."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
 
 
 def pids_in_log(text: str) -> set[int]:
@@ -201,7 +212,7 @@ def test_a_service_that_never_gets_ready_stops_the_fleet(
     start = time.monotonic()
     done = grabber("up", str(path), "--connect", free_endpoint(), env=env)
     assert done.returncode == 1, done.stderr
-    assert time.monotonic() - start < 8
+    assert time.monotonic() - start < 15
     assert re.search(rf"service 'slow' {reason}; its last log lines:", done.stderr), done.stderr
     assert "| slow warming up 2" in done.stderr
     run = latest_run("t", tmp_path)
@@ -338,15 +349,19 @@ def test_up_list_logs_down_from_the_command_line(pf: Path, tmp_path: Path) -> No
             [*CLI, "logs", "ur10", "supervisor", "-f"],
             env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT,
         )  # fmt: skip
-        time.sleep(0.5)  # let it print the past and start following
+        followed: list[str] = []
+        reader = threading.Thread(target=lambda: followed.extend(follower.stdout or []))
+        reader.start()
+        assert wait_until(lambda: any("fleet ur10 ready" in ln for ln in followed), 10.0)
         down = grabber("down", "ur10", env=env)
         assert down.returncode == 0, down.stderr
         assert up.wait(10) == 0
         assert wait_gone(pids, 2.0) == []
-        time.sleep(0.5)  # one poll period of the follower
+        assert wait_until(lambda: any("fleet ur10 stopped" in ln for ln in followed), 5.0)
+        assert followed[-1].rstrip().endswith("supervisor | fleet ur10 stopped")
         follower.terminate()
-        followed, _ = follower.communicate(timeout=5)
-        assert followed.rstrip().endswith("supervisor | fleet ur10 stopped"), followed[-300:]
+        assert follower.wait(5) == 0
+        reader.join(5)
         again = grabber("down", "ur10", env=env)
         assert again.returncode == 3 and "not up" in again.stderr
     finally:

@@ -34,7 +34,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from types import FrameType
@@ -99,7 +99,6 @@ class _Service:
     restarts: int = 0
     next_start: float = 0.0
     last_exit: int | None = None
-    history: list[str] = field(default_factory=list)
 
 
 class Supervisor:
@@ -464,7 +463,6 @@ class Supervisor:
             old, svc.state = svc.state, state
         if old == state:
             return
-        svc.history.append(str(state))
         self._event(f"{svc.name}: {old} -> {state}" + (f" ({detail})" if detail else ""))
         self._save()
 

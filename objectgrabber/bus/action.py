@@ -133,8 +133,10 @@ class ActionServer(Generic[Goal, Result]):
         *,
         one_at_a_time: bool = True,
         name: str | None = None,
+        accept: Callable[[Goal], str | None] | None = None,
     ) -> None:
         self.key = key
+        self._accept = accept
         self.name = name or key
         self._session = session
         self._goal_type = goal_type

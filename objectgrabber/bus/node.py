@@ -95,6 +95,7 @@ class Node:
         error_result: Callable[[str], Any],
         *,
         one_at_a_time: bool = True,
+        accept: Callable[[Any], str | None] | None = None,
     ) -> ActionServer[Any, Any]:
         """Serve the action ``grabber/<fleet>/<relative>``."""
         server: ActionServer[Any, Any] = ActionServer(
@@ -105,6 +106,7 @@ class Node:
             error_result,
             one_at_a_time=one_at_a_time,
             name=relative,
+            accept=accept,
         )
         self._closables.append(server)
         return server

@@ -215,6 +215,11 @@ class CollisionChecker:
         defaults.update(other_joints)
         self.set_other_joints(defaults)
 
+    @property
+    def known_joints(self) -> frozenset[str]:
+        """Every movable joint of the robot model (arm and others)."""
+        return frozenset(self._joint_index)
+
     def set_other_joints(self, positions: Mapping[str, float]) -> None:
         """Set joints outside the arm [rad or m] (Baxter's left arm, head, fingers)."""
         unknown = [j for j in positions if j not in self._joint_index]

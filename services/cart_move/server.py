@@ -1,0 +1,426 @@
+"""The cart_move action server: one generic implementation for every arm (robot data only).
+
+Planning commands are answered while the arm moves (each goal runs on its own worker; planning
+itself is serialised on one lock since the planner is single-threaded); only execution is one at
+a time: a second EXECUTE_PLANNED_PATH while one runs is rejected ``busy``. Plans are kept by
+``plan_id``; EXECUTE with an empty ``plan_id`` runs the latest plan.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import threading
+import time
+from collections import OrderedDict
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from objectgrabber import transforms as tf
+from objectgrabber.bus.action import ActionClient, GoalHandle
+from objectgrabber.bus.errors import BusError, GoalInterrupted, ServiceError
+from objectgrabber.bus.node import Node
+from objectgrabber.bus.service import ServiceClient
+from schemas import keys
+from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
+from schemas.codes import CartCommand, CartReturn, GoalStatus
+from schemas.geometry import Header, PoseStamped, TransformStamped
+from schemas.trajectory import (
+    Clock,
+    FollowJointTrajectoryFeedback,
+    FollowJointTrajectoryResult,
+    JointState,
+    JointTrajectory,
+    TrajectoryPoint,
+)
+from services.cart_move.errors import MotionError
+from services.cart_move.planner import MotionPlanner, Plan
+from services.cart_move.scene import Scene
+
+log = logging.getLogger(__name__)
+
+#: Plans kept (oldest dropped first).
+MAX_PLANS = 500
+#: Extra simulated time allowed beyond a plan's duration before NOT_FINISHED_BEFORE_TIMEOUT [s].
+TIMEOUT_MARGIN = 2.0
+#: Largest gap allowed between a plan's start and the arm's joints when executing [rad].
+START_TOLERANCE = 0.05
+#: Frames that are the world for every robot.
+WORLD_FRAMES = ("world",)
+
+
+class CommandFailed(Exception):
+    """A command that ends with ``code`` and ``message`` (never executed anything)."""
+
+    def __init__(self, code: CartReturn, message: str) -> None:
+        self.code = code
+        self.message = message
+        super().__init__(message)
+
+
+class CartMoveServer:
+    """Holds the planner, the plans and the live arm state of one fleet."""
+
+    def __init__(self, node: Node, planner: MotionPlanner, scene: Scene) -> None:
+        self.node = node
+        self.planner = planner
+        self.scene = scene
+        self.joint_names = list(planner.joint_names)
+        self._plans: OrderedDict[str, Plan] = OrderedDict()
+        self._latest = ""
+        self._ids = itertools.count(1)
+        self._plan_lock = threading.Lock()
+        self._exec_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._joints: JointState | None = None
+        self._sim_time = 0.0
+        self._frames: dict[str, np.ndarray] = {}
+        self._frames_client = ServiceClient[TransformStamped](
+            node.session, node.key(keys.FRAMES), TransformStamped, timeout=5.0
+        )
+        self._follow: ActionClient[Any, FollowJointTrajectoryResult] = ActionClient(
+            node.session,
+            node.key(keys.FOLLOW_JOINT_TRAJECTORY),
+            FollowJointTrajectoryResult,
+            FollowJointTrajectoryFeedback,
+        )
+        node.add_closable(
+            node.session.declare_subscriber(node.key(keys.JOINT_STATES), self._on_joint_states)
+        )
+        node.add_closable(node.session.declare_subscriber(node.key(keys.CLOCK), self._on_clock))
+
+    # ---- live state ----------------------------------------------------------------------
+    def _on_joint_states(self, sample: Any) -> None:
+        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
+        with self._state_lock:
+            self._joints = msg
+            self._sim_time = max(self._sim_time, msg.stamp)
+
+    def _on_clock(self, sample: Any) -> None:
+        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock)
+        with self._state_lock:
+            self._sim_time = max(self._sim_time, msg.time)
+
+    def wait_for_joints(self, timeout: float) -> None:
+        """Block until the first joint_states message (bounded)."""
+        deadline = time.monotonic() + timeout
+        while self._joints is None:
+            if time.monotonic() > deadline:
+                raise BusError(f"no joint_states on {self.node.key(keys.JOINT_STATES)}")
+            time.sleep(0.02)
+
+    @property
+    def sim_time(self) -> float:
+        """The latest simulated time [s]."""
+        with self._state_lock:
+            return self._sim_time
+
+    def current(self) -> tuple[np.ndarray, dict[str, float]]:
+        """The arm's joints [rad] and the other joints (fingers) from the latest joint_states."""
+        with self._state_lock:
+            msg = self._joints
+        if msg is None:
+            raise CommandFailed(CartReturn.PATH_NOT_VALID, "no joint_states from the executor yet")
+        by_name = dict(zip(msg.name, msg.position, strict=True))
+        arm = np.array([by_name[j] for j in self.joint_names])
+        other = {n: v for n, v in by_name.items() if n not in self.joint_names}
+        return arm, other
+
+    # ---- frames ----------------------------------------------------------------------------
+    def world_from(self, frame: str) -> np.ndarray:
+        """T_world_frame (4×4) for a frame connected to ``world`` (cached: static frames)."""
+        if frame in WORLD_FRAMES:
+            return np.eye(4)
+        if frame not in self._frames:
+            try:
+                reply = self._frames_client.call({"target_frame": "world", "source_frame": frame})
+            except ServiceError as exc:
+                raise CommandFailed(
+                    CartReturn.PATH_NOT_VALID, f"frame {frame!r}: {exc.message}"
+                ) from exc
+            except BusError as exc:
+                raise CommandFailed(CartReturn.PATH_NOT_VALID, f"frames service: {exc}") from exc
+            t = reply.transform
+            self._frames[frame] = tf.make(t.translation.as_list(), t.rotation.as_list())
+        return self._frames[frame]
+
+    def goal_in_world(self, goal: CartMoveGoal) -> np.ndarray:
+        """The requested gripper pose in world (4×4)."""
+        if goal.des_pose_gripper is None:
+            raise CommandFailed(CartReturn.PATH_NOT_VALID, "des_pose_gripper is required")
+        stamped = goal.des_pose_gripper
+        return self.world_from(stamped.header.frame_id) @ tf.from_pose(stamped.pose)
+
+    # ---- commands --------------------------------------------------------------------------
+    def accept(self, goal: CartMoveGoal) -> str | None:
+        """Reject a second execution while one runs."""
+        if goal.command_code == CartCommand.EXECUTE_PLANNED_PATH and self._exec_lock.locked():
+            return "busy"
+        return None
+
+    def run(self, handle: GoalHandle[CartMoveGoal]) -> CartMoveResult:
+        """Run one command; failures are results with cart_move's codes."""
+        goal = handle.goal
+        try:
+            code = CartCommand(goal.command_code)
+        except ValueError:
+            known = ", ".join(f"{c.value} {c.name}" for c in CartCommand)
+            return CartMoveResult(
+                int(CartReturn.COMMAND_CODE_NOT_RECOGNIZED),
+                f"unknown command_code {goal.command_code}; known: {known}",
+            )
+        try:
+            if code == CartCommand.EXECUTE_PLANNED_PATH:
+                return self.execute(handle)
+            return self.query_or_plan(code, goal)
+        except CommandFailed as exc:
+            return CartMoveResult(int(exc.code), exc.message, goal.plan_id)
+        except MotionError as exc:
+            return CartMoveResult(int(CartReturn.PATH_NOT_VALID), str(exc), goal.plan_id)
+
+    def _q_start(self, goal: CartMoveGoal) -> np.ndarray:
+        if goal.q_start:
+            if len(goal.q_start) != len(self.joint_names):
+                raise CommandFailed(
+                    CartReturn.PATH_NOT_VALID,
+                    f"q_start has {len(goal.q_start)} values, expected "
+                    f"{len(self.joint_names)} ({', '.join(self.joint_names)})",
+                )
+            return np.array(goal.q_start, dtype=float)
+        return self.current()[0]
+
+    def _tool_stamped(self, q: np.ndarray, frame: str) -> PoseStamped:
+        t_world_tool = self.planner.tool_pose(q)
+        t = tf.inverse(self.world_from(frame)) @ t_world_tool
+        return PoseStamped(tf.to_pose(t), Header(frame, self.sim_time))
+
+    def query_or_plan(self, code: CartCommand, goal: CartMoveGoal) -> CartMoveResult:
+        """Every command but execution."""
+        if code == CartCommand.ARM_TEST_MODE:
+            q, _ = self.current()
+            return CartMoveResult(0, f"cart_move ready ({len(q)} joints)", q_arm=q.tolist())
+        if code in (CartCommand.GET_TOOL_POSE, CartCommand.GET_Q_DATA):
+            q, _ = self.current()
+            frame = (
+                goal.des_pose_gripper.header.frame_id
+                if goal.des_pose_gripper
+                else ("system_ref_frame")
+            )
+            return CartMoveResult(
+                0, "", q_arm=q.tolist(), current_pose_gripper=self._tool_stamped(q, frame)
+            )
+        if code == CartCommand.TIME_RESCALE_PLANNED_TRAJECTORY:
+            plan_id, plan = self._plan_by_id(goal.plan_id)
+            with self._plan_lock:
+                plan = self.planner.rescale(plan, goal.time_scale_stretch_factor)
+            self._plans[plan_id] = plan
+            return self._plan_result(plan_id, plan, "rescaled")
+        if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_QGOAL and len(goal.q_goal) != len(
+            self.joint_names
+        ):
+            raise CommandFailed(
+                CartReturn.PATH_NOT_VALID,
+                f"q_goal has {len(goal.q_goal)} values, expected "
+                f"{len(self.joint_names)} ({', '.join(self.joint_names)})",
+            )
+        q0 = self._q_start(goal)
+        target = (
+            self.goal_in_world(goal)
+            if code
+            in (
+                CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE,
+                CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE,
+            )
+            else None
+        )
+        line = code in (
+            CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE,
+            CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ,
+        )
+        q_now, other = self.current()
+        f = goal.speed_factor
+        with self._plan_lock:
+            checker = self.planner.checker
+            state = self.scene.state(self.planner.tool_pose(q_now))
+            if checker is not None:
+                checker.set_world(self.scene.obstacles(state))
+                if other:
+                    checker.set_other_joints(
+                        {k: v for k, v in other.items() if k in checker.known_joints}
+                    )
+            query = self.scene.query(state, self.planner.tool_pose(q_now), line)
+            plan = self._make_plan(code, goal, q0, target, f, query)
+            plan_id = goal.plan_id or f"plan-{next(self._ids)}"
+            self._store(plan_id, plan)
+        return self._plan_result(plan_id, plan, f"{plan.kind} planned")
+
+    def _make_plan(
+        self,
+        code: CartCommand,
+        goal: CartMoveGoal,
+        q0: np.ndarray,
+        target: np.ndarray | None,
+        f: float,
+        query: Any,
+    ) -> Plan:
+        p = self.planner
+        if code == CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE:
+            return p.plan_waiting(q0, f, query)
+        if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE:
+            assert target is not None
+            return p.plan_joint_to_pose(q0, target, f, query)
+        if code == CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE:
+            assert target is not None
+            return p.plan_line(q0, target, f, query)
+        if code == CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ:
+            return p.plan_line_dp(q0, goal.arm_dp, f, query)
+        if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_QGOAL:
+            return p.plan_joint(q0, goal.q_goal, f, query)
+        raise CommandFailed(CartReturn.COMMAND_CODE_NOT_RECOGNIZED, f"{code.name} is not a plan")
+
+    def _store(self, plan_id: str, plan: Plan) -> None:
+        self._plans[plan_id] = plan
+        self._plans.move_to_end(plan_id)
+        self._latest = plan_id
+        while len(self._plans) > MAX_PLANS:
+            self._plans.popitem(last=False)
+
+    def _plan_by_id(self, plan_id: str) -> tuple[str, Plan]:
+        key = plan_id or self._latest
+        if key not in self._plans:
+            raise CommandFailed(
+                CartReturn.PATH_NOT_VALID,
+                f"no plan {plan_id!r}" if plan_id else "no plan yet: plan first",
+            )
+        return key, self._plans[key]
+
+    def _plan_result(self, plan_id: str, plan: Plan, message: str) -> CartMoveResult:
+        return CartMoveResult(
+            0,
+            f"{message}: {plan.duration:.3f} s (time-optimal bound {plan.bound:.3f} s)",
+            plan_id,
+            plan.duration,
+            [float(v) for v in plan.q_end],
+            self._tool_stamped(plan.q_end, "system_ref_frame"),
+        )
+
+    # ---- execution ---------------------------------------------------------------------------
+    def execute(self, handle: GoalHandle[CartMoveGoal]) -> CartMoveResult:
+        """Send a plan to the executor and wait, bounded in simulated time."""
+        plan_id, plan = self._plan_by_id(handle.goal.plan_id)
+        if not self._exec_lock.acquire(blocking=False):
+            raise CommandFailed(CartReturn.PATH_NOT_VALID, "busy: another plan is executing")
+        try:
+            q_now, _ = self.current()
+            gap = float(np.max(np.abs(q_now - plan.q_start)))
+            if gap > START_TOLERANCE:
+                raise CommandFailed(
+                    CartReturn.PATH_NOT_VALID,
+                    f"plan {plan_id} starts {gap:.3f} rad away from the arm's "
+                    f"joints (at most {START_TOLERANCE} rad): plan again",
+                )
+            return self._follow_plan(handle, plan_id, plan)
+        finally:
+            self._exec_lock.release()
+
+    def _follow_plan(
+        self, handle: GoalHandle[CartMoveGoal], plan_id: str, plan: Plan
+    ) -> CartMoveResult:
+        trajectory = to_joint_trajectory(plan)
+
+        def on_feedback(fb: FollowJointTrajectoryFeedback) -> None:
+            handle.publish_feedback(CartMoveFeedback(fb.progress, fb.time, "executing"))
+
+        try:
+            goal = self._follow.send_goal({"trajectory": trajectory}, on_feedback)
+        except BusError as exc:
+            raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
+        started = self.sim_time
+        bound = plan.duration + TIMEOUT_MARGIN
+        stop = threading.Event()
+        watchdog = threading.Thread(
+            target=self._watch, args=(handle, started, bound, stop), daemon=True
+        )
+        watchdog.start()
+        timed_out = False
+        try:
+            while True:
+                try:
+                    outcome = goal.result(timeout=3600.0, interrupt=stop)
+                    break
+                except GoalInterrupted:
+                    timed_out = not handle.cancel_requested
+                    goal.cancel()
+                    stop = threading.Event()
+        except BusError as exc:
+            raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
+        finally:
+            stop.set()
+        q_end, _ = self.current()
+        pose = self._tool_stamped(q_end, "system_ref_frame")
+        if timed_out:
+            return CartMoveResult(
+                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                f"not finished within {bound:.2f} s of simulated time; stopped",
+                plan_id,
+                plan.duration,
+                q_end.tolist(),
+                pose,
+            )
+        if outcome.status == GoalStatus.CANCELED or handle.cancel_requested:
+            return CartMoveResult(
+                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                "cancelled: the arm decelerated to a stop",
+                plan_id,
+                plan.duration,
+                q_end.tolist(),
+                pose,
+            )
+        if outcome.result.error_code != 0:
+            return CartMoveResult(
+                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                f"executor: {outcome.result.message}",
+                plan_id,
+                plan.duration,
+                q_end.tolist(),
+                pose,
+            )
+        return CartMoveResult(
+            0,
+            f"executed {plan_id} ({plan.duration:.3f} s)",
+            plan_id,
+            plan.duration,
+            q_end.tolist(),
+            pose,
+        )
+
+    def _watch(
+        self, handle: GoalHandle[CartMoveGoal], started: float, bound: float, stop: threading.Event
+    ) -> None:
+        """Interrupt the wait on cancel or when simulated time passes the bound."""
+        while not stop.wait(0.01):
+            if handle.cancel_requested or self.sim_time - started > bound:
+                stop.set()
+                return
+
+
+def to_joint_trajectory(plan: Plan, max_points: int = 2000) -> JointTrajectory:
+    """A plan as timed points (positions, velocities, accelerations) for the executor."""
+    n = len(plan.times)
+    step = max(1, math.ceil(n / max_points))
+    index = list(range(0, n, step))
+    if index[-1] != n - 1:
+        index.append(n - 1)
+    points = [
+        TrajectoryPoint(
+            [float(v) for v in plan.positions[i]],
+            float(plan.times[i]),
+            [float(v) for v in plan.velocities[i]],
+            [float(v) for v in plan.accelerations[i]],
+        )
+        for i in index
+    ]
+    return JointTrajectory(list(plan.joint_names), points)

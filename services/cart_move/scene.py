@@ -95,10 +95,12 @@ class Scene:
     def query(self, state: SceneState, tool: np.ndarray, line: bool) -> CollisionQuery:
         """The collision query of one plan (``line``: a straight-line move)."""
         attached = self.attached(state, tool)
+        # the held object sits in the gripper (fingers squeeze it by a millimetre)
+        always = frozenset([pair(GRIPPER, ATTACHED)] if attached is not None else [])
         if not line:
-            return CollisionQuery(attached, AllowedContacts())
+            return CollisionQuery(attached, AllowedContacts(always))
         ends = frozenset(
             [pair(GRIPPER, m) for m in self.movable if m != state.held]
             + [pair(ATTACHED, s) for s in self.static]
         )
-        return CollisionQuery(attached, AllowedContacts(frozenset(), ends, ends, CONTACT_ZONE))
+        return CollisionQuery(attached, AllowedContacts(always, ends, ends, CONTACT_ZONE))

@@ -149,6 +149,8 @@ class Fingers:
     ARRIVED = 0.001
     #: Time [s] after a command before a stop can count as a stall.
     SETTLE_TIME = 0.05
+    #: Gap change [m] after which latched fingers count as no longer stalled (object lost).
+    STALL_SLIP = 0.002
 
     def __init__(self, client: Any, robot: RobotBody, hardware: FingersHardware) -> None:
         self.client = client
@@ -162,11 +164,17 @@ class Fingers:
         self.stalled = False
         self.moving = False
         self._since_command = 0.0
+        self._stall_gap = hardware.max_gap
         self._couple()
         self.pad_links = sorted({link for j in self.joints for link in robot.descendants(j)})
         for link in self.pad_links:
             client.changeDynamics(
-                robot.body, link, lateralFriction=hardware.friction, frictionAnchor=1
+                robot.body,
+                link,
+                lateralFriction=hardware.friction,
+                spinningFriction=hardware.spinning_friction,
+                rollingFriction=hardware.rolling_friction,
+                frictionAnchor=1,
             )
 
     def _couple(self) -> None:
@@ -222,6 +230,7 @@ class Fingers:
         self.max_effort = float(max_effort)
         self._since_command = 0.0
         self.stalled = False
+        self._stall_gap = self.gap()
         self.moving = abs(self.gap() - self.target) > self.ARRIVED
         self.apply()
         return self.state()
@@ -247,8 +256,18 @@ class Fingers:
         self._since_command += dt
         gap = self.gap()
         arrived = abs(gap - self.target) <= self.ARRIVED
-        stopped = abs(self.gap_speed()) < self.STOP_SPEED
-        self.stalled = (not arrived) and stopped and self._since_command >= self.SETTLE_TIME
+        if self.stalled:
+            # Latched: the object stays held while the gap keeps within STALL_SLIP of where the
+            # fingers stopped (a squeezed box makes them quiver); it slipped out if they close on.
+            if arrived or abs(gap - self._stall_gap) > self.STALL_SLIP:
+                self.stalled = False
+        elif (
+            not arrived
+            and abs(self.gap_speed()) < self.STOP_SPEED
+            and self._since_command >= self.SETTLE_TIME
+        ):
+            self.stalled = True
+            self._stall_gap = gap
         self.moving = not arrived and not self.stalled
 
     def open_now(self) -> None:

@@ -13,7 +13,6 @@ from objectgrabber.bus.session import open_client
 from objectgrabber.sdk.errors import MotionFailed, TaskFailed
 from objectgrabber.sdk.object_grabber import ObjectGrabber
 from objectgrabber.sdk.sim import HardwareClient, SimClient
-from objectgrabber.transforms import yaw_pose
 from schemas.geometry import Header, PoseStamped
 
 
@@ -26,6 +25,8 @@ def object_pose(
     x: float, y: float, z: float, yaw: float = 0.0, frame_id: str = "system_ref_frame"
 ) -> PoseStamped:
     """An object pose at (x, y, z) [m] with ``yaw`` [rad] about z, in ``frame_id``."""
+    from objectgrabber.transforms import yaw_pose  # scipy: imported only when needed
+
     return PoseStamped(yaw_pose(x, y, z, yaw), Header(frame_id))
 
 

@@ -220,6 +220,11 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "plan", 0.0)
+        if self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+            raise GrabberFailure(
+                GrabberReturn.GRIPPER_FAILURE,
+                "the gripper already holds an object: drop it off (DROPOFF_OBJECT) first",
+            )
         task = self._plan(
             object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
         )

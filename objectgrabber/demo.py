@@ -1,0 +1,160 @@
+"""The demo: start a fleet, run the example client, report what happened, stop the fleet.
+
+The report has each step's return code, the cycle time in simulated and in wall-clock seconds
+and the block's final pose error, read back from the simulator (the block is symmetric under a
+half turn about its z axis, so a yaw error of 180° is none).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import zenoh
+
+from compose.runfolder import run_root
+from compose.testing import Fleet
+from examples.object_grabber_client import PLACE
+from objectgrabber import transforms as tf
+from objectgrabber.bus.session import default_endpoints, open_client
+from objectgrabber.sdk.sim import SimClient
+from schemas import keys
+from schemas.trajectory import Clock
+
+
+class DemoError(Exception):
+    """The demo could not run (the fleet did not start, the client crashed)."""
+
+
+@dataclass
+class DemoReport:
+    """What a demo run did."""
+
+    fleet: str
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    position_error: float = math.nan
+    yaw_error: float = math.nan
+    client_exit: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """The client succeeded and the block lies at the drop-off pose (1 cm, 3°)."""
+        return (
+            self.client_exit == 0
+            and self.position_error <= 0.01
+            and self.yaw_error <= math.radians(3.0)
+        )
+
+    def lines(self) -> list[str]:
+        """The human-readable summary."""
+        out = [f"demo on fleet {self.fleet}:"]
+        for step in self.steps:
+            name = step.get("name", "SUCCESS" if step["return_code"] == 0 else "FAILED")
+            out.append(f"  {step['step']:<26} return_code {step['return_code']} ({name})")
+        out.append(
+            f"  cycle time               {self.sim_time:.2f} s simulated, "
+            f"{self.wall_time:.2f} s wall clock"
+        )
+        out.append(
+            f"  block final pose error   {self.position_error * 1000:.1f} mm, "
+            f"{math.degrees(self.yaw_error):.2f} deg (read from the simulator)"
+        )
+        out.append("  result                   " + ("OK" if self.ok else "FAILED"))
+        return out
+
+
+class SimClock:
+    """The latest simulated time from ``grabber/<fleet>/clock``."""
+
+    def __init__(self, session: zenoh.Session, fleet: str) -> None:
+        self.time = math.nan
+        self._event = threading.Event()
+        self._sub = session.declare_subscriber(keys.service_key(fleet, keys.CLOCK), self._on)
+
+    def _on(self, sample: Any) -> None:
+        self.time = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock).time
+        self._event.set()
+
+    def now(self, timeout: float = 5.0) -> float:
+        """The simulated time [s]; raises DemoError if the clock is silent."""
+        if not self._event.wait(timeout):
+            raise DemoError("no clock messages from the executor")
+        return self.time
+
+    def close(self) -> None:
+        """Stop listening."""
+        self._sub.undeclare()
+
+
+def block_error(sim: SimClient) -> tuple[float, float]:
+    """Position [m] and yaw [rad] error of the toy block against the drop-off pose."""
+    block = tf.from_pose(sim.get_model_state("toy_block"))
+    goal = tf.from_pose(PLACE.pose)
+    position = float(math.dist(block[:3, 3], goal[:3, 3]))
+    angle = tf.angle_between(block, goal)
+    return position, min(angle, abs(math.pi - angle))
+
+
+def run_client(fleet: str, endpoint: str, report: DemoReport, echo: bool) -> None:
+    """Run the example client (a real separate program) and collect its JSON step lines."""
+    argv = [
+        sys.executable,
+        "-m",
+        "examples.object_grabber_client",
+        "--fleet",
+        fleet,
+        "--connect",
+        endpoint,
+        "--json",
+    ]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        step = json.loads(line)
+        report.steps.append(step)
+        if echo:
+            status = "ok" if step["return_code"] == 0 else f"FAILED: {step.get('message', '')}"
+            print(f"  {step['step']}: {status}", flush=True)
+    report.client_exit = proc.wait(timeout=600)
+
+
+def run_demo(
+    fleet: str, rate: str = "realtime", endpoint: str | None = None, echo: bool = True
+) -> DemoReport:
+    """Start ``fleet``, reset its world, run the example client, measure, stop the fleet."""
+    ep = endpoint or default_endpoints()[0]
+    report = DemoReport(fleet)
+    if echo:
+        print(f"starting fleet {fleet} on {ep} (executor rate {rate}) ...", flush=True)
+    with Fleet(
+        fleet,
+        endpoint=ep,
+        overrides={"executor.rate": rate},
+        run_dir=run_root(),
+        ready_timeout=120.0,
+    ) as running:
+        session = open_client([running.endpoint])
+        clock = SimClock(session, running.name)
+        try:
+            sim = SimClient(session, running.name)
+            sim.reset()
+            if echo:
+                print(f"fleet {running.name} ready; running the example client", flush=True)
+            sim0, wall0 = clock.now(), time.monotonic()
+            run_client(running.name, running.endpoint, report, echo)
+            report.wall_time = time.monotonic() - wall0
+            report.sim_time = clock.now() - sim0
+            report.position_error, report.yaw_error = block_error(sim)
+        finally:
+            clock.close()
+            session.close()
+    return report

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from typing import Any
 from pathlib import Path
 
 import pytest
@@ -151,3 +152,40 @@ def run_cli(bus: Bus, *args: str, timeout: float = 30.0) -> subprocess.Completed
         timeout=timeout,
         cwd=ROOT,
     )
+
+
+class FleetHandle:
+    """A running fleet (supervisor, router, every service) shared by the tests of a session."""
+
+    def __init__(self, fleet: Any) -> None:
+        self.fleet = fleet
+        self.name: str = fleet.name
+        self.endpoint: str = fleet.endpoint
+        self.session = open_client([fleet.endpoint])
+        self.env = {**os.environ, "GRABBER_ZENOH_CONNECT": fleet.endpoint}
+
+    def close(self) -> None:
+        self.session.close()
+        self.fleet.stop()
+
+
+_FLEETS: dict[str, FleetHandle] = {}
+
+
+def shared_fleet(name: str) -> FleetHandle:
+    """The session's fleet ``name`` at ``--rate max``, started on first use."""
+    if name not in _FLEETS:
+        from compose.testing import Fleet
+
+        fleet = Fleet(name, overrides={"executor.rate": "max"}, ready_timeout=120.0)
+        fleet.start()
+        _FLEETS[name] = FleetHandle(fleet)
+    return _FLEETS[name]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _stop_shared_fleets() -> Iterator[None]:
+    yield
+    for handle in _FLEETS.values():
+        handle.close()
+    _FLEETS.clear()

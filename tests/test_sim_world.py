@@ -578,16 +578,21 @@ def test_late_first_point_starts_from_the_current_joints() -> None:
     assert timed.sample(0.0)[0] == pytest.approx([0.0, 0.0])
 
 
-def test_stop_profile_respects_the_acceleration_limits() -> None:
+def test_stop_profile_respects_the_acceleration_and_jerk_limits() -> None:
     v0 = np.array([1.2, -0.4])
     a_max = np.array([2.0, 4.0])
-    stop = StopProfile(np.zeros(2), v0, a_max)
+    j_max = np.array([20.0, 40.0])
+    stop = StopProfile(np.zeros(2), v0, a_max, j_max)
     ts = np.linspace(0.0, stop.duration, 2001)
     v = np.array([stop.sample(t)[1] for t in ts])
-    acc = np.abs(np.diff(v, axis=0)) / (ts[1] - ts[0])
-    assert np.all(acc <= a_max * 1.001)
-    assert np.all(np.abs(v) <= np.abs(v0) + 1e-12)
-    assert stop.sample(stop.duration)[0] == pytest.approx(v0 * stop.duration / 2)
+    acc = np.diff(v, axis=0) / (ts[1] - ts[0])
+    assert np.all(np.abs(acc) <= a_max * 1.001)
+    jerk = np.abs(np.diff(acc, axis=0)) / (ts[1] - ts[0])
+    assert np.all(jerk <= j_max * 1.01)
+    assert np.all(np.abs(v) <= np.abs(v0) + 1e-9)
+    assert not stop.sample(stop.duration)[1].any()
+    # time-optimal: barely longer than a constant deceleration at the limit plus the jerk ramp
+    assert stop.duration <= float(np.max(np.abs(v0) / a_max)) + float(np.max(a_max / j_max)) + 1e-6
 
 
 def test_world_file_errors_say_what_is_known(tmp_path: Path) -> None:

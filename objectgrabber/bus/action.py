@@ -475,7 +475,7 @@ class ActionClient(Generic[Goal, Result]):
             timeout=timeout,
         )
         end = time.monotonic() + timeout + 0.5
-        while not done.wait(0.05):
+        while not done.wait(0.002 if interrupt is not None else 0.05):
             if gone.is_set():
                 raise ServerGoneError(self.key, goal_id)
             if interrupt is not None and interrupt.is_set():

@@ -373,7 +373,7 @@ class CartMoveServer:
         if outcome.status == GoalStatus.CANCELED or handle.cancel_requested:
             return CartMoveResult(
                 int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
-                "cancelled: the arm decelerated to a stop",
+                f"cancelled: {outcome.result.message}",
                 plan_id,
                 plan.duration,
                 q_end.tolist(),
@@ -401,7 +401,7 @@ class CartMoveServer:
         self, handle: GoalHandle[CartMoveGoal], started: float, bound: float, stop: threading.Event
     ) -> None:
         """Interrupt the wait on cancel or when simulated time passes the bound."""
-        while not stop.wait(0.01):
+        while not stop.wait(0.002):
             if handle.cancel_requested or self.sim_time - started > bound:
                 stop.set()
                 return

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -49,6 +50,8 @@ log = logging.getLogger("executor")
 
 #: Wall-clock period of follow_joint_trajectory feedback [s].
 FEEDBACK_PERIOD = 0.05
+#: How often a running trajectory checks for a cancel request [s, wall clock].
+CANCEL_POLL = 0.002
 
 
 def guarded(func: Callable[[Any], Any]) -> Callable[[Any], Any]:
@@ -84,11 +87,15 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
     except ArmBusyError as exc:
         return FollowJointTrajectoryResult(int(TrajectoryError.INVALID_GOAL), str(exc))
     cancelled = False
-    while not execution.wait(FEEDBACK_PERIOD):
+    last_feedback = 0.0
+    while not execution.wait(CANCEL_POLL):
         if handle.cancel_requested and not cancelled:
             world.cancel_trajectory()
             cancelled = True
-        handle.publish_feedback(execution.feedback())
+        now = time.monotonic()
+        if now - last_feedback >= FEEDBACK_PERIOD:
+            handle.publish_feedback(execution.feedback())
+            last_feedback = now
     handle.publish_feedback(execution.feedback())
     result = execution.result
     assert result is not None

@@ -71,6 +71,7 @@ class RobotBody:
         self.motor_forces = np.array(spec.arm.motor_forces, dtype=float)
         self.velocity_limits = np.array(spec.arm.velocity_limits, dtype=float)
         self.acceleration_limits = np.array(spec.arm.acceleration_limits, dtype=float)
+        self.jerk_limits = np.array(spec.arm.jerk_limits, dtype=float)
         hardware = spec.gripper_hardware
         self.gripper_joints = [self._joint(n) for n in getattr(hardware, "joints", [])]
         driven = set(self.arm_joints) | set(self.gripper_joints)

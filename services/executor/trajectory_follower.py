@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import ruckig
 
 from schemas.codes import GoalStatus, TrajectoryError
 from schemas.trajectory import FollowJointTrajectoryFeedback, FollowJointTrajectoryResult
@@ -42,26 +44,47 @@ class Tolerances:
 
 
 class StopProfile:
-    """A synchronised stop from positions ``q0`` [rad] and velocities ``v0`` [rad/s].
-
-    v(τ) = v0 · (1 − 3τ² + 2τ³) for τ = t / T, so the peak deceleration is 1.5 |v0| / T; T is the
-    smallest duration that keeps it within ``a_max`` [rad/s²] on every joint. Stop distance
-    v0 · T / 2.
+    """A time-synchronised, jerk-limited stop from positions ``q0`` [rad] and velocities ``v0``
+    [rad/s] (ruckig's velocity interface, target velocity 0), within ``a_max`` [rad/s²] and
+    ``j_max`` [rad/s³] on every joint: as short as the limits allow.
     """
 
-    def __init__(self, q0: FloatArray, v0: FloatArray, a_max: FloatArray) -> None:
+    def __init__(
+        self, q0: FloatArray, v0: FloatArray, a_max: FloatArray, j_max: FloatArray
+    ) -> None:
         self.q0 = q0.copy()
         self.v0 = v0.copy()
-        self.duration = float(np.max(1.5 * np.abs(v0) / a_max)) if len(v0) else 0.0
+        dof = len(v0)
+        self._trajectory: Any = None
+        self.duration = 0.0
+        if dof == 0 or not np.any(np.abs(v0) > 1e-9):
+            return
+        inp = ruckig.InputParameter(dof)
+        inp.control_interface = ruckig.ControlInterface.Velocity
+        inp.synchronization = ruckig.Synchronization.Time
+        inp.current_position = q0.tolist()
+        inp.current_velocity = v0.tolist()
+        inp.current_acceleration = [0.0] * dof
+        inp.target_velocity = [0.0] * dof
+        inp.target_acceleration = [0.0] * dof
+        inp.max_velocity = (np.abs(v0) + 1.0).tolist()
+        inp.max_acceleration = a_max.tolist()
+        inp.max_jerk = j_max.tolist()
+        trajectory = ruckig.Trajectory(dof)
+        result = ruckig.Ruckig(dof).calculate(inp, trajectory)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise RuntimeError(f"ruckig could not plan the stop: {result}")
+        self._trajectory = trajectory
+        self.duration = float(trajectory.duration)
 
     def sample(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Positions [rad] and velocities [rad/s] at ``t`` [s] after the stop began."""
-        if self.duration <= 0.0 or t >= self.duration:
-            return self.q0 + self.v0 * self.duration / 2, np.zeros_like(self.v0)
-        tau = max(t, 0.0) / self.duration
-        q = self.q0 + self.v0 * self.duration * (tau - tau**3 + tau**4 / 2)
-        v = self.v0 * (1 - 3 * tau**2 + 2 * tau**3)
-        return q, v
+        if self._trajectory is None:
+            return self.q0.copy(), np.zeros_like(self.v0)
+        q, v, _ = self._trajectory.at_time(min(max(t, 0.0), self.duration))
+        if t >= self.duration:
+            return np.asarray(q, dtype=float), np.zeros_like(self.v0)
+        return np.asarray(q, dtype=float), np.asarray(v, dtype=float)
 
 
 class TrajectoryExecution:
@@ -74,11 +97,15 @@ class TrajectoryExecution:
         tolerances: Tolerances,
         dt: float,
         started_at: float,
+        jerk_limits: FloatArray | None = None,
     ) -> None:
         self.trajectory = trajectory
         self.tolerances = tolerances
         self.started_at = started_at
         self._accel = accel_limits[trajectory.indices]
+        self._jerk = (
+            jerk_limits[trajectory.indices] if jerk_limits is not None else 10.0 * self._accel
+        )
         self._dt = dt
         self._elapsed = 0.0
         self._status = GoalStatus.EXECUTING
@@ -151,7 +178,7 @@ class TrajectoryExecution:
         if self._cancel_requested and self._stop is None:
             self._status = GoalStatus.CANCELING
             now_q, now_v = self.trajectory.sample(self._elapsed)
-            self._stop = StopProfile(now_q, now_v, self._accel)
+            self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
         if self._stop is not None:
             return self._advance_stop(q)
         desired = self.trajectory.sample(self._elapsed)

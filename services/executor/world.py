@@ -424,7 +424,12 @@ class SimWorld:
             current = self.robot.measure_arm()[0]
             timed = validate_trajectory(trajectory, self.robot.limits, current)
             self._execution = TrajectoryExecution(
-                timed, self.robot.acceleration_limits, self.tolerances, self.dt, self.sim_time
+                timed,
+                self.robot.acceleration_limits,
+                self.tolerances,
+                self.dt,
+                self.sim_time,
+                self.robot.jerk_limits,
             )
             return self._execution
 

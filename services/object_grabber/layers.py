@@ -110,8 +110,7 @@ class Layers:
         try:
             outcome: GoalOutcome[CartMoveResult] = handle.result(timeout=600.0, interrupt=cancel)
         except GoalInterrupted:
-            self._stop(handle)
-            raise Cancelled("cancelled while the arm moved; arm stopped") from None
+            raise Cancelled(f"cancelled while the arm moved; {self._stop(handle)}") from None
         except BusError as exc:
             raise GrabberFailure(
                 GrabberReturn.LOWER_LAYER_UNAVAILABLE, f"cart_move: {exc}"
@@ -120,12 +119,15 @@ class Layers:
             raise Cancelled("cart_move goal was cancelled")
         return outcome.result
 
-    def _stop(self, handle: Any) -> None:
+    def _stop(self, handle: Any) -> str:
+        """Cancel a running cart_move goal and wait (bounded) until the arm stopped."""
         try:
             handle.cancel()
-            handle.result(timeout=CANCEL_WAIT)
+            outcome = handle.result(timeout=CANCEL_WAIT)
         except BusError as exc:
             log.warning("stopping cart_move after a cancel: %s", exc)
+            return f"the arm may still be moving ({exc})"
+        return str(outcome.result.message)
 
     def cart_ok(self, result: CartMoveResult) -> bool:
         """Whether a cart_move result is SUCCESS."""

@@ -1,0 +1,233 @@
+"""Process level, both fleets, the same client code: the object grabber end to end.
+
+The block's final pose is read from the simulator; every action code runs at least once; each
+failure returns its code and the goal ends ABORTED; cancel stops the arm.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import msgspec
+import pytest
+from conftest import ROOT, FleetHandle, shared_fleet
+
+from objectgrabber import transforms as tf
+from objectgrabber.bus.action import ActionClient
+from objectgrabber.bus.errors import GoalRejectedError
+from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose
+from objectgrabber.sdk.gripper import GripperClient
+from schemas.codes import ActionCode, GoalStatus, GrabberReturn
+from schemas.geometry import Point, Pose, Quaternion
+from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
+from schemas.trajectory import JointState
+
+pytestmark = pytest.mark.slow
+
+PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
+PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
+
+
+@pytest.fixture(scope="module", params=["ur10", "baxter"])
+def fleet(request: pytest.FixtureRequest) -> FleetHandle:
+    return shared_fleet(request.param)
+
+
+@pytest.fixture
+def fresh(fleet: FleetHandle) -> FleetHandle:
+    """The fleet with its world reset and the arm at its waiting pose."""
+    SimClient(fleet.session, fleet.name).reset()
+    time.sleep(0.1)
+    return fleet
+
+
+def client(fleet: FleetHandle) -> ActionClient[Any, ObjectGrabberResult]:
+    return ActionClient(
+        fleet.session,
+        f"grabber/{fleet.name}/object_grabber",
+        ObjectGrabberResult,
+        ObjectGrabberFeedback,
+    )
+
+
+def run(fleet: FleetHandle, goal: ObjectGrabberGoal) -> tuple[GoalStatus, ObjectGrabberResult]:
+    outcome = client(fleet).run(goal, timeout=120)
+    return outcome.status, outcome.result
+
+
+class Latest:
+    """The latest message of a msgpack publication."""
+
+    def __init__(self, fleet: FleetHandle, topic: str, tp: type) -> None:
+        self.value: Any = None
+        self._tp = tp
+        self._sub = fleet.session.declare_subscriber(f"grabber/{fleet.name}/{topic}", self._on)
+
+    def _on(self, sample: Any) -> None:
+        self.value = msgspec.msgpack.decode(sample.payload.to_bytes(), type=self._tp)
+
+    def get(self, timeout: float = 5.0) -> Any:
+        deadline = time.monotonic() + timeout
+        while self.value is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert self.value is not None
+        return self.value
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def block_error(fleet: FleetHandle, goal: Pose) -> tuple[float, float]:
+    block = tf.from_pose(SimClient(fleet.session, fleet.name).get_model_state("toy_block"))
+    target = tf.from_pose(goal)
+    angle = tf.angle_between(block, target)
+    return math.dist(block[:3, 3], target[:3, 3]), min(angle, abs(math.pi - angle))
+
+
+def test_example_client_moves_the_block(fresh: FleetHandle) -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "examples.object_grabber_client",
+            "--fleet",
+            fresh.name,
+            "--connect",
+            fresh.endpoint,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "[3/3] drop it off" in proc.stdout and "approach" in proc.stdout
+    position, yaw = block_error(fresh, PLACE.pose)
+    assert position < 0.01 and yaw < math.radians(3.0), (position, math.degrees(yaw))
+    block = SimClient(fresh.session, fresh.name).get_model_state("toy_block")
+    assert block.position.z == pytest.approx(0.7925, abs=0.002)  # resting on the table
+    assert not GripperClient(fresh.session, fresh.name).holding()
+
+
+def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
+    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+    assert status == GoalStatus.SUCCEEDED and result.return_code == 0
+    grabber = ObjectGrabber(fresh.session, fresh.name)
+    away = object_pose(0.55, -0.2, 1.05)
+    away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
+    first = grabber.send(
+        ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+    )
+    back = grabber.move_to_waiting_pose()
+    assert grabber.set_speed_factor(0.5).return_code == 0
+    try:
+        slow = grabber.send(
+            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+        )
+    finally:
+        grabber.set_speed_factor(1.0)
+    assert slow.computed_move_time == pytest.approx(2 * first.computed_move_time, rel=0.02)
+    assert back.computed_move_time > 0
+
+
+def test_straddle_object(fresh: FleetHandle) -> None:
+    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PICK))
+    assert status == GoalStatus.SUCCEEDED, result
+    assert not GripperClient(fresh.session, fresh.name).holding()
+    position, _ = block_error(fresh, PICK.pose)
+    assert position < 0.005  # straddled, not pushed
+
+
+def test_unknown_object(fresh: FleetHandle) -> None:
+    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 4242, PICK))
+    assert status == GoalStatus.ABORTED
+    assert result.return_code == GrabberReturn.FAILED_OBJECT_UNKNOWN
+    assert "4242" in result.message and "TOY_BLOCK_ID" in result.message
+
+
+def test_unknown_action_code(fresh: FleetHandle) -> None:
+    status, result = run(fresh, ObjectGrabberGoal(77))
+    assert status == GoalStatus.ABORTED and result.return_code == GrabberReturn.ACTION_CODE_UNKNOWN
+
+
+def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
+    joints = Latest(fresh, "joint_states", JointState)
+    try:
+        before = joints.get().position
+        far = object_pose(2.5, 1.5, 0.7921)
+        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, far))
+        assert status == GoalStatus.ABORTED
+        assert result.return_code == GrabberReturn.FAILED_CANNOT_REACH, result
+        time.sleep(0.2)
+        after = joints.get().position
+        assert after == pytest.approx(before, abs=1e-3)
+    finally:
+        joints.close()
+
+
+def test_no_block_at_the_pick_up_pose(fresh: FleetHandle) -> None:
+    sim = SimClient(fresh.session, fresh.name)
+    sim.set_model_state("toy_block", Pose(Point(0.75, 0.3, 0.7925), Quaternion()))
+    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK))
+    assert status == GoalStatus.ABORTED
+    assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER, result
+    assert not GripperClient(fresh.session, fresh.name).holding()
+
+
+def test_dropoff_with_nothing_held(fresh: FleetHandle) -> None:
+    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.DROPOFF_OBJECT), 1000, PLACE))
+    assert status == GoalStatus.ABORTED
+    assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER
+
+
+def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandle) -> None:
+    c = client(fresh)
+    stages: list[ObjectGrabberFeedback] = []
+    moving = threading.Event()
+
+    def on_feedback(fb: ObjectGrabberFeedback) -> None:
+        stages.append(fb)
+        if fb.stage == "approach" and fb.progress > 0.2:
+            moving.set()
+
+    joints = Latest(fresh, "joint_states", JointState)
+    try:
+        # slowly (speed 0.1), so that the cancel surely arrives mid-motion at --rate max; the
+        # stop itself uses the arm's full limits
+        slow = ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=0.1)
+        goal = c.send_goal(slow, on_feedback)
+        with pytest.raises(GoalRejectedError, match="busy"):
+            c.send_goal(ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+        assert moving.wait(60), [f.stage for f in stages]
+        t_cancel = time.monotonic()
+        goal.cancel()
+        outcome = goal.result(timeout=30)
+        assert time.monotonic() - t_cancel < 1.0  # wall clock, cancel to result
+        assert outcome.status == GoalStatus.CANCELED
+        assert outcome.result.return_code == GrabberReturn.OBJECT_GRABBER_CANCELLED
+        assert "holding" in outcome.result.message
+        # the arm driver stopped the arm within 1 s of simulated time, within its limits
+        stopped = re.search(r"stopped in ([0-9.]+) s", outcome.result.message)
+        assert stopped is not None, outcome.result.message
+        assert float(stopped.group(1)) < 1.0
+        time.sleep(0.1)
+        assert max(abs(v) for v in joints.get().velocity) < 0.02
+        # the server keeps serving
+        status, _ = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+        assert status == GoalStatus.SUCCEEDED
+    finally:
+        joints.close()
+
+
+def test_sdk_raises_typed_errors(fresh: FleetHandle) -> None:
+    grabber = ObjectGrabber(fresh.session, fresh.name)
+    with pytest.raises(TaskFailed) as err:
+        grabber.dropoff(1000, PLACE)
+    assert err.value.name == "FAILED_OBJECT_NOT_IN_GRIPPER"
+    assert err.value.status == GoalStatus.ABORTED

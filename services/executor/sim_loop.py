@@ -1,7 +1,10 @@
 """The executor's simulation thread: steps the world at a chosen rate and publishes its state.
 
 ``rate`` is the simulated-time speed: 1.0 real time, ``inf`` as fast as the machine can, or any
-factor. ``joint_states`` and ``clock`` go out every :data:`STATE_PERIOD` of simulated time, but
+factor. At ``inf`` ("max") the loop runs flat out only while something moves (a trajectory, the
+fingers, a model settling) and for :data:`IDLE_AFTER` of simulated time after; a world at rest
+advances at real time, so an idle fleet costs little CPU. ``joint_states`` and ``clock`` go out
+every :data:`STATE_PERIOD` of simulated time, but
 never more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at ``--rate max`` the
 simulated-time rate of the messages drops while the wall-clock rate stays bounded).
 """
@@ -24,6 +27,8 @@ STATE_PERIOD = 1.0 / 120.0
 MAX_STATE_RATE = 250.0
 #: Physics steps per chunk taken under the world's lock.
 CHUNK = 2
+#: Simulated time a "max" loop keeps running flat out after the world came to rest [s].
+IDLE_AFTER = 0.25
 
 
 def parse_rate(text: str) -> float:
@@ -75,6 +80,8 @@ class SimLoop:
         last_state_sim = -math.inf
         last_state_wall = -math.inf
         last_slow_wall = -math.inf
+        last_busy = sim0
+        paced_rate = self.rate
         min_wall = 1.0 / MAX_STATE_RATE
         try:
             while not self._stop.is_set():
@@ -89,13 +96,22 @@ class SimLoop:
                 if now_wall - last_slow_wall >= 1.0 / 30.0:
                     self._publish_slow()
                     last_slow_wall = now_wall
-                if math.isfinite(self.rate):
-                    ahead = (now_sim - sim0) / self.rate - (now_wall - wall0)
+                rate = self.rate
+                if not math.isfinite(rate):
+                    if self.world.busy():
+                        last_busy = now_sim
+                    if now_sim - last_busy > IDLE_AFTER:
+                        rate = 1.0  # at rest: real time
+                if math.isfinite(rate):
+                    if rate != paced_rate:  # (re)start pacing from here
+                        wall0, sim0, paced_rate = now_wall, now_sim, rate
+                    ahead = (now_sim - sim0) / rate - (now_wall - wall0)
                     if ahead > 0:
                         self._stop.wait(ahead)
                     elif ahead < -0.5:  # fell behind (e.g. a slow snapshot): do not sprint
-                        wall0 = now_wall - (now_sim - sim0) / self.rate
+                        wall0 = now_wall - (now_sim - sim0) / rate
                 else:
+                    paced_rate = math.inf
                     time.sleep(0)  # let the service threads take the GIL between chunks
         except Exception:
             log.exception("simulation loop failed")

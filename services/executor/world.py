@@ -205,6 +205,20 @@ class SimWorld:
         if self.fingers is not None:
             self.fingers.update(self.dt)
 
+    def busy(self, speed: float = 1e-3) -> bool:
+        """Whether anything moves: a trajectory, the fingers, or a model faster than ``speed``
+        [m/s or rad/s]."""
+        with self.lock:
+            if self._execution is not None and not self._execution.done:
+                return True
+            if self.fingers is not None and self.fingers.moving:
+                return True
+            for uid in self._movable().values():
+                linear, angular = self.client.getBaseVelocity(uid)
+                if max(map(abs, (*linear, *angular))) > speed:
+                    return True
+            return False
+
     # ------------------------------------------------------------------ models
     def list_models(self) -> list[str]:
         """Model names: the robot first, then the others in load / spawn order."""

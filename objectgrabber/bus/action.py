@@ -181,6 +181,9 @@ class ActionServer(Generic[Goal, Result]):
                 return SendGoalReply(request.goal_id, False, "duplicate goal_id")
             if self._one_at_a_time and any(g.status not in _TERMINAL for g in self._goals.values()):
                 return SendGoalReply(request.goal_id, False, "busy")
+            reason = self._accept(goal) if self._accept is not None else None
+            if reason:
+                return SendGoalReply(request.goal_id, False, reason)
             record = _GoalRecord(request.goal_id, goal)
             self._goals[request.goal_id] = record
         self._publish_status()

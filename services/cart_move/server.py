@@ -157,7 +157,9 @@ class CartMoveServer:
     # ---- commands --------------------------------------------------------------------------
     def accept(self, goal: CartMoveGoal) -> str | None:
         """Reject a second execution while one runs."""
-        if goal.command_code == CartCommand.EXECUTE_PLANNED_PATH and self._exec_lock.locked():
+        # claimed here, under the action server's lock, so two goals cannot both get in
+        executing = goal.command_code == CartCommand.EXECUTE_PLANNED_PATH
+        if executing and not self._exec_lock.acquire(blocking=False):
             return "busy"
         return None
 
@@ -174,7 +176,10 @@ class CartMoveServer:
             )
         try:
             if code == CartCommand.EXECUTE_PLANNED_PATH:
-                return self.execute(handle)
+                try:
+                    return self.execute(handle)
+                finally:
+                    self._exec_lock.release()  # claimed by accept()
             return self.query_or_plan(code, goal)
         except CommandFailed as exc:
             return CartMoveResult(int(exc.code), exc.message, goal.plan_id)
@@ -309,22 +314,18 @@ class CartMoveServer:
 
     # ---- execution ---------------------------------------------------------------------------
     def execute(self, handle: GoalHandle[CartMoveGoal]) -> CartMoveResult:
-        """Send a plan to the executor and wait, bounded in simulated time."""
+        """Send a plan to the executor and wait, bounded in simulated time (the caller holds
+        the execution claim taken by :meth:`accept`)."""
         plan_id, plan = self._plan_by_id(handle.goal.plan_id)
-        if not self._exec_lock.acquire(blocking=False):
-            raise CommandFailed(CartReturn.PATH_NOT_VALID, "busy: another plan is executing")
-        try:
-            q_now, _ = self.current()
-            gap = float(np.max(np.abs(q_now - plan.q_start)))
-            if gap > START_TOLERANCE:
-                raise CommandFailed(
-                    CartReturn.PATH_NOT_VALID,
-                    f"plan {plan_id} starts {gap:.3f} rad away from the arm's "
-                    f"joints (at most {START_TOLERANCE} rad): plan again",
-                )
-            return self._follow_plan(handle, plan_id, plan)
-        finally:
-            self._exec_lock.release()
+        q_now, _ = self.current()
+        gap = float(np.max(np.abs(q_now - plan.q_start)))
+        if gap > START_TOLERANCE:
+            raise CommandFailed(
+                CartReturn.PATH_NOT_VALID,
+                f"plan {plan_id} starts {gap:.3f} rad away from the arm's "
+                f"joints (at most {START_TOLERANCE} rad): plan again",
+            )
+        return self._follow_plan(handle, plan_id, plan)
 
     def _follow_plan(
         self, handle: GoalHandle[CartMoveGoal], plan_id: str, plan: Plan

@@ -183,7 +183,7 @@ def test_cli_param_and_service_call(fleet: Bus) -> None:
     out = run_cli(fleet, "service", "call", FRAMES, "{not json")
     assert out.returncode == 2
     out = run_cli(fleet, "service", "call", "grabber/ur10/nothing", "{}", "--timeout", "1")
-    assert out.returncode == 3 and "no service" in out.stderr
+    assert out.returncode == 3 and "nothing answered" in out.stderr
     out = run_cli(fleet, "list", "ur10", "--json")
     assert out.returncode == 0
     assert json.loads(out.stdout)["ur10"] == {"frames": "ready", "params": "ready"}

@@ -18,12 +18,35 @@ class NoRouterError(BusError):
         super().__init__(msg + "; start one with `grabber router` or `grabber up FLEET`")
 
 
+class AccessDeniedError(NoRouterError):
+    """Something accepts connections at the endpoints but refused the Zenoh session.
+
+    Zenoh gives no reason (only the router's debug log has it): typically the router requires
+    user/password or TLS credentials this client does not have, or they are wrong.
+    """
+
+    def __init__(self, endpoints: list[str], hint: str = "") -> None:
+        self.endpoints = endpoints
+        msg = (
+            f"the Zenoh router at {', '.join(endpoints)} refused the connection: credentials "
+            "may be missing or wrong"
+        )
+        if hint:
+            msg += f" ({hint})"
+        BusError.__init__(
+            self, msg + "; set them in the file $GRABBER_ZENOH_CONFIG names (docs/security.md)"
+        )
+
+
 class NoServiceError(BusError):
     """Nothing answered a query on a key (no such service, or access denied by the router)."""
 
     def __init__(self, key: str) -> None:
         self.key = key
-        super().__init__(f"no service answers on {key!r} (is the fleet up? `grabber list`)")
+        super().__init__(
+            f"nothing answered on {key!r}: no such service, or the router's access control "
+            "denied the call (is the fleet up? `grabber list`)"
+        )
 
 
 class ServiceError(BusError):

@@ -2,23 +2,29 @@
 
 The endpoint comes from a flag or ``GRABBER_ZENOH_CONNECT`` (comma-separated), default
 ``tcp/127.0.0.1:7447``. Nothing listens on or connects to anything the caller did not name.
+Credentials (user/password, TLS) come from the file ``GRABBER_ZENOH_CONFIG`` names; a router that
+refuses a client raises :class:`~objectgrabber.bus.errors.AccessDeniedError`, not a bare
+"unable to connect".
 """
 
 from __future__ import annotations
 
 import json
 import os
+import socket
 from collections.abc import Sequence
 from typing import Any
 
 import zenoh
 
-from objectgrabber.bus.errors import NoRouterError
+from objectgrabber.bus.errors import AccessDeniedError, NoRouterError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ENDPOINT_ENV = "GRABBER_ZENOH_CONNECT"
 #: Extra Zenoh configuration (a JSON5 object file) merged into every session, e.g. credentials.
 CONFIG_ENV = "GRABBER_ZENOH_CONFIG"
+#: How long a refused session's endpoints are probed with a plain TCP connect [s].
+PROBE_TIMEOUT = 0.5
 
 
 def default_endpoints() -> list[str]:
@@ -72,10 +78,47 @@ def open_client(
 ) -> zenoh.Session:
     """Open a client session; raise :class:`NoRouterError` if no router answers."""
     eps = list(endpoints or default_endpoints())
+    conf = client_config(eps, extra)
     try:
-        return zenoh.open(client_config(eps, extra))
+        return zenoh.open(conf)
     except zenoh.ZError as exc:
+        # Zenoh says the same for "nothing listens" and "the router refused us": tell them apart.
+        accepting = [ep for ep in eps if _accepts_tcp(ep)]
+        if accepting:
+            raise AccessDeniedError(accepting, _credentials_hint(conf, accepting)) from exc
         raise NoRouterError(eps, str(exc).split(" at /", 1)[0].rstrip(". ")) from exc
+
+
+def _accepts_tcp(endpoint: str) -> bool:
+    """Whether something accepts a TCP connection at a ``tcp/`` or ``tls/`` endpoint."""
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return False
+    address = address.split("#", 1)[0].split("?", 1)[0]
+    host, _, port = address.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=PROBE_TIMEOUT):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def _setting(conf: zenoh.Config, key: str) -> Any:
+    return json.loads(conf.get_json(key))
+
+
+def _credentials_hint(conf: zenoh.Config, endpoints: Sequence[str]) -> str:
+    """What this client presents, to tell a missing credential from a wrong one."""
+    user = _setting(conf, "transport/auth/usrpwd/user")
+    parts = [f"user {user!r}" if user else "no user/password"]
+    if any(ep.startswith("tls/") for ep in endpoints):
+        ca = _setting(conf, "transport/link/tls/root_ca_certificate")
+        cert = _setting(conf, "transport/link/tls/connect_certificate")
+        parts.append(f"TLS CA {ca}" if ca else "no TLS CA certificate")
+        parts.append(f"client certificate {cert}" if cert else "no client certificate (mTLS)")
+    else:
+        parts.append("a tcp/ endpoint (a router with TLS needs tls/)")
+    return "this client: " + ", ".join(parts)
 
 
 def open_router(

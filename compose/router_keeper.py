@@ -18,7 +18,7 @@ from typing import Any
 from compose.errors import RouterError
 from compose.logs import LogSink, pump
 from compose.process import create_time, describe_exit, spawn, stop_group
-from objectgrabber.bus.errors import NoRouterError
+from objectgrabber.bus.errors import AccessDeniedError, NoRouterError
 from objectgrabber.bus.session import open_client
 
 #: How long a router we started may take to answer [s].
@@ -26,12 +26,18 @@ ROUTER_START_TIMEOUT = 10.0
 #: How long the session may be without a router before we start one [s].
 LOST_GRACE = 1.0
 CHECK_PERIOD = 0.25
+#: How long a refusal must last before it counts (a starting router refuses briefly) [s].
+REFUSED_GRACE = 2.0
 
 
-def probe(endpoints: Sequence[str]) -> bool:
-    """Whether a router answers at ``endpoints`` (opens and closes a client session)."""
+def probe(endpoints: Sequence[str], extra: Mapping[str, Any] | None = None) -> bool:
+    """Whether a router answers at ``endpoints`` (opens and closes a client session with the
+    settings ``extra``, e.g. credentials). Raises :class:`AccessDeniedError` if one answers
+    but refuses the session."""
     try:
-        session = open_client(list(endpoints))
+        session = open_client(list(endpoints), dict(extra or {}))
+    except AccessDeniedError:
+        raise
     except NoRouterError:
         return False
     session.close()
@@ -49,8 +55,11 @@ class RouterKeeper:
         sink: Callable[[], LogSink],
         event: Callable[[str], None],
         env: Mapping[str, str] | None = None,
+        client_extra: Mapping[str, Any] | None = None,
     ) -> None:
         self.endpoints = list(endpoints)
+        #: Settings of our probing client sessions (the fleet's credentials).
+        self.client_extra = dict(client_extra or {})
         self.peers = list(peers)
         self.config = dict(config)
         self._sink_factory = sink
@@ -96,14 +105,25 @@ class RouterKeeper:
         self._event(f"started a router (pid {self.proc.pid}) on {', '.join(self.endpoints)}")
 
     def ensure(self, timeout: float = ROUTER_START_TIMEOUT) -> None:
-        """Use the router answering at the endpoints, or start one and wait until it answers."""
-        if probe(self.endpoints):
+        """Use the router answering at the endpoints, or start one and wait until it answers.
+
+        A router that is still starting accepts TCP before it accepts sessions, which looks
+        like a refusal: a refusal counts only once it lasts (:data:`REFUSED_GRACE`, or until
+        ``timeout`` for the router we started)."""
+        state = self._try()
+        settle = time.monotonic() + REFUSED_GRACE
+        while isinstance(state, AccessDeniedError) and time.monotonic() < settle:
+            time.sleep(0.1)
+            state = self._try()
+        if isinstance(state, AccessDeniedError):
+            raise RouterError(f"cannot use the router: {state}") from state
+        if state:
             self._event(f"using the router already running at {', '.join(self.endpoints)}")
             return
         self._start()
         assert self.proc is not None
         deadline = time.monotonic() + timeout
-        while not probe(self.endpoints):
+        while (state := self._try()) is not True:
             if self.proc.poll() is not None:
                 self._reap()
                 lines = self._sink.tail(10) if self._sink else []
@@ -112,11 +132,26 @@ class RouterKeeper:
                     f"({describe_exit(self.proc.returncode)}): " + " / ".join(lines)
                 )
             if time.monotonic() > deadline:
+                if isinstance(state, AccessDeniedError):
+                    raise RouterError(
+                        f"the router we started refuses our own session: {state}"
+                    ) from state
                 raise RouterError(
                     f"the router we started (pid {self.proc.pid}) does not answer at "
                     f"{', '.join(self.endpoints)} after {timeout:.0f} s"
                 )
             time.sleep(0.05)
+
+    def _try(self) -> bool | AccessDeniedError:
+        """True if a router answers, False if none does, the error if one refuses us."""
+        try:
+            return probe(self.endpoints, self.client_extra)
+        except AccessDeniedError as exc:
+            return exc
+
+    def _probe(self) -> bool:
+        """Whether a router answers (one that refuses our credentials answers too)."""
+        return self._try() is not False
 
     def _reap(self) -> None:
         if self._pump is not None:
@@ -136,7 +171,7 @@ class RouterKeeper:
             self._event(f"our router (pid {self.proc.pid}) {describe_exit(self.proc.returncode)}")
             self.proc = None
             self._lost_since = now
-            if now >= self._next_try and not probe(self.endpoints):
+            if now >= self._next_try and not self._probe():
                 self._restart(now, "restarting it")
             return
         if connected():
@@ -147,7 +182,7 @@ class RouterKeeper:
             self._lost_since = now
         if now - self._lost_since < LOST_GRACE or now < self._next_try:
             return
-        if probe(self.endpoints):  # one answers: our session is about to reconnect to it
+        if self._probe():  # one answers: our session is about to reconnect to it
             self._lost_since = now
             return
         self._restart(now, "starting one")

@@ -15,7 +15,15 @@ States: ``waiting`` (for its dependencies), ``starting``, ``ready``, ``restartin
 :data:`DEFAULT_LEASE` seconds (Zenoh's default is 10 s) through a generated
 ``GRABBER_ZENOH_CONFIG`` file, so a frozen service turns stale within that time.
 
-The states are served as JSON on ``grabber/<fleet>/_supervisor/state`` (``grabber list``) and
+A fleet file with ``[security]`` gets its credentials and TLS files into that configuration
+file and into the router we start (with its access control; see :mod:`compose.security`). A
+fleet file with ``[hosts]`` is run one host at a time: this supervisor runs the part of
+:func:`compose.hosts.choose_host` (``$GRABBER_HOST`` or the host whose address is local), and a
+dependency that runs on another host is ready when its liveliness token arrives over the
+linked routers.
+
+The states are served as JSON on ``grabber/<fleet>/_supervisor/state`` (``grabber list``;
+``_supervisor/<host>/state`` for a host's part) and
 written to ``supervisor.json`` in the fleet's run folder (:mod:`compose.runfolder`), which is
 also how ``grabber down`` finds the supervisor's PID. On SIGINT / SIGTERM / SIGHUP the services
 are stopped in reverse start order (SIGINT, SIGTERM, SIGKILL; a second signal hurries it), then
@@ -48,11 +56,14 @@ from compose.errors import (
     ServiceStartError,
     SupervisorError,
 )
-from compose.fleet import FleetSpec, ServiceSpec
+from compose.fleet import FleetError, FleetSpec, ServiceSpec
+from compose.hosts import HOST_ENV, choose_host
 from compose.logs import Console, LogSink, pump
 from compose.process import create_time, describe_exit, spawn, stop_group
 from compose.router_keeper import RouterKeeper
 from compose.runfolder import FleetLock, new_run, read_state, remove_state, write_state
+from compose.security import check_endpoints, client_settings, config_text, router_settings
+from compose.security import write_private as write_private_file
 from objectgrabber.bus.session import CONFIG_ENV, ENDPOINT_ENV, open_client
 from schemas import keys
 
@@ -114,11 +125,14 @@ class Supervisor:
         lease: float = DEFAULT_LEASE,
         grace: float = DEFAULT_GRACE,
         console: TextIO | None = None,
+        host: str | None = None,
     ) -> None:
         self.spec = spec
         self.name = keys.check_name(name or spec.name)
         self.root = root
         self.endpoints = list(endpoints or [spec.router.endpoint])
+        #: The host whose part of a multi-host fleet this supervisor runs ("" if none).
+        self.host = host or ""
         self.lease = lease
         self.grace = grace
         self.order = spec.start_order()
@@ -138,6 +152,9 @@ class Supervisor:
         self._declared: list[Any] = []
         self._router: RouterKeeper | None = None
         self._child_env: dict[str, str] = {}
+        self._client_extra: dict[str, Any] = {}
+        self._router_settings: dict[str, Any] = {}
+        self._waiting_remote: set[tuple[str, str]] = set()
         self._started = time.monotonic()
         self._started_wall = datetime.now().astimezone().isoformat(timespec="seconds")
         self._create_time = create_time(os.getpid())
@@ -157,6 +174,7 @@ class Supervisor:
 
     def run(self) -> int:
         """Start the fleet, supervise it until stopped, stop it. Raises on a failed start-up."""
+        self._prepare()
         lock = FleetLock(self.name, self.root)
         lock.acquire(read_state(self.name, self.root))
         try:
@@ -173,6 +191,29 @@ class Supervisor:
 
     # ---------------------------------------------------------------- set-up
 
+    def _prepare(self) -> None:
+        """Pick this host's part of a multi-host fleet; compile the security settings."""
+        try:
+            if self.spec.hosts:
+                whole = self.spec
+                self.host = choose_host(whole, self.host or None)
+                self.spec = whole.part(self.host)
+                if self.endpoints == [whole.router.endpoint]:
+                    self.endpoints = [self.spec.router.endpoint]
+                self.order = self.spec.start_order()
+            self._client_extra = client_settings(self.spec)
+            self._router_settings = router_settings(self.spec, self.name)
+            check_endpoints(self.spec, [*self.endpoints, *self.spec.router.peers], False)
+        except SupervisorError:
+            raise
+        except FleetError as exc:
+            raise SupervisorError(str(exc)) from exc
+
+    @property
+    def _supervisor_token(self) -> str:
+        """``_supervisor`` or, for a host's part, ``_supervisor/<host>``."""
+        return f"_supervisor/{self.host}" if self.host else "_supervisor"
+
     def _open_run(self) -> None:
         self.run_dir = new_run(self.name, self.root)
         width = max([len(n) for n in self.order] + [len("supervisor")])
@@ -188,6 +229,8 @@ class Supervisor:
             self.spec.router.config,
             sink=lambda: LogSink(self._run_path("router.log"), "router", self._console),
             event=self._event,
+            env=self._router_env(),
+            client_extra=self._client_extra,
         )
         self._save()
 
@@ -199,20 +242,25 @@ class Supervisor:
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
         env[ENDPOINT_ENV] = ",".join(self.endpoints)
+        settings = dict(self._client_extra)
         if self.lease > 0:
-            ms = round(self.lease * 1000)
-            user_file = os.environ.get(CONFIG_ENV)
-            if user_file:
-                conf = zenoh.Config.from_file(user_file)
-                conf.insert_json5("transport/link/tx/lease", str(ms))
-                text = str(conf)
-            else:
-                text = json.dumps({"transport": {"link": {"tx": {"lease": ms}}}})
+            settings["transport/link/tx/lease"] = round(self.lease * 1000)
+        if settings:
             path = self._run_path("zenoh-client.json5")
-            path.write_text(text)
-            path.chmod(0o600)
+            write_private_file(path, config_text(settings, os.environ.get(CONFIG_ENV)))
             env[CONFIG_ENV] = str(path)
+        if self.host:
+            env[HOST_ENV] = self.host
         return env
+
+    def _router_env(self) -> dict[str, str] | None:
+        """The environment of a router we start: its security settings (passwords, ACL) go in
+        a private file named by ``GRABBER_ZENOH_CONFIG``, not on its command line."""
+        if not self._router_settings:
+            return None
+        path = self._run_path("zenoh-router.json5")
+        write_private_file(path, config_text(self._router_settings, os.environ.get(CONFIG_ENV)))
+        return {**os.environ, CONFIG_ENV: str(path)}
 
     def _install_signals(self) -> dict[int, Any]:
         def handler(signum: int, frame: FrameType | None) -> None:
@@ -232,15 +280,19 @@ class Supervisor:
 
     def _run(self) -> int:
         assert self._router is not None
+        where = ""
+        if self.host:
+            remote = ", ".join(f"{n} on {h}" for n, h in self.spec.remote.items()) or "none"
+            where = f"; host {self.host} (elsewhere: {remote})"
         self._event(
             f"fleet {self.name}: {self.spec.path} (robot {self.spec.robot}), services "
-            f"{', '.join(self.order)}; endpoint {', '.join(self.endpoints)}; "
+            f"{', '.join(self.order)}; endpoint {', '.join(self.endpoints)}{where}; "
             f"run folder {self.run_dir}; supervisor pid {os.getpid()}"
         )
         try:
             self._router.ensure()
             self._save()
-            self._session = open_client(self.endpoints)
+            self._session = open_client(self.endpoints, self._client_extra)
             self._check_name_free()
             self._declare()
             if not self._start_all():
@@ -266,11 +318,13 @@ class Supervisor:
             for r in self._session.liveliness().get(f"{prefix}/**", timeout=2.0)
             if r.ok is not None
         )
-        if "_supervisor" in live:
+        if "_supervisor" in live or self._supervisor_token in live:
             raise FleetRunningError(
                 f"another supervisor of fleet {self.name!r} is connected to the router at "
                 f"{', '.join(self.endpoints)}; use another --name"
             )
+        if self.host:  # the other hosts' supervisors and services are expected
+            live = [n for n in live if n.split("/", 1)[0] in self.spec.services]
         if live:
             raise FleetRunningError(
                 f"fleet {self.name!r} already has live services on the router at "
@@ -284,8 +338,8 @@ class Supervisor:
         live = self._session.liveliness()
         self._declared = [
             live.declare_subscriber(f"{prefix}/**", self._on_token, history=True),
-            self._session.declare_queryable(supervisor_key(self.name, "state"), self._on_query),
-            live.declare_token(keys.liveliness_key(self.name, "_supervisor")),
+            self._session.declare_queryable(self._state_key, self._on_query),
+            live.declare_token(keys.liveliness_key(self.name, self._supervisor_token)),
         ]
 
     def _start_all(self) -> bool:
@@ -313,9 +367,7 @@ class Supervisor:
         if start_phase:
             for name in self.order:
                 svc = self._services[name]
-                deps_ready = all(
-                    self._services[d].state == ServiceState.READY for d in svc.spec.depends
-                )
+                deps_ready = all(self._dep_ready(svc, d) for d in svc.spec.depends)
                 if svc.state == ServiceState.WAITING and deps_ready:
                     self._spawn(svc)
         for svc in self._services.values():
@@ -331,6 +383,20 @@ class Supervisor:
                     self._set_state(svc, ServiceState.READY, "liveliness token is back")
             elif svc.state == ServiceState.RESTARTING and now >= svc.next_start:
                 self._spawn(svc)
+
+    def _dep_ready(self, svc: _Service, dep: str) -> bool:
+        """A local dependency is ready by its state; a remote one by its liveliness token."""
+        if dep not in self.spec.remote:
+            return self._services[dep].state == ServiceState.READY
+        if self._token_live(dep):
+            return True
+        if (svc.name, dep) not in self._waiting_remote and svc.state == ServiceState.WAITING:
+            self._waiting_remote.add((svc.name, dep))
+            self._event(
+                f"{svc.name}: waiting for {dep} on host {self.spec.remote[dep]} "
+                f"(liveliness token {keys.liveliness_key(self.name, dep)})"
+            )
+        return False
 
     def _check_starting(
         self, svc: _Service, code: int | None, now: float, start_phase: bool
@@ -497,6 +563,7 @@ class Supervisor:
             "started": self._started_wall,
             "run_dir": str(self.run_dir),
             "endpoints": self.endpoints,
+            "host": self.host,
             "router": {
                 "owned": bool(router and router.owned),
                 "pid": router.pid if router is not None else None,
@@ -530,6 +597,10 @@ class Supervisor:
             seen = self._tokens.get(name)
         return seen is not None and seen >= since
 
+    @property
+    def _state_key(self) -> str:
+        return supervisor_key(self.name, f"{self.host}/state" if self.host else "state")
+
     def _on_query(self, query: zenoh.Query) -> None:
         snap = self._snapshot()
         body = {
@@ -540,8 +611,10 @@ class Supervisor:
             "run_dir": snap["run_dir"],
             "router": "own" if snap["router"]["owned"] else "shared",
         }
+        if self.host:
+            body["host"] = self.host
         query.reply(
-            supervisor_key(self.name, "state"),
+            self._state_key,
             json.dumps(body).encode(),
             encoding=zenoh.Encoding.APPLICATION_JSON,
         )

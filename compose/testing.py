@@ -51,6 +51,8 @@ class Fleet:
 
     ``overrides`` maps ``"service.option"`` to a value (``--set``); ``name`` renames the fleet;
     ``env`` adds environment variables (e.g. ``PYTHONPATH`` for test-only service modules).
+    ``wrapper`` prefixes the command line with a program that execs it in place, e.g.
+    ``["ip", "netns", "exec", NS]`` to run the fleet in a network namespace.
     The supervisor gets SIGTERM if the thread that created the Fleet ends (PR_SET_PDEATHSIG).
     """
 
@@ -66,8 +68,10 @@ class Fleet:
         lease: float | None = None,
         extra_args: Sequence[str] = (),
         env: Mapping[str, str] | None = None,
+        wrapper: Sequence[str] = (),
     ) -> None:
         self.fleet = fleet
+        self.wrapper = list(wrapper)
         self.endpoint = endpoint or free_endpoint()
         self.name = name or load_fleet(fleet).name
         self.overrides = {k: v for k, v in (overrides or {}).items()}
@@ -82,12 +86,13 @@ class Fleet:
         self._ready = threading.Event()
         self._reader: threading.Thread | None = None
         self._seen_pids: dict[str, tuple[int, float | None]] = {}
+        self._launched_at = 0.0
 
     # ------------------------------------------------------------ lifecycle
 
     def argv(self) -> list[str]:
         """The ``grabber up`` command line."""
-        argv = [sys.executable, "-m", "objectgrabber.cli.main", "up", self.fleet]
+        argv = [*self.wrapper, sys.executable, "-m", "objectgrabber.cli.main", "up", self.fleet]
         argv += ["--name", self.name, "--connect", self.endpoint]
         for key, value in self.overrides.items():
             argv += ["--set", f"{key}={value}" if value is not None else key]
@@ -97,13 +102,26 @@ class Fleet:
 
     def start(self) -> Fleet:
         """Start the supervisor and wait (bounded) until the fleet is ready."""
+        self.launch()
+        return self.wait_ready()
+
+    def launch(self) -> Fleet:
+        """Start the supervisor without waiting (then :meth:`wait_ready`)."""
         self.proc = spawn(self.argv(), self.env)
         pattern = re.compile(rf"\bfleet {re.escape(self.name)} ready\b")
         self._reader = threading.Thread(
             target=self._read, args=(self.proc, pattern), name="fleet-output", daemon=True
         )
         self._reader.start()
-        deadline = time.monotonic() + self.ready_timeout
+        self._launched_at = time.monotonic()
+        return self
+
+    def wait_ready(self) -> Fleet:
+        """Wait until the launched fleet is ready (bounded by ``ready_timeout`` from launch);
+        stop it and raise :class:`FleetStartError` with its output otherwise."""
+        if self.proc is None:
+            raise SupervisorError(f"fleet {self.name}: wait_ready() before launch()")
+        deadline = self._launched_at + self.ready_timeout
         while not self._ready.wait(0.05):
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 why = (
@@ -116,6 +134,11 @@ class Fleet:
                     f"fleet {self.name} {why}; supervisor output:\n" + "\n".join(self.output[-40:])
                 )
         return self
+
+    @property
+    def ready(self) -> bool:
+        """Whether the supervisor said the fleet is ready."""
+        return self._ready.is_set()
 
     def _read(self, proc: subprocess.Popen[bytes], pattern: re.Pattern[str]) -> None:
         assert proc.stdout is not None
@@ -233,3 +256,22 @@ class Fleet:
             if not alive or time.monotonic() > deadline:
                 return alive
             time.sleep(0.05)
+
+
+def wait_all_ready(*fleets: Fleet) -> None:
+    """Wait (bounded by the longest ``ready_timeout``) until every launched fleet is ready,
+    e.g. the parts of a multi-host fleet, which wait for each other's services. If one exits
+    or time runs out, stop them all and raise :class:`FleetStartError` with every output."""
+    deadline = time.monotonic() + max(f.ready_timeout for f in fleets)
+    while not all(f.ready for f in fleets):
+        failed = [f for f in fleets if f.proc is None or f.proc.poll() is not None]
+        if failed or time.monotonic() > deadline:
+            for fleet in fleets:
+                fleet.stop()
+            why = "exited" if failed else "not ready in time"
+            outputs = "\n".join(
+                f"--- {f.name} ({' '.join(f.wrapper) or 'here'}):\n" + "\n".join(f.output[-30:])
+                for f in fleets
+            )
+            raise FleetStartError(f"fleets {why}; supervisor outputs:\n{outputs}")
+        time.sleep(0.05)

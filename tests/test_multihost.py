@@ -26,9 +26,9 @@ from typing import Any
 import pytest
 from tls_certs import make_certificates
 
+from compose.fleet import FleetError, load_fleet
+from compose.hosts import choose_host
 from compose.testing import Fleet, wait_all_ready
-
-pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parent.parent
 PORT = 17447  # inside namespaces of our own: nothing else listens there
@@ -139,15 +139,14 @@ def write_fleet(folder: Path, hosts: Hosts, scheme: str, security: str = "") -> 
     return path
 
 
-def host_fleet(path: Path, hosts: Hosts, host: str, scheme: str, tmp: Path) -> Fleet:
-    ns, ip = (hosts.arm, hosts.arm_ip) if host == "arm" else (hosts.brain, hosts.brain_ip)
+def host_fleet(path: Path, hosts: Hosts, host: str, endpoint: str, tmp: Path) -> Fleet:
     return Fleet(
         str(path),
         name="cell",
-        endpoint=f"{scheme}/{ip}:{PORT}",
+        endpoint=endpoint,
         overrides={"executor.rate": "max"},
         run_dir=tmp / f"runs-{host}",
-        wrapper=hosts.run(ns),
+        wrapper=hosts.run(hosts.arm if host == "arm" else hosts.brain),
         ready_timeout=90.0,
     )
 
@@ -177,9 +176,11 @@ def probe(hosts: Hosts, ns: str, endpoint: str, config: Path | None, block: bool
 
 def run_cell(path: Path, hosts: Hosts, scheme: str, tmp: Path, client_config: Path | None) -> Any:
     """Start both parts, run the example client from brain, probe from both hosts."""
-    arm = host_fleet(path, hosts, "arm", scheme, tmp)
-    brain = host_fleet(path, hosts, "brain", scheme, tmp)
-    brain_ep, arm_ep = brain.endpoint, arm.endpoint
+    arm_ep, brain_ep = f"{scheme}/{hosts.arm_ip}:{PORT}", f"{scheme}/{hosts.brain_ip}:{PORT}"
+    # arm's supervisor gets the file's router endpoint, as `grabber up` without --connect
+    # does: with [hosts] it must listen on its host's endpoint instead.
+    arm = host_fleet(path, hosts, "arm", load_fleet(str(path)).router.endpoint, tmp)
+    brain = host_fleet(path, hosts, "brain", brain_ep, tmp)
     with ExitStack() as stack:
         for fleet in (brain, arm):  # brain first: its cart_move waits for arm's executor
             stack.callback(fleet.stop)
@@ -194,6 +195,7 @@ def run_cell(path: Path, hosts: Hosts, scheme: str, tmp: Path, client_config: Pa
             "object_grabber",
         }
         assert "host brain (elsewhere: executor on arm, gripper on arm)" in brain.log("supervisor")
+        assert f"endpoint {arm_ep}; host arm" in arm.log("supervisor")
         client = in_namespace(
             hosts,
             hosts.brain,
@@ -219,11 +221,31 @@ def run_cell(path: Path, hosts: Hosts, scheme: str, tmp: Path, client_config: Pa
     return as_client
 
 
+def test_a_host_runs_its_part_and_waits_for_the_other_hosts_services(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("GRABBER_HOST", raising=False)
+    spec = load_fleet(str(write_fleet(tmp_path, Hosts("a", "b", "10.0.0.1", "10.0.0.2"), "tcp")))
+    arm, brain = spec.part("arm"), spec.part("brain")
+    assert arm.start_order() == ["executor", "gripper"]
+    assert brain.start_order() == ["params", "frames", "manip_query", "cart_move", "object_grabber"]
+    assert arm.remote["params"] == "brain" and brain.remote["executor"] == "arm"
+    assert arm.router.endpoint == f"tcp/10.0.0.1:{PORT}" and arm.router.peers == []
+    assert brain.router.peers == [f"tcp/10.0.0.1:{PORT}"]  # the later host links to the earlier
+    assert choose_host(spec, "brain") == "brain"
+    with pytest.raises(FleetError, match="which host is this"):
+        choose_host(spec)  # neither 10.0.0.1 nor 10.0.0.2 is on this machine
+    with pytest.raises(FleetError, match="unknown host"):
+        spec.part("nowhere")
+
+
+@pytest.mark.slow
 def test_pick_and_place_across_two_hosts(hosts: Hosts, tmp_path: Path) -> None:
     path = write_fleet(tmp_path, hosts, "tcp")
     run_cell(path, hosts, "tcp", tmp_path, None)
 
 
+@pytest.mark.slow
 def test_pick_and_place_across_two_hosts_with_mutual_tls_and_logins(
     hosts: Hosts, tmp_path: Path
 ) -> None:

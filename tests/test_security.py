@@ -166,6 +166,32 @@ def test_a_client_without_credentials_is_refused_with_a_clear_error(secured: Any
     assert not isinstance(nothing.value, AccessDeniedError)
 
 
+def test_secrets_stay_in_private_files(secured: Any) -> None:
+    """Passwords reach the router and the services through mode-600 files, never argv."""
+    fleet, passwords, _ = secured
+    for name in ("zenoh-router.json5", "zenoh-client.json5"):
+        path = fleet.run_dir() / name
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600, path
+        assert passwords["grabber"] in path.read_text()
+    for pid in fleet.all_pids():
+        cmdline = " ".join(psutil.Process(pid).cmdline())
+        assert not any(p in cmdline for p in passwords.values()), cmdline
+
+
+def test_a_supervisor_without_the_credentials_says_so(secured: Any, tmp_path: Path) -> None:
+    fleet, _, _ = secured
+    path = tmp_path / "plain.toml"
+    path.write_text('name = "plain"\nrobot = "ur10"\n' + LIGHT_SERVICES)
+    env = {**os.environ, "GRABBER_RUN_DIR": str(tmp_path / "runs")}
+    env.pop("GRABBER_ZENOH_CONFIG", None)
+    done = subprocess.run(
+        [*CLI, "up", str(path), "--connect", fleet.endpoint],
+        env=env, capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 1, done
+    assert "cannot use the router" in done.stderr and "refused the connection" in done.stderr
+
+
 def test_the_cli_says_the_router_refused_it(secured: Any) -> None:
     fleet, _, _ = secured
     done = cli("param", "get", "sec", "gripper_id", "--connect", fleet.endpoint)

@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "objectgrabber.cli.sim_commands",
     "objectgrabber.cli.layer_commands",
     "objectgrabber.cli.demo_commands",
+    "objectgrabber.cli.view_commands",
 )
 
 

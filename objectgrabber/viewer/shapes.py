@@ -1,25 +1,41 @@
-"""meshcat scene objects for the shapes the viewer draws: boxes, cylinders, meshes, frame axes.
+"""Scene objects in the three.js JSON format that meshcat's browser client loads.
 
-Sizes are in metres. Colours are RGBA in [0, 1]; an alpha below 1 makes the material
-transparent. Cylinders stand along their own z axis (three.js puts them along y).
+Each function returns one object description (``{"metadata", "geometries", "materials",
+"object"}``, three.js's ObjectLoader format 4.5, as meshcat's own Python package lowers it) ready
+for :meth:`~objectgrabber.viewer.scene.Scene.set_object`. Sizes are in metres; colours are RGBA
+in [0, 1] (an alpha below 1 makes the material transparent). Cylinders stand along their own z
+axis (three.js puts them along y). Triangle meshes travel as binary typed arrays (msgpack
+extension types 0x16 Uint32Array and 0x17 Float32Array, which meshcat's client decodes).
+
+Building these here rather than with meshcat's Python package keeps its import (which pulls in
+IPython, ZeroMQ and Tornado's ZMQ bridge, ~0.6 s) out of the viewer's start-up.
 """
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import meshcat.geometry as mg
+import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
-from objectgrabber.viewer.errors import ViewerModelError
+from objectgrabber.viewer.mesh_loader import load_triangles
 
 #: RGBA colours [0-1] of the x, y and z axes of a drawn frame.
 AXIS_COLOURS = ((0.9, 0.1, 0.1, 1.0), (0.1, 0.75, 0.1, 1.0), (0.1, 0.25, 0.95, 1.0))
 
-#: Mesh formats meshcat's browser client parses.
-MESH_FORMATS = {".dae": "dae", ".stl": "stl", ".obj": "obj"}
+#: msgpack extension codes of meshcat's typed arrays.
+_UINT32_ARRAY = 0x16
+_FLOAT32_ARRAY = 0x17
+
+SceneObject = dict[str, Any]
+
+
+def _uuid() -> str:
+    return str(uuid.uuid4())
 
 
 def hex_colour(rgba: Sequence[float]) -> int:
@@ -28,55 +44,150 @@ def hex_colour(rgba: Sequence[float]) -> int:
     return (r << 16) | (g << 8) | b
 
 
-def material(rgba: Sequence[float]) -> mg.MeshPhongMaterial:
-    """A lit (Phong) material of colour ``rgba``."""
+def material(rgba: Sequence[float]) -> dict[str, Any]:
+    """A lit (Phong) material of colour ``rgba``, both faces drawn."""
     alpha = float(rgba[3]) if len(rgba) > 3 else 1.0
-    return mg.MeshPhongMaterial(color=hex_colour(rgba), opacity=alpha, reflectivity=0.3)
+    return {
+        "uuid": _uuid(),
+        "type": "MeshPhongMaterial",
+        "color": hex_colour(rgba),
+        "reflectivity": 0.3,
+        "side": 2,
+        "transparent": alpha < 1.0,
+        "opacity": alpha,
+        "depthWrite": alpha >= 1.0,
+    }
 
 
-class _ZCylinder(mg.Cylinder):  # type: ignore[misc]
-    """meshcat's cylinder turned from three.js's y axis onto z."""
+def _mesh(
+    geometry: dict[str, Any], rgba: Sequence[float], matrix: NDArray[np.float64]
+) -> SceneObject:
+    mat = material(rgba)
+    return {
+        "metadata": {"version": 4.5, "type": "Object"},
+        "geometries": [geometry],
+        "materials": [mat],
+        "object": {
+            "uuid": _uuid(),
+            "type": "Mesh",
+            "geometry": geometry["uuid"],
+            "material": mat["uuid"],
+            "matrix": [float(v) for v in matrix.T.flatten()],
+        },
+    }
 
-    def intrinsic_transform(self) -> Any:
-        turn = np.eye(4)
-        turn[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]
-        return turn
 
-
-def box(size: Sequence[float], rgba: Sequence[float]) -> mg.Mesh:
+def box(size: Sequence[float], rgba: Sequence[float]) -> SceneObject:
     """A box of ``size`` [x, y, z] m centred on its frame."""
-    return mg.Mesh(mg.Box([float(s) for s in size]), material(rgba))
+    x, y, z = (float(s) for s in size)
+    geometry = {"uuid": _uuid(), "type": "BoxGeometry", "width": x, "height": y, "depth": z}
+    return _mesh(geometry, rgba, np.eye(4))
 
 
-def cylinder(radius: float, length: float, rgba: Sequence[float]) -> mg.Mesh:
+def cylinder(radius: float, length: float, rgba: Sequence[float]) -> SceneObject:
     """A cylinder of ``radius`` and ``length`` [m] along z, centred on its frame."""
-    return mg.Mesh(_ZCylinder(float(length), float(radius)), material(rgba))
+    geometry = {
+        "uuid": _uuid(),
+        "type": "CylinderGeometry",
+        "radiusTop": float(radius),
+        "radiusBottom": float(radius),
+        "height": float(length),
+        "radialSegments": 48,
+    }
+    turn = np.eye(4)  # three.js's y axis onto z: +90 deg about x
+    turn[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]
+    return _mesh(geometry, rgba, turn)
 
 
-def sphere(radius: float, rgba: Sequence[float]) -> mg.Mesh:
+def sphere(radius: float, rgba: Sequence[float]) -> SceneObject:
     """A sphere of ``radius`` [m]."""
-    return mg.Mesh(mg.Sphere(float(radius)), material(rgba))
+    geometry = {
+        "uuid": _uuid(),
+        "type": "SphereGeometry",
+        "radius": float(radius),
+        "widthSegments": 20,
+        "heightSegments": 16,
+    }
+    return _mesh(geometry, rgba, np.eye(4))
 
 
-def mesh_file(path: Path, rgba: Sequence[float]) -> mg.Mesh:
-    """A mesh read from ``path`` (COLLADA, STL or OBJ), parsed by the browser, in one colour."""
-    fmt = MESH_FORMATS.get(path.suffix.lower())
-    if fmt is None:
-        raise ViewerModelError(
-            f"mesh {path}: format {path.suffix!r} is not drawable; expected one of "
-            f"{', '.join(MESH_FORMATS)}"
-        )
-    try:
-        if fmt == "stl":
-            geometry = mg.StlMeshGeometry.from_file(str(path))
-        else:
-            geometry = mg.MeshGeometry(path.read_text(errors="replace"), fmt)
-    except OSError as exc:
-        raise ViewerModelError(f"mesh {path}: {exc}") from exc
-    return mg.Mesh(geometry, material(rgba))
+def triangles(
+    vertices: NDArray[np.float32], faces: NDArray[np.uint32], rgba: Sequence[float]
+) -> SceneObject:
+    """A triangle mesh: ``vertices`` N×3 [m] and ``faces`` M×3 vertex indices."""
+    v = np.ascontiguousarray(vertices, dtype=np.float32)
+    f = np.ascontiguousarray(faces, dtype=np.uint32)
+    geometry = {
+        "uuid": _uuid(),
+        "type": "BufferGeometry",
+        "data": {
+            "attributes": {
+                "position": {
+                    "itemSize": 3,
+                    "type": "Float32Array",
+                    "array": msgspec.msgpack.Ext(_FLOAT32_ARRAY, v.tobytes()),
+                    "normalized": False,
+                }
+            },
+            "index": {
+                "itemSize": 1,
+                "type": "Uint32Array",
+                "array": msgspec.msgpack.Ext(_UINT32_ARRAY, f.tobytes()),
+                "normalized": False,
+            },
+        },
+    }
+    return _mesh(geometry, rgba, np.eye(4))
 
 
-def axis_boxes(length: float) -> list[tuple[str, mg.Mesh, np.ndarray]]:
+def grid(
+    centre: Sequence[float], size: float, spacing: float, rgba: Sequence[float]
+) -> SceneObject:
+    """A square grid of lines in the z = 0 plane: ``size`` [m] wide, lines ``spacing`` [m] apart."""
+    cx, cy = float(centre[0]), float(centre[1])
+    half = size / 2.0
+    ticks = [float(t) for t in np.arange(-half, half + spacing / 2.0, spacing)]
+    points: list[tuple[float, float, float]] = []
+    for t in ticks:
+        points += [(cx + t, cy - half, 0.0), (cx + t, cy + half, 0.0)]
+        points += [(cx - half, cy + t, 0.0), (cx + half, cy + t, 0.0)]
+    positions = np.asarray(points, dtype=np.float32)
+    geometry = {
+        "uuid": _uuid(),
+        "type": "BufferGeometry",
+        "data": {
+            "attributes": {
+                "position": {
+                    "itemSize": 3,
+                    "type": "Float32Array",
+                    "array": msgspec.msgpack.Ext(_FLOAT32_ARRAY, positions.tobytes()),
+                    "normalized": False,
+                }
+            }
+        },
+    }
+    mat = {"uuid": _uuid(), "type": "LineBasicMaterial", "color": hex_colour(rgba)}
+    return {
+        "metadata": {"version": 4.5, "type": "Object"},
+        "geometries": [geometry],
+        "materials": [mat],
+        "object": {
+            "uuid": _uuid(),
+            "type": "LineSegments",
+            "geometry": geometry["uuid"],
+            "material": mat["uuid"],
+            "matrix": [float(v) for v in np.eye(4).flatten()],
+        },
+    }
+
+
+def mesh_file(path: Path, rgba: Sequence[float]) -> SceneObject:
+    """A mesh read from ``path`` (see :mod:`~objectgrabber.viewer.mesh_loader`) in one colour."""
+    vertices, faces = load_triangles(path)
+    return triangles(vertices, faces, rgba)
+
+
+def axis_boxes(length: float) -> list[tuple[str, SceneObject, NDArray[np.float64]]]:
     """A frame drawn as three thin boxes (x red, y green, z blue) of ``length`` [m].
 
     Returns ``(name, object, pose in the frame)`` for each axis.

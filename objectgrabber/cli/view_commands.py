@@ -1,0 +1,94 @@
+"""CLI command ``grabber view FLEET``: a live 3D view of a fleet in the browser."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from typing import Any
+
+from objectgrabber.cli.common import EXIT_ERROR_REPLY, EXIT_USAGE, CliExit, session
+from objectgrabber.viewer import DEFAULT_PORT
+from schemas import keys
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Serve the 3D view of a fleet on 127.0.0.1 until interrupted."""
+    # Imported here: the other commands need not load pinocchio, coal and meshcat.
+    from objectgrabber.viewer.errors import ViewerBindError, ViewerError
+    from objectgrabber.viewer.viewer import Viewer, load_fleet_spec
+
+    logging.basicConfig(
+        level=args.log_level.upper(), stream=sys.stderr, format="%(levelname)s %(message)s"
+    )
+    try:
+        fleet = keys.check_name(args.fleet)
+    except ValueError as exc:
+        raise CliExit(EXIT_USAGE, str(exc)) from exc
+    try:
+        spec = load_fleet_spec(args.fleet_file or fleet)
+    except ViewerError as exc:
+        hint = "" if args.fleet_file else " (a renamed fleet: give its file with --fleet-file)"
+        raise CliExit(EXIT_USAGE, f"{exc}{hint}") from exc
+    with session(args) as s:
+        try:
+            viewer = Viewer(
+                s, fleet, spec, port=args.port, update_rate=args.rate, poll_rate=args.poll_rate
+            )
+        except ViewerError as exc:
+            raise CliExit(EXIT_ERROR_REPLY, str(exc)) from exc
+        previous = {
+            sig: signal.signal(sig, lambda *_: viewer.stop())
+            for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+        try:
+            url = viewer.start()
+            if args.json:
+                print(json.dumps({"fleet": fleet, "url": url}), flush=True)
+            else:
+                print(f"viewer of fleet {fleet}: {url}  (Ctrl-C to stop)", flush=True)
+            viewer.wait()
+        except ViewerBindError as exc:
+            raise CliExit(EXIT_USAGE, str(exc)) from exc
+        except ViewerError as exc:
+            raise CliExit(EXIT_ERROR_REPLY, str(exc)) from exc
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            viewer.close()
+    return 0
+
+
+def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Register ``grabber view``."""
+    p = sub.add_parser(
+        "view",
+        parents=[common],
+        help="live 3D view of a fleet in the browser (127.0.0.1 only)",
+        description="Serve a live 3D view of FLEET on http://127.0.0.1:PORT: the robot from "
+        "its joint states, the table and objects from the simulator, the generic gripper "
+        "frame, every model's frame and the current goal's key poses when published.",
+    )
+    p.add_argument("fleet", help="fleet name (keys grabber/FLEET/)")
+    p.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"port on 127.0.0.1 (default {DEFAULT_PORT}; 0 picks a free one)",
+    )
+    p.add_argument(
+        "--fleet-file", help="fleet file naming robot and world (default compose/FLEET.toml)"
+    )
+    p.add_argument(
+        "--rate", type=float, default=30.0, help="redraws per second at most (default 30)"
+    )
+    p.add_argument(
+        "--poll-rate",
+        type=float,
+        default=5.0,
+        help="model-pose queries to the simulator per second (default 5)",
+    )
+    p.add_argument("--log-level", default="WARNING", help="logging level (default WARNING)")
+    p.set_defaults(func=cmd_view)

@@ -1,0 +1,212 @@
+"""One live 3D view of a fleet: loads what to draw, serves it, and keeps it moving.
+
+:class:`Viewer` reads the fleet file (robot and world), draws the robot from its derived URDF
+and the world file's models, serves the page on ``127.0.0.1`` and then, at ``update_rate``
+[Hz], moves the robot to the newest joint state, the models to their polled poses and shows
+the current goal's key poses when object_grabber publishes them. Nothing is sent to the browser
+for links or models that did not move.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from compose.fleet import FleetError, FleetSpec, load_fleet
+from objectgrabber.viewer import DEFAULT_PORT
+from objectgrabber.viewer.drawing import Drawing
+from objectgrabber.viewer.errors import ViewerModelError
+from objectgrabber.viewer.live import LiveFeed, Snapshot
+from objectgrabber.viewer.page import index_html
+from objectgrabber.viewer.poses import Matrix
+from objectgrabber.viewer.robot_model import RobotModel
+from objectgrabber.viewer.scene import Scene
+from objectgrabber.viewer.web_server import ViewerServer
+from objectgrabber.viewer.world_model import first_poses, load_world_spec, model_shapes
+from robots.catalogue import CatalogueError, load_object_catalogue
+from robots.spec import RobotSpecError, load_robot
+from robots.urdf import derived_urdf
+from schemas import keys
+from schemas.codes import ActionCode, GoalStatus
+
+log = logging.getLogger(__name__)
+
+#: Joint changes below this are not redrawn [rad or m]; pose changes below it neither [m].
+EPSILON = 1e-5
+
+
+def load_fleet_spec(fleet_file: str) -> FleetSpec:
+    """The fleet file (a name in ``compose/`` or a path)."""
+    try:
+        return load_fleet(fleet_file)
+    except FleetError as exc:
+        raise ViewerModelError(str(exc)) from exc
+
+
+class Viewer:
+    """The live view of fleet ``fleet`` (keys ``grabber/<fleet>/``) described by ``spec``."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        fleet: str,
+        spec: FleetSpec,
+        *,
+        port: int = DEFAULT_PORT,
+        update_rate: float = 30.0,
+        poll_rate: float = 5.0,
+    ) -> None:
+        self.fleet = keys.check_name(fleet)
+        self.spec = spec
+        try:
+            robot_spec = load_robot(spec.robot)
+            self.robot = RobotModel(robot_spec, derived_urdf(spec.robot))
+            objects = load_object_catalogue()
+        except (RobotSpecError, CatalogueError) as exc:
+            raise ViewerModelError(str(exc)) from exc
+        self.world = load_world_spec(spec.world)
+        self._period = 1.0 / max(update_rate, 1.0)
+        title = f"objectgrabber view: {self.fleet}"
+        self.server = ViewerServer(index_html(self.fleet, title), self.status, port)
+        self.drawing = Drawing(
+            Scene(self.server.submit),
+            self.robot,
+            model_shapes(self.world),
+            {oid: objects[oid] for oid in objects},
+        )
+        self.feed = LiveFeed(session, self.fleet, robot_spec.name, poll_rate)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._failure: BaseException | None = None
+        self._joints: np.ndarray | None = None
+        self._models: dict[str, Matrix] = {}
+        self._seen = (0, 0, 0)
+
+    @property
+    def url(self) -> str:
+        """Where the view is served: ``http://127.0.0.1:PORT``."""
+        return self.server.url
+
+    def start(self) -> str:
+        """Serve the page, draw the scene, follow the fleet; returns the URL."""
+        self.server.start()
+        self.drawing.draw_setup()
+        waiting = self.robot.spec.arm
+        self.robot.set_joints(waiting.joints, waiting.waiting_pose)  # where the executor starts
+        count = self.drawing.draw_robot()
+        for name, pose in first_poses(self.world).items():
+            self.drawing.move_model(name, pose)
+            self._models[name] = pose
+        log.info("viewer: %d robot visuals, %d models drawn", count, len(self._models))
+        self.feed.start()
+        self._thread = threading.Thread(target=self._run, name="viewer-update", daemon=True)
+        self._thread.start()
+        return self.url
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until :meth:`stop` (True) or ``timeout`` [s] (False); re-raise an update error."""
+        stopped = self._stop.wait(timeout)
+        if self._failure is not None:
+            raise self._failure
+        return stopped
+
+    def stop(self) -> None:
+        """Ask the update loop to end (any thread, signal handlers included)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Stop following the fleet and serving (bounded)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        self.feed.close()
+        self.server.close()
+
+    # ------------------------------------------------------------ updates
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.wait(self._period):
+                self.update(self.feed.snapshot())
+        except BaseException as exc:
+            log.exception("viewer: update loop failed")
+            self._failure = exc
+            self._stop.set()
+
+    def update(self, snap: Snapshot) -> None:
+        """Redraw what changed since the last snapshot."""
+        joints_seen, models_seen, goal_seen = self._seen
+        if snap.joints is not None and snap.joints_seq != joints_seen:
+            q = np.asarray(snap.joints.position, dtype=float)
+            if (
+                self._joints is None
+                or q.shape != self._joints.shape
+                or (np.max(np.abs(q - self._joints)) > EPSILON)
+            ):
+                self.robot.set_joints(snap.joints.name, snap.joints.position)
+                self.drawing.move_robot(self.robot.link_poses())
+                self._joints = q
+        if snap.models_seq != models_seen:
+            for name, pose in snap.models.items():
+                old = self._models.get(name)
+                if old is None or np.max(np.abs(pose - old)) > EPSILON:
+                    self.drawing.move_model(name, pose)
+                    self._models[name] = pose
+            for name in [n for n in self._models if n not in snap.models]:
+                self.drawing.remove_model(name)
+                del self._models[name]
+        if snap.goal is not None and snap.goal_seq != goal_seen:
+            self.drawing.show_goal(snap.goal.object_id, snap.goal.poses)
+        self._seen = (snap.joints_seq, snap.models_seq, snap.goal_seq)
+
+    # ------------------------------------------------------------ status
+
+    def status(self) -> dict[str, Any]:
+        """The status shown on the page (and served as ``/status.json``)."""
+        snap = self.feed.snapshot()
+        lines = [f"fleet {self.fleet}: robot {self.spec.robot}, world {self.spec.world}"]
+        if snap.joints is None:
+            lines.append("joint states: none yet (is the fleet up?)")
+        else:
+            lines.append(
+                f"joint states: {snap.joint_rate:.0f}/s, simulated time {snap.joints.stamp:.2f} s"
+            )
+        lines.append("models: " + (", ".join(sorted(snap.models)) or "none polled yet"))
+        goal: dict[str, Any] | None = None
+        if snap.goal is not None:
+            status = snap.goal_status.get(snap.goal.goal_id, GoalStatus.UNKNOWN)
+            action = _name(ActionCode, snap.goal.action_code)
+            state = _name(GoalStatus, status)
+            lines.append(
+                f"goal {snap.goal.goal_id[:8]}: {action} object {snap.goal.object_id}: {state}"
+            )
+            goal = {
+                "goal_id": snap.goal.goal_id,
+                "action_code": snap.goal.action_code,
+                "object_id": snap.goal.object_id,
+                "status": int(status),
+            }
+        lines.extend(f"{what}: {text}" for what, text in sorted(snap.problems.items()))
+        return {
+            "text": "\n".join(lines),
+            "fleet": self.fleet,
+            "robot": self.spec.robot,
+            "clients": self.server.clients,
+            "commands": self.server.commands,
+            "joint_states_per_s": snap.joint_rate,
+            "sim_time": None if snap.joints is None else snap.joints.stamp,
+            "models": sorted(snap.models),
+            "goal": goal,
+            "problems": snap.problems,
+        }
+
+
+def _name(enum: Any, value: int) -> str:
+    try:
+        return str(enum(value).name)
+    except ValueError:
+        return str(value)

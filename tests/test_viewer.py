@@ -1,0 +1,391 @@
+"""The live 3D view (``grabber view``): its pieces, and a real headless browser on a real fleet.
+
+The browser test starts the ur10 fleet (simulator at full speed), ``grabber view`` on a free
+loopback port and Debian's Chromium (software WebGL), and checks the screenshot for the robot:
+the UR10's links are drawn in its bluish grey ``render.link_color`` on a warm grey background,
+so the robot's pixels are those whose blue exceeds their red by a margin that neither the
+background, the table, the pedestal nor the frames' saturated axes reach. After the example
+client has picked and placed the block, a second screenshot must show the arm elsewhere.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import http.client
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import psutil
+import pytest
+from PIL import Image
+
+from compose.testing import Fleet, free_port
+from objectgrabber.bus import codec
+from objectgrabber.bus.session import open_client
+from objectgrabber.transforms import yaw_pose
+from objectgrabber.viewer import poses
+from objectgrabber.viewer.drawing import Drawing
+from objectgrabber.viewer.errors import ViewerBindError
+from objectgrabber.viewer.robot_model import RobotModel
+from objectgrabber.viewer.scene import Scene
+from objectgrabber.viewer.web_server import SceneMemory, ViewerServer
+from objectgrabber.viewer.world_model import load_world_spec, model_shapes
+from robots.catalogue import load_object_catalogue
+from robots.spec import load_robot
+from robots.urdf import derived_urdf
+from schemas.geometry import Header, PoseStamped
+from schemas.viewer import GoalKeyPoses, key_poses_key
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = Path("/usr/bin/chromium")
+#: Screenshot size [px] and the centre region where the robot must show.
+WIDTH, HEIGHT = 800, 600
+CENTRE = (slice(100, 500), slice(150, 650))
+#: Robot pixels in the centre region: ~11 000 at the waiting pose; fewer means no robot.
+MIN_ROBOT_PIXELS = 3000
+#: Robot pixels that must differ between the waiting pose and the pose after the task.
+MIN_MOVED_PIXELS = 1500
+
+
+# ------------------------------------------------------------------ pieces
+
+
+class Recorder:
+    """A scene sink that keeps every command, decoded."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[str, str, dict[str, Any]]] = []
+
+    def __call__(self, kind: str, path: str, data: bytes, prop: str) -> None:
+        self.commands.append((kind, path, msgspec.msgpack.decode(data)))
+
+    def transforms(self, path: str) -> list[np.ndarray]:
+        """Every matrix set on ``path``, as 4×4 (meshcat sends them column-major)."""
+        return [
+            np.asarray(c["matrix"]).reshape(4, 4).T
+            for kind, p, c in self.commands
+            if kind == "set_transform" and p == path
+        ]
+
+
+def test_scene_memory_replays_the_latest_state_and_forgets_deleted_paths() -> None:
+    memory = SceneMemory()
+    memory.record("set_object", "/a/b", b"obj1")
+    memory.record("set_transform", "/a/b", b"t1")
+    memory.record("set_transform", "/a/b", b"t2")
+    memory.record("set_property", "/a/b", b"vis-false", "visible")
+    memory.record("set_property", "/a/b", b"vis-true", "visible")
+    memory.record("set_object", "/a/c", b"obj2")
+    memory.record("set_object", "/ab", b"obj3")
+    assert memory.messages() == [b"obj1", b"vis-true", b"t2", b"obj2", b"obj3"]
+    memory.record("delete", "/a", b"")
+    assert memory.messages() == [b"obj3"]  # /ab is not under /a
+
+
+def test_ur10_model_has_its_visuals_and_places_the_gripper_frame_on_the_cup() -> None:
+    spec = load_robot("ur10")
+    robot = RobotModel(spec, derived_urdf("ur10"))
+    meshes = [v for v in robot.visuals if v.shape == "mesh"]
+    assert len(meshes) == 7 and all(v.mesh is not None and v.mesh.is_file() for v in meshes)
+    assert spec.render.link_color is not None
+    assert all(v.rgba == tuple(spec.render.link_color) for v in meshes)  # no URDF materials
+    assert {v.link for v in robot.visuals} >= {"pedestal", "vacuum_cup", "wrist_3_link"}
+    assert robot.set_joints(spec.arm.joints, spec.arm.waiting_pose) == 6
+    assert robot.set_joints(["no_such_joint"], [1.0]) == 0
+    links = robot.link_poses()
+    assert np.allclose(links["base_link"][:3, 3], [0.0, 0.0, 0.852])
+    # tool0 is 0.0922 m along wrist_3_link's y, turned so that its z is that y; the generic
+    # gripper frame is 0.020 m further, on the cup's face, and looks down at the waiting pose.
+    wrist, grip = links["wrist_3_link"], links[spec.arm.tool_link]
+    assert np.allclose(grip[:3, 3], wrist[:3, 3] + 0.1122 * wrist[:3, 1], atol=1e-6)
+    assert np.allclose(grip[:3, 2], [0.0, 0.0, -1.0], atol=0.01)
+
+
+def test_drawing_shows_the_goal_key_poses_where_they_are_published() -> None:
+    recorder = Recorder()
+    robot = RobotModel(load_robot("ur10"), derived_urdf("ur10"))
+    objects = load_object_catalogue()
+    drawing = Drawing(
+        Scene(recorder),
+        robot,
+        model_shapes(load_world_spec("cafe_table")),
+        {i: objects[i] for i in objects},
+    )
+    grasp = poses.from_xyz_rpy([0.5, -0.35, 0.81], [np.pi, 0.0, 0.0])
+    goal = {"object": np.eye(4), "approach": grasp, "grasp": grasp, "depart": grasp}
+    drawing.show_goal(1000, goal)
+    assert np.allclose(recorder.transforms("/objectgrabber/goal/grasp")[-1], grasp)
+    ghosts = [p for k, p, _ in recorder.commands if k == "set_object" and p.endswith("/ghost")]
+    assert ghosts == ["/objectgrabber/goal/object/ghost"]  # the toy block, translucent
+    drawing.move_model("toy_block", grasp)
+    drawing.remove_model("toy_block")
+    assert recorder.commands[-1][0] == "delete"
+
+
+def _get(
+    port: int, path: str, host: str | None = None, headers: dict[str, str] | None = None
+) -> tuple[int, bytes]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    try:
+        conn.putrequest("GET", path, skip_host=True)
+        conn.putheader("Host", host or f"127.0.0.1:{port}")
+        for name, value in (headers or {}).items():
+            conn.putheader(name, value)
+        conn.endheaders()
+        response = conn.getresponse()
+        return response.status, response.read()
+    finally:
+        conn.close()
+
+
+def test_web_server_serves_loopback_only_and_refuses_other_hosts() -> None:
+    server = ViewerServer("<html>page</html>", lambda: {"text": "ok"}, 0)
+    server.start()
+    try:
+        assert server.url == f"http://127.0.0.1:{server.port}"
+        assert _get(server.port, "/") == (200, b"<html>page</html>")
+        status, body = _get(server.port, "/static/main.min.js")
+        assert status == 200 and b"MeshCat" in body[:2_000_000]
+        assert json.loads(_get(server.port, "/status.json")[1]) == {"text": "ok"}
+        assert _get(server.port, "/", host="attacker.example")[0] == 403  # DNS rebinding
+        assert _get(server.port, "/ws", host="attacker.example")[0] == 403
+        upgrade = {
+            "Upgrade": "websocket",
+            "Connection": "Upgrade",
+            "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
+            "Sec-WebSocket-Version": "13",
+        }
+        foreign = {**upgrade, "Origin": "http://attacker.example"}
+        assert _get(server.port, "/ws", headers=foreign)[0] == 403  # another site's page
+        own = {**upgrade, "Origin": f"http://127.0.0.1:{server.port}"}
+        assert _get(server.port, "/ws", headers=own)[0] == 101
+        assert _get(server.port, "/static/index.html")[0] == 404  # only the bundle is served
+        with pytest.raises(ViewerBindError, match="--port"):
+            ViewerServer("", dict, server.port).start()
+    finally:
+        server.close()
+
+
+def test_view_command_refuses_bad_fleet_names_and_unknown_fleet_files() -> None:
+    from objectgrabber.cli.main import main
+
+    assert main(["view", "bad/name"]) == 2
+    assert main(["view", "no_such_fleet", "--port", "0"]) == 2
+
+
+# ------------------------------------------------------------------ the browser
+
+
+def robot_mask(png: Path) -> np.ndarray:
+    """Pixels of the UR10's bluish grey (blue 12-60 levels above red, green in between)."""
+    rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    lead = b - r
+    return (lead >= 12) & (lead <= 60) & (b >= g) & (g >= r) & (b >= 60)
+
+
+def screenshot(url: str, out: Path, profile: Path, budget_ms: int, timeout: float) -> bool:
+    """One headless Chromium screenshot of ``url`` (bounded); True if the file was written."""
+    argv = [
+        str(CHROMIUM),
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--enable-unsafe-swiftshader",
+        "--use-angle=swiftshader",
+        "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        f"--window-size={WIDTH},{HEIGHT}",
+        f"--virtual-time-budget={budget_ms}",
+        f"--screenshot={out}",
+        url,
+    ]
+    out.unlink(missing_ok=True)
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        _kill_group(proc)
+    return out.is_file() and out.stat().st_size > 0
+
+
+def _kill_group(proc: subprocess.Popen[Any]) -> None:
+    """End a process started with its own session and everything left in its group."""
+    with contextlib.suppress(ProcessLookupError):  # the group may have ended by itself
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(5)
+
+
+def robot_screenshot(url: str, tmp: Path, name: str) -> np.ndarray:
+    """Screenshots until the robot shows (the scene streams in after the page loads), bounded."""
+    deadline = time.monotonic() + 55.0
+    counts: list[int] = []
+    seconds: list[float] = []
+    for attempt, budget in enumerate((3000, 5000, 8000)):
+        remaining = deadline - time.monotonic()
+        if remaining < 5.0:
+            break
+        out = tmp / f"{name}-{attempt}.png"
+        started = time.monotonic()
+        taken = screenshot(
+            url, out, tmp / f"profile-{name}-{attempt}", budget, min(20.0, remaining)
+        )
+        seconds.append(round(time.monotonic() - started, 1))
+        if taken:
+            mask = robot_mask(out)
+            counts.append(int(mask[CENTRE].sum()))
+            if counts[-1] >= MIN_ROBOT_PIXELS:
+                print(f"{name}: robot pixels per screenshot {counts}, seconds {seconds}")
+                return mask
+        else:
+            counts.append(-1)
+    pytest.fail(
+        f"no robot in the screenshots of {url}: robot pixels per attempt {counts} "
+        f"(-1: no picture), seconds {seconds}"
+    )
+
+
+class ViewerProcess:
+    """``grabber view`` in a subprocess with its output collected."""
+
+    def __init__(self, fleet: Fleet, port: int) -> None:
+        argv = [sys.executable, "-m", "objectgrabber.cli.main", "view", fleet.name]
+        argv += ["--port", str(port), "--connect", fleet.endpoint]
+        self.port = port
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=ROOT,
+            start_new_session=True,
+            text=True,
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_url(self, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and self.proc.poll() is None:
+            for line in self.lines:
+                found = re.search(r"http://127\.0\.0\.1:\d+", line)
+                if found:
+                    return found.group(0)
+            time.sleep(0.05)
+        pytest.fail(f"grabber view printed no address in {timeout:g} s: {self.lines[-20:]}")
+
+    def status(self) -> dict[str, Any]:
+        result: dict[str, Any] = json.loads(_get(self.port, "/status.json")[1])
+        return result
+
+    def wait_status(self, what: str, check: Any, timeout: float) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        status: dict[str, Any] = {}
+        while time.monotonic() < deadline:
+            status = self.status()
+            if check(status):
+                return status
+            time.sleep(0.1)
+        pytest.fail(f"viewer status: {what} not seen in {timeout:g} s; last {status}")
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                _kill_group(self.proc)
+        self._reader.join(5)
+        return int(self.proc.returncode)
+
+
+def _publish_key_poses(endpoint: str, fleet: str) -> str:
+    goal_id = "6f1c2d3e-0000-4000-8000-00000000a11c"
+    obj = PoseStamped(yaw_pose(0.5, -0.35, 0.7921, 2.0011), Header("world"))
+    grip = PoseStamped(yaw_pose(0.5, -0.35, 0.8096, 2.0011), Header("world"))
+    message = GoalKeyPoses(goal_id, 101, 1000, obj, grip, grip, grip)
+    session = open_client([endpoint])
+    try:
+        publisher = session.declare_publisher(key_poses_key(fleet), encoding=codec.MSGPACK)
+        publisher.put(codec.encode(message, codec.WireFormat.MSGPACK))
+        time.sleep(0.2)
+        publisher.undeclare()
+    finally:
+        session.close()
+    return goal_id
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(200)
+@pytest.mark.skipif(
+    not CHROMIUM.exists(), reason="needs Debian's chromium (/usr/bin/chromium): apt-get install"
+)
+def test_browser_shows_the_robot_and_follows_it_through_the_example_task(tmp_path: Path) -> None:
+    with Fleet("ur10", overrides={"executor.rate": "max"}) as fleet:
+        viewer = ViewerProcess(fleet, free_port())
+        try:
+            url = viewer.wait_url(30.0)
+            assert url == f"http://127.0.0.1:{viewer.port}"
+            listening = [
+                c.laddr
+                for c in psutil.Process(viewer.proc.pid).net_connections("inet")
+                if c.status == psutil.CONN_LISTEN
+            ]
+            assert listening and all(a.ip == "127.0.0.1" for a in listening), listening
+            viewer.wait_status(
+                "joint states and model poses",
+                lambda s: s["sim_time"] is not None and "toy_block" in s["models"],
+                20.0,
+            )
+
+            before = robot_screenshot(url, tmp_path, "waiting")
+
+            goal_id = _publish_key_poses(fleet.endpoint, fleet.name)
+            viewer.wait_status(
+                "the published key poses",
+                lambda s: (s["goal"] or {}).get("goal_id") == goal_id,
+                10.0,
+            )
+
+            commands = viewer.status()["commands"]
+            example = ["examples/object_grabber_client.py", "--fleet", fleet.name, "--quiet"]
+            client = subprocess.run(
+                [sys.executable, *example, "--connect", fleet.endpoint],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert client.returncode == 0, client.stdout + client.stderr
+            viewer.wait_status("the arm's motion", lambda s: s["commands"] > commands, 10.0)
+            time.sleep(0.5)  # let the last joint state of the task reach the view
+
+            after = robot_screenshot(url, tmp_path, "after")
+            moved = int((before ^ after)[CENTRE].sum())
+            assert moved >= MIN_MOVED_PIXELS, f"only {moved} robot pixels changed"
+        finally:
+            code = viewer.stop()
+        assert code == 0, viewer.lines[-20:]

@@ -110,11 +110,12 @@ class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_un
     min_gap: float = 0.0
     speed: float = 0.1
     friction: float = 1.0
-    #: Torsional and rolling friction of the pads [m] (PyBullet's spinningFriction and
-    #: rollingFriction): a half-round pad touches a box along a line, so without them a held box
-    #: turns about the closing axis (spinning) and about the approach axis (rolling on the pads).
-    spinning_friction: float = 0.01
-    rolling_friction: float = 0.01
+    #: Torsional friction of the pads [m] (PyBullet's spinningFriction, multiplied by the held
+    #: model's): a rounded pad touches a box in a small patch, so without it a held box turns
+    #: about the closing axis when the arm accelerates. Rolling friction (0) would make the pads
+    #: cling to the box when they open.
+    spinning_friction: float = 0.1
+    rolling_friction: float = 0.0
 
     def __post_init__(self) -> None:
         n = len(self.joints)

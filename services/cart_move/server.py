@@ -125,7 +125,9 @@ class CartMoveServer:
         if msg is None:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, "no joint_states from the executor yet")
         by_name = dict(zip(msg.name, msg.position, strict=True))
-        arm = np.array([by_name[j] for j in self.joint_names])
+        # measured joints may overshoot a limit by a hair while holding at it
+        kin = self.planner.kin
+        arm = np.clip(np.array([by_name[j] for j in self.joint_names]), kin.lower, kin.upper)
         other = {n: v for n, v in by_name.items() if n not in self.joint_names}
         return arm, other
 

@@ -151,6 +151,9 @@ class Fingers:
     SETTLE_TIME = 0.05
     #: Gap change [m] after which latched fingers count as no longer stalled (object lost).
     STALL_SLIP = 0.002
+    #: How long the fingers must stay still, short of their target, to count as stalled [s]
+    #: (opening, pads squeezed on a box may cling for a few steps before they move).
+    STALL_TIME = 0.1
 
     def __init__(self, client: Any, robot: RobotBody, hardware: FingersHardware) -> None:
         self.client = client
@@ -165,6 +168,7 @@ class Fingers:
         self.moving = False
         self._since_command = 0.0
         self._stall_gap = hardware.max_gap
+        self._still_for = 0.0
         self._couple()
         self.pad_links = sorted({link for j in self.joints for link in robot.descendants(j)})
         for link in self.pad_links:
@@ -229,6 +233,7 @@ class Fingers:
         self.target = float(np.clip(gap, self.hardware.min_gap, self.hardware.max_gap))
         self.max_effort = float(max_effort)
         self._since_command = 0.0
+        self._still_for = 0.0
         self.stalled = False
         self._stall_gap = self.gap()
         self.moving = abs(self.gap() - self.target) > self.ARRIVED
@@ -256,6 +261,8 @@ class Fingers:
         self._since_command += dt
         gap = self.gap()
         arrived = abs(gap - self.target) <= self.ARRIVED
+        still = abs(self.gap_speed()) < self.STOP_SPEED
+        self._still_for = self._still_for + dt if still else 0.0
         if self.stalled:
             # Latched: the object stays held while the gap keeps within STALL_SLIP of where the
             # fingers stopped (a squeezed box makes them quiver); it slipped out if they close on.
@@ -263,7 +270,7 @@ class Fingers:
                 self.stalled = False
         elif (
             not arrived
-            and abs(self.gap_speed()) < self.STOP_SPEED
+            and self._still_for >= self.STALL_TIME
             and self._since_command >= self.SETTLE_TIME
         ):
             self.stalled = True

@@ -379,7 +379,13 @@ class SimWorld:
             baseOrientation=orientation,
         )
         # Friction anchors: without them a resting box creeps ~0.05 mm/s across the table.
-        c.changeDynamics(body, -1, lateralFriction=spec.friction, frictionAnchor=1)
+        c.changeDynamics(
+            body,
+            -1,
+            lateralFriction=spec.friction,
+            spinningFriction=spec.spinning_friction,
+            frictionAnchor=1,
+        )
         return _Model(
             spec=spec,
             body=body,

@@ -78,6 +78,8 @@ class ModelSpec(msgspec.Struct, forbid_unknown_fields=True):
     shapes: Annotated[list[ShapeSpec], msgspec.Meta(min_length=1)]
     mass: Annotated[float, msgspec.Meta(ge=0.0, le=1000.0)] = 0.0
     friction: NonNegative = 0.5
+    #: Torsional friction factor (PyBullet multiplies both bodies' values, as for ``friction``).
+    spinning_friction: NonNegative = 0.0
 
 
 class PhysicsSpec(msgspec.Struct, forbid_unknown_fields=True):

@@ -14,16 +14,19 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import msgspec
 import zenoh
 
+from compose.fleet import load_fleet
 from compose.runfolder import run_root
 from compose.testing import Fleet
 from examples.object_grabber_client import PLACE
 from objectgrabber import transforms as tf
 from objectgrabber.bus.session import default_endpoints, open_client
+from objectgrabber.recording import RunRecorder, RunRecording
 from objectgrabber.sdk.sim import SimClient
 from schemas import keys
 from schemas.trajectory import Clock
@@ -44,6 +47,7 @@ class DemoReport:
     position_error: float = math.nan
     yaw_error: float = math.nan
     client_exit: int = 0
+    recording: RunRecording | None = None
 
     @property
     def ok(self) -> bool:
@@ -68,6 +72,10 @@ class DemoReport:
             f"  block final pose error   {self.position_error * 1000:.1f} mm, "
             f"{math.degrees(self.yaw_error):.2f} deg (read from the simulator)"
         )
+        if self.recording is not None:
+            files = [*self.recording.snapshots, *filter(None, [self.recording.plot])]
+            folder = files[0].parent if files else "?"
+            out.append(f"  recorded                 {len(files)} pictures in {folder}/")
         out.append("  result                   " + ("OK" if self.ok else "FAILED"))
         return out
 
@@ -104,6 +112,11 @@ def block_error(sim: SimClient) -> tuple[float, float]:
     return position, min(angle, abs(math.pi - angle))
 
 
+def running_robot(fleet: str) -> str:
+    """The robot a fleet file drives."""
+    return load_fleet(fleet).robot
+
+
 def run_client(fleet: str, endpoint: str, report: DemoReport, echo: bool) -> None:
     """Run the example client (a real separate program) and collect its JSON step lines."""
     argv = [
@@ -128,9 +141,16 @@ def run_client(fleet: str, endpoint: str, report: DemoReport, echo: bool) -> Non
 
 
 def run_demo(
-    fleet: str, rate: str = "realtime", endpoint: str | None = None, echo: bool = True
+    fleet: str,
+    rate: str = "realtime",
+    endpoint: str | None = None,
+    echo: bool = True,
+    record: Path | None = None,
 ) -> DemoReport:
-    """Start ``fleet``, reset its world, run the example client, measure, stop the fleet."""
+    """Start ``fleet``, reset its world, run the example client, measure, stop the fleet.
+
+    ``record``: a folder for snapshots of the key stages and a plot of the joints.
+    """
     ep = endpoint or default_endpoints()[0]
     report = DemoReport(fleet)
     if echo:
@@ -149,11 +169,18 @@ def run_demo(
             sim.reset()
             if echo:
                 print(f"fleet {running.name} ready; running the example client", flush=True)
+            recorder = None
+            if record is not None:
+                recorder = RunRecorder(session, running.name, running_robot(fleet), record)
+                recorder.snapshot("start")
             sim0, wall0 = clock.now(), time.monotonic()
             run_client(running.name, running.endpoint, report, echo)
             report.wall_time = time.monotonic() - wall0
             report.sim_time = clock.now() - sim0
             report.position_error, report.yaw_error = block_error(sim)
+            if recorder is not None:
+                recorder.snapshot("final")
+                report.recording = recorder.finish()
         finally:
             clock.close()
             session.close()

@@ -7,6 +7,7 @@ encoding: a query with none (or a ``text/*`` one) is taken as JSON.
 from __future__ import annotations
 
 import enum
+import re
 from functools import cache
 from typing import Any
 
@@ -55,10 +56,27 @@ _JSON_ENCODER = msgspec.json.Encoder()
 _MSGPACK_ENCODER = msgspec.msgpack.Encoder()
 
 
+#: A run of digits long enough to be an integer msgpack cannot carry (beyond 64 bits).
+_LONG_DIGITS = re.compile(rb"[0-9]{19}")
+
+
 def decode(data: bytes, tp: Any, fmt: WireFormat) -> Any:
-    """Decode ``data`` as ``tp``; an empty payload is an empty object (``{}``)."""
+    """Decode ``data`` as ``tp``; an empty payload is an empty object (``{}``).
+
+    JSON carries integers of any size, msgpack only 64-bit ones: a JSON payload holding a larger
+    integer is a :class:`msgspec.ValidationError`, so that both encodings accept the same
+    messages (and a service can pass on in msgpack whatever it accepted in JSON).
+    """
     if fmt is WireFormat.JSON:
-        return _json_decoder(tp).decode(data if data.strip() else b"{}")
+        value = _json_decoder(tp).decode(data if data.strip() else b"{}")
+        if _LONG_DIGITS.search(data):
+            try:
+                _MSGPACK_ENCODER.encode(value)
+            except OverflowError as exc:
+                raise msgspec.ValidationError(
+                    "an integer is out of range: integers must fit in 64 bits"
+                ) from exc
+        return value
     return _msgpack_decoder(tp).decode(data if data else b"\x80")
 
 

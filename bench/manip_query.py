@@ -6,6 +6,7 @@ python bench/manip_query.py [--n 2000]
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import time
@@ -27,6 +28,7 @@ REQUEST = {"object_id": 1000, "gripper_id": 1, "query_code": 10, "grasp_option":
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--n", type=int, default=2000)
+    parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs = [
@@ -113,6 +115,8 @@ def main() -> int:
         bare_session.close()
         session.close()
         print_table(rows)
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=2))
     finally:
         for p in reversed(procs):
             p.terminate()

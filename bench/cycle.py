@@ -1,0 +1,291 @@
+"""End-to-end benchmark of the example pick-and-place on both robots, through real fleets.
+
+* cycle time in simulated seconds (fleet at real time, so the grabber's own latency counts as
+  it would on a real cell) against the time-optimal bound of the same key configurations and
+  limits (each motion's minimum rest-to-rest time, no path constraint), motion by motion from
+  the joint_states of the run; the dead time between motions; the gripper's own actuation time;
+* wall-clock time of the same cycle at ``--rate max``, and simulation speed (× real time);
+* success rate and final pose error over N random block poses per robot (picked at one random
+  pose on the table, placed at another).
+
+    python bench/cycle.py [--robots ur10 baxter] [--n 50] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from compose.testing import Fleet  # noqa: E402
+from examples.object_grabber_client import PICK, PLACE  # noqa: E402
+from objectgrabber import transforms as tf  # noqa: E402
+from objectgrabber.bus.session import open_client  # noqa: E402
+from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose  # noqa: E402
+from objectgrabber.sdk.arm import ArmMotionCommander  # noqa: E402
+from objectgrabber.sdk.manip_query import ManipQueryClient  # noqa: E402
+from robots.spec import load_robot  # noqa: E402
+from schemas.codes import QueryCode  # noqa: E402
+from schemas.geometry import PoseStamped  # noqa: E402
+from schemas.trajectory import Clock, JointState  # noqa: E402
+from services.cart_move.timing import Limits, minimum_time  # noqa: E402
+from services.object_grabber.keyposes import key_poses  # noqa: E402
+
+MOVING = 1e-3  # [rad/s] a joint faster than this is moving
+
+
+class Recorder:
+    """Every joint_states message and the latest clock of a fleet."""
+
+    def __init__(self, session: Any, fleet: str) -> None:
+        self.messages: list[JointState] = []
+        self.clock = 0.0
+        self._lock = threading.Lock()
+        self._subs = [
+            session.declare_subscriber(f"grabber/{fleet}/joint_states", self._on_joints),
+            session.declare_subscriber(f"grabber/{fleet}/clock", self._on_clock),
+        ]
+
+    def _on_joints(self, sample: Any) -> None:
+        with self._lock:
+            self.messages.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
+
+    def _on_clock(self, sample: Any) -> None:
+        self.clock = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock).time
+
+    def take(self) -> list[JointState]:
+        with self._lock:
+            out, self.messages = self.messages, []
+        return out
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+def motion_time(messages: list[JointState], n: int) -> float:
+    """Simulated time during which any arm joint moved faster than MOVING [s]."""
+    total = 0.0
+    for prev, cur in itertools.pairwise(messages):
+        if max(abs(v) for v in cur.velocity[:n]) > MOVING:
+            total += cur.stamp - prev.stamp
+    return total
+
+
+def key_configuration_bounds(session: Any, fleet: str, robot: str) -> tuple[float, float]:
+    """Plan the example's six motions (option 0, chained by q_start) without moving; return the
+    sum of their planned durations and of their time-optimal bounds [s]."""
+    spec = load_robot(robot)
+    limits = Limits.of(spec.arm.velocity_limits, spec.arm.acceleration_limits, spec.arm.jerk_limits)
+    arm = ArmMotionCommander(session, fleet)
+    manip = ManipQueryClient(session, fleet)
+    gripper_id = 1 if robot == "ur10" else 4
+    rel = [
+        manip.poses(1000, gripper_id, code)[0]
+        for code in (
+            QueryCode.GET_APPROACH_POSE_TRANSFORMS,
+            QueryCode.GET_GRASP_POSE_TRANSFORMS,
+            QueryCode.GET_DEPART_POSE_TRANSFORMS,
+        )
+    ]
+    q = arm.get_q_data()
+    planned = bound = 0.0
+    for obj in (PICK, PLACE):
+        poses = key_poses(obj, *rel)
+        for i, pose in enumerate((poses.approach, poses.grasp, poses.depart)):
+            plan = (
+                arm.plan_jspace_path_current_to_cart_gripper_pose(pose, q_start=q)
+                if i == 0
+                else arm.plan_path_current_to_goal_gripper_pose(pose, q_start=q)
+            )
+            planned += plan.computed_arrival_time
+            bound += minimum_time(q, plan.q_arm, limits)
+            q = plan.q_arm
+    return planned, bound
+
+
+def cycle_at_real_time(robot: str) -> dict[str, Any]:
+    """The example's grab and drop-off at real time: motion segments, bounds and dead time."""
+    n = len(load_robot(robot).arm.joints)
+    with Fleet(robot, overrides={"executor.rate": "realtime"}, ready_timeout=120) as fleet:
+        session = open_client([fleet.endpoint])
+        try:
+            sim = SimClient(session, fleet.name)
+            sim.reset()
+            grabber = ObjectGrabber(session, fleet.name)
+            grabber.move_to_waiting_pose()
+            rec = Recorder(session, fleet.name)
+            time.sleep(0.3)
+            rec.take()
+            t0 = rec.clock
+            grab = grabber.grab(1000, PICK)
+            drop = grabber.dropoff(1000, PLACE)
+            t1 = rec.clock
+            time.sleep(0.2)
+            messages = rec.take()
+            rec.close()
+            error = pose_error(sim, PLACE)
+            sim.reset()
+            time.sleep(0.2)
+            _, bound = key_configuration_bounds(session, fleet.name, robot)
+        finally:
+            session.close()
+    moving = motion_time(messages, n)
+    planned = grab.computed_move_time + drop.computed_move_time
+    cycle = t1 - t0
+    return {
+        "robot": robot,
+        "cycle_sim_s": cycle,
+        "moving_s": moving,
+        "planned_motion_s": planned,
+        "bound_s": bound,
+        "motion_ratio": planned / bound if bound else math.nan,
+        "dead_time_s": cycle - planned,
+        "cycle_over_bound_s": cycle - bound,
+        "position_error_mm": error[0] * 1000,
+        "yaw_error_deg": math.degrees(error[1]),
+    }
+
+
+def pose_error(sim: SimClient, goal: PoseStamped) -> tuple[float, float]:
+    """Block position [m] and orientation [rad] error (half-turn symmetry allowed)."""
+    block = tf.from_pose(sim.get_model_state("toy_block"))
+    target = tf.from_pose(goal.pose)
+    angle = tf.angle_between(block, target)
+    return math.dist(block[:3, 3], target[:3, 3]), min(angle, abs(math.pi - angle))
+
+
+def random_pose(rng: np.random.Generator) -> PoseStamped:
+    """A block pose wholly on the table (its top spans |y| <= 0.4565 m, x >= 0.3935 m) and
+    within both arms' reach."""
+    return object_pose(
+        float(rng.uniform(0.50, 0.72)),
+        float(rng.uniform(-0.35, -0.05)),
+        0.7921,
+        yaw=float(rng.uniform(-math.pi, math.pi)),
+    )
+
+
+def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
+    """Pick at a random pose, place at another; success rate and pose errors; wall clock."""
+    rng = np.random.default_rng(seed)
+    ok = 0
+    failures: dict[str, int] = {}
+    errors_mm: list[float] = []
+    errors_deg: list[float] = []
+    wall: list[float] = []
+    speed: list[float] = []
+    with Fleet(robot, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
+        session = open_client([fleet.endpoint])
+        try:
+            sim = SimClient(session, fleet.name)
+            grabber = ObjectGrabber(session, fleet.name)
+            rec = Recorder(session, fleet.name)
+            for _ in range(n):
+                sim.reset()
+                pick, place = random_pose(rng), random_pose(rng)
+                while (
+                    math.dist(pick.pose.position.as_list()[:2], place.pose.position.as_list()[:2])
+                    < 0.12
+                ):
+                    place = random_pose(rng)
+                rest = tf.from_pose(pick.pose)
+                rest[2, 3] = 0.7925
+                sim.set_model_state("toy_block", tf.to_pose(rest))
+                time.sleep(0.05)
+                started, sim0 = time.monotonic(), rec.clock
+                try:
+                    grabber.grab(1000, pick)
+                    grabber.dropoff(1000, place)
+                except TaskFailed as exc:
+                    failures[exc.name] = failures.get(exc.name, 0) + 1
+                    continue
+                elapsed = time.monotonic() - started
+                wall.append(elapsed)
+                speed.append((rec.clock - sim0) / elapsed)
+                position, angle = pose_error(sim, place)
+                errors_mm.append(position * 1000)
+                errors_deg.append(math.degrees(angle))
+                if position <= 0.01 and angle <= math.radians(3):
+                    ok += 1
+                else:
+                    failures["pose error"] = failures.get("pose error", 0) + 1
+            rec.close()
+        finally:
+            session.close()
+    return {
+        "robot": robot,
+        "trials": n,
+        "success_rate": ok / n,
+        "failures": failures,
+        "position_error_mm_median": statistics.median(errors_mm) if errors_mm else math.nan,
+        "position_error_mm_max": max(errors_mm, default=math.nan),
+        "yaw_error_deg_median": statistics.median(errors_deg) if errors_deg else math.nan,
+        "yaw_error_deg_max": max(errors_deg, default=math.nan),
+        "wall_s_median": statistics.median(wall) if wall else math.nan,
+        "sim_speed_median": statistics.median(speed) if speed else math.nan,
+    }
+
+
+def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> None:
+    print("example grab + drop-off (fleet at real time; simulated seconds)")
+    print(
+        f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
+        f"{'c-bound':>8}{'err mm':>8}{'err deg':>8}"
+        "   goal: ratio <= 1.15, cycle - bound <= grip + 0.3"
+    )
+    for c in cycles:
+        print(
+            f"{c['robot']:<8}{c['cycle_sim_s']:>8.3f}{c['planned_motion_s']:>8.3f}"
+            f"{c['bound_s']:>8.3f}{c['motion_ratio']:>7.3f}{c['dead_time_s']:>7.3f}"
+            f"{c['cycle_over_bound_s']:>8.3f}{c['position_error_mm']:>8.2f}"
+            f"{c['yaw_error_deg']:>8.2f}"
+        )
+    print()
+    print("random poses (fleet at --rate max)")
+    print(
+        f"{'robot':<8}{'trials':>7}{'success':>9}{'mm med':>8}{'mm max':>8}{'deg med':>8}"
+        f"{'deg max':>8}{'wall s':>8}{'x real':>8}   goal: >= 98 %, <= 2 mm, <= 1 deg"
+    )
+    for t in trials:
+        print(
+            f"{t['robot']:<8}{t['trials']:>7}{t['success_rate'] * 100:>8.1f}%"
+            f"{t['position_error_mm_median']:>8.2f}{t['position_error_mm_max']:>8.2f}"
+            f"{t['yaw_error_deg_median']:>8.2f}{t['yaw_error_deg_max']:>8.2f}"
+            f"{t['wall_s_median']:>8.2f}{t['sim_speed_median']:>8.1f}"
+            + (f"   failures: {t['failures']}" if t["failures"] else "")
+        )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
+    parser.add_argument("--n", type=int, default=50, help="random trials per robot")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args()
+    cycles = [cycle_at_real_time(r) for r in args.robots]
+    trials = [random_trials(r, args.n, args.seed) for r in args.robots] if args.n else []
+    print_report(cycles, trials)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"cycle": cycles, "random": trials}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

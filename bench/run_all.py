@@ -1,0 +1,63 @@
+"""Every benchmark in one run (``make bench``): a table per benchmark on stdout and all figures
+in one JSON file (default ``out/bench.json``).
+
+    python bench/run_all.py [--quick] [--json out/bench.json]
+
+``--quick`` runs fewer repetitions and 10 random trials per robot instead of 50.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(name: str, argv: list[str], results: dict[str, object]) -> None:
+    """Run one benchmark script, echo its table, keep its JSON."""
+    print(f"\n=== {name} " + "=" * max(0, 70 - len(name)), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "figures.json"
+        started = time.monotonic()
+        args = [sys.executable, str(ROOT / "bench" / argv[0]), *argv[1:]]
+        supports_json = name != "motion planning"
+        proc = subprocess.run(args + (["--json", str(out)] if supports_json else []), cwd=ROOT)
+        results[name] = {
+            "exit_code": proc.returncode,
+            "seconds": round(time.monotonic() - started, 1),
+            "figures": json.loads(out.read_text()) if out.exists() else None,
+        }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--json", default=str(ROOT / "out" / "bench.json"))
+    args = parser.parse_args()
+    results: dict[str, object] = {}
+    n = ["--n", "500"] if args.quick else ["--n", "2000"]
+    run("bus: service vs bare Zenoh, action overhead, fleet start-up", ["bus.py", *n], results)
+    run("manip_query latency", ["manip_query.py", *n], results)
+    run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
+    run(
+        "pick-and-place cycle, simulation speed, random poses",
+        ["cycle.py", "--n", "10" if args.quick else "50"],
+        results,
+    )
+    path = Path(args.json)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results, indent=2))
+    print(f"\nfigures written to {path}")
+    return max(int(r["exit_code"]) for r in results.values())  # type: ignore[index]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -138,7 +138,8 @@ def cycle_at_real_time(robot: str) -> dict[str, Any]:
             messages = rec.take()
             rec.close()
             error = pose_error(sim, PLACE)
-            sim.reset()
+            sim.reset()  # the arm back at its waiting pose; the block out of the way of the plans
+            sim.set_model_state("toy_block", tf.to_pose(tf.make((0.75, 0.3, 0.7925))))
             time.sleep(0.2)
             _, bound = key_configuration_bounds(session, fleet.name, robot)
         finally:

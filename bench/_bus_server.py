@@ -6,6 +6,7 @@ import sys
 import threading
 
 import msgspec
+import zenoh
 
 from objectgrabber.bus.action import ActionServer, GoalHandle
 from objectgrabber.bus.service import Service
@@ -22,13 +23,13 @@ MSGPACK_REPLY = msgspec.msgpack.encode(REPLY)
 def main() -> None:
     session = open_client([sys.argv[1]])
 
-    def bare(query):  # type: ignore[no-untyped-def]
+    def bare(query: zenoh.Query) -> None:
         enc = str(query.encoding)
         data = MSGPACK_REPLY if enc.startswith("application/msgpack") else JSON_REPLY
         query.reply(query.key_expr, data, encoding=enc or "application/json")
 
     q = session.declare_queryable("bench/bare", bare)
-    svc = Service(session, "bench/svc", FrameRequest, lambda req: REPLY)
+    svc: Service[FrameRequest] = Service(session, "bench/svc", FrameRequest, lambda req: REPLY)
 
     def execute(handle: GoalHandle[ObjectGrabberGoal]) -> ObjectGrabberResult:
         return ObjectGrabberResult(0, "")

@@ -59,7 +59,8 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
     try:
         assert server.stdout is not None and server.stdout.readline().strip() == "ready"
         session = open_client([endpoint])
-        rows = []
+        rows: list[dict[str, Any]] = []
+        bare_medians: dict[str, float] = {}
         for fmt, enc, payload in (
             ("json", "application/json", msgspec.json.encode(REQUEST)),
             ("msgpack", "application/msgpack", msgspec.msgpack.encode(REQUEST)),
@@ -72,6 +73,7 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
                 bare += time_calls(session, "bench/bare", payload, enc, n // 10)
                 svc += time_calls(session, "bench/svc", payload, enc, n // 10)
             b, s = stats(bare), stats(svc)
+            bare_medians[fmt] = b["median_ms"]
             rows.append(
                 {
                     "figure": f"service call ({fmt})",
@@ -81,7 +83,9 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
                     "goal": "<= 1.2",
                 }
             )
-        client = ActionClient(session, "bench/action", ObjectGrabberResult)
+        client: ActionClient[Any, ObjectGrabberResult] = ActionClient(
+            session, "bench/action", ObjectGrabberResult
+        )
         for _ in range(20):
             client.run({"action_code": 0}, timeout=5)
         goals = []
@@ -90,7 +94,7 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
             client.run({"action_code": 0}, timeout=5)
             goals.append(time.perf_counter() - t)
         g = stats(goals)
-        bare_json = rows[0]["ratio"] and float(rows[0]["baseline"].split()[2])
+        bare_json = bare_medians["json"]
         rows.append(
             {
                 "figure": "empty action goal (send_goal → result)",
@@ -109,7 +113,7 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
 
 def bench_fleet_start(endpoint: str, fleet: str) -> dict[str, Any] | None:
     try:
-        from compose.testing import Fleet  # type: ignore[import-not-found]
+        from compose.testing import Fleet
     except ImportError:
         return None
     t = time.perf_counter()

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import msgspec
 
@@ -76,13 +77,14 @@ def main() -> int:
                     timeout=5,
                 )
             )
+            assert r.ok is not None, r.err
             replies[enc] = r.ok.payload.to_bytes()
 
         # The baseline: a bare queryable in another process would need its own script; one in a
         # separate session of this process answers on its own thread, as the service does.
         bare_session = open_client([endpoint])
 
-        def bare(query):  # type: ignore[no-untyped-def]
+        def bare(query: Any) -> None:
             enc = str(query.encoding)
             query.reply(query.key_expr, replies.get(enc, replies["application/json"]), encoding=enc)
 

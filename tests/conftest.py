@@ -8,9 +8,9 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import pytest
 import zenoh
@@ -27,7 +27,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_until(predicate, timeout: float, interval: float = 0.05) -> bool:  # type: ignore[no-untyped-def]
+def wait_until(predicate: Callable[[], object], timeout: float, interval: float = 0.05) -> bool:
     """Poll ``predicate`` until true or ``timeout`` [s] passed; return its last value."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -142,7 +142,13 @@ def session(module_bus: Bus) -> zenoh.Session:
     return module_bus.session
 
 
-def run_cli(bus: Bus, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
+class HasEnv(Protocol):
+    """Anything with the environment its CLI calls need (a Bus, a FleetHandle)."""
+
+    env: dict[str, str]
+
+
+def run_cli(bus: HasEnv, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
     """Run ``grabber ARGS`` against the bus; bounded."""
     return subprocess.run(
         [sys.executable, "-m", "objectgrabber.cli.main", *args],

@@ -12,12 +12,12 @@ from typing import Any
 
 import pytest
 from conftest import Bus, run_cli, wait_until
+from fixtures.countdown import CountdownFeedback, CountdownResult
 
 from objectgrabber.bus.action import ActionClient, new_goal_id
 from objectgrabber.bus.errors import GoalRejectedError, ServerGoneError, ServiceError
 from objectgrabber.bus.service import ServiceClient
 from schemas.codes import CancelReturn, GoalStatus
-from tests.fixtures.countdown import CountdownFeedback, CountdownResult
 
 KEY = "grabber/t/countdown"
 

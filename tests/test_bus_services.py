@@ -8,7 +8,7 @@ import json
 import subprocess
 import sys
 import textwrap
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import msgspec
@@ -56,7 +56,9 @@ REQ = {"target_frame": "world", "source_frame": "system_ref_frame"}
         ("text/plain", msgspec.json.encode),
     ],
 )
-def test_frames_answers_in_the_request_encoding(fleet: Bus, encoding: str | None, encode) -> None:  # type: ignore[no-untyped-def]
+def test_frames_answers_in_the_request_encoding(
+    fleet: Bus, encoding: str | None, encode: Callable[[Any], bytes]
+) -> None:
     [(ok, enc, data)] = raw_get(fleet, FRAMES, encode(REQ), encoding)
     assert ok
     if encoding == "application/msgpack":

@@ -49,6 +49,11 @@ def latest_joints(bus: Bus, fleet: str, timeout: float = 5.0) -> JointState:
     return box[0]
 
 
+def smoothstep(s: float) -> float:
+    """3s² − 2s³: 0 → 1 with zero slope at both ends."""
+    return s * s * (3 - 2 * s)
+
+
 def trajectory(fleet: str, start: list[float], delta: float, duration: float) -> dict[str, Any]:
     spec = load_robot(fleet)
     goal = [q + delta for q in start]
@@ -56,7 +61,8 @@ def trajectory(fleet: str, start: list[float], delta: float, duration: float) ->
     points = [
         {
             "positions": [
-                a + (b - a) * (i / n) ** 2 * (3 - 2 * i / n) for a, b in zip(start, goal, strict=True)
+                a + (b - a) * (i / n) ** 2 * (3 - 2 * i / n)
+                for a, b in zip(start, goal, strict=True)
             ],
             "time_from_start": duration * i / n,
         }

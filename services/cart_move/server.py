@@ -50,6 +50,8 @@ TIMEOUT_MARGIN = 2.0
 START_TOLERANCE = 0.05
 #: Frames that are the world for every robot.
 WORLD_FRAMES = ("world",)
+#: A simulated clock that goes back by more than this is a restarted executor's (from 0) [s].
+CLOCK_RESTART = 1.0
 
 
 class CommandFailed(Exception):
@@ -97,12 +99,18 @@ class CartMoveServer:
         msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
         with self._state_lock:
             self._joints = msg
-            self._sim_time = max(self._sim_time, msg.stamp)
+            self._advance_clock(msg.stamp)
 
     def _on_clock(self, sample: Any) -> None:
         msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock)
         with self._state_lock:
-            self._sim_time = max(self._sim_time, msg.time)
+            self._advance_clock(msg.time)
+
+    def _advance_clock(self, t: float) -> None:
+        """Keep the latest simulated time (joint_states and clock may interleave), but follow
+        a restarted executor's clock back to 0 (caller holds the state lock)."""
+        if t > self._sim_time or t < self._sim_time - CLOCK_RESTART:
+            self._sim_time = t
 
     def wait_for_joints(self, timeout: float) -> None:
         """Block until the first joint_states message (bounded)."""

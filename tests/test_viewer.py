@@ -183,6 +183,22 @@ def test_view_command_refuses_bad_fleet_names_and_unknown_fleet_files() -> None:
     assert main(["view", "no_such_fleet", "--port", "0"]) == 2
 
 
+def test_view_without_a_fleet_says_so_and_stops_cleanly_on_repeated_signals(bus: Any) -> None:
+    viewer = ViewerProcess("ur10", bus.endpoint, free_port())
+    try:
+        assert viewer.wait_url(30.0) == f"http://127.0.0.1:{viewer.port}"
+        status = viewer.wait_status("the simulator's absence", lambda s: s["problems"], 10.0)
+        assert status["sim_time"] is None and "none yet" in status["text"]
+        assert "grabber/ur10/sim/list_models" in status["problems"]["simulator"]
+        page = _get(viewer.port, "/")[1].decode()
+        assert "static/main.min.js" in page and "ur10" in page
+    finally:
+        started = time.monotonic()
+        code = viewer.stop()
+    assert code == 0, viewer.lines[-20:]
+    assert time.monotonic() - started < 10.0
+
+
 # ------------------------------------------------------------------ the browser
 
 
@@ -210,6 +226,8 @@ def screenshot(url: str, out: Path, profile: Path, budget_ms: int, timeout: floa
         "--no-first-run",
         f"--user-data-dir={profile}",
         f"--window-size={WIDTH},{HEIGHT}",
+        # Without it, about one screenshot in six never came on a loaded 2-core machine.
+        "--run-all-compositor-stages-before-draw",
         f"--virtual-time-budget={budget_ms}",
         f"--screenshot={out}",
         url,
@@ -246,7 +264,7 @@ def robot_screenshot(url: str, tmp: Path, name: str) -> np.ndarray:
         out = tmp / f"{name}-{attempt}.png"
         started = time.monotonic()
         taken = screenshot(
-            url, out, tmp / f"profile-{name}-{attempt}", budget, min(20.0, remaining)
+            url, out, tmp / f"profile-{name}-{attempt}", budget, min(30.0, remaining)
         )
         seconds.append(round(time.monotonic() - started, 1))
         if taken:
@@ -266,9 +284,9 @@ def robot_screenshot(url: str, tmp: Path, name: str) -> np.ndarray:
 class ViewerProcess:
     """``grabber view`` in a subprocess with its output collected."""
 
-    def __init__(self, fleet: Fleet, port: int) -> None:
-        argv = [sys.executable, "-m", "objectgrabber.cli.main", "view", fleet.name]
-        argv += ["--port", str(port), "--connect", fleet.endpoint]
+    def __init__(self, fleet: str, endpoint: str, port: int) -> None:
+        argv = [sys.executable, "-m", "objectgrabber.cli.main", "view", fleet]
+        argv += ["--port", str(port), "--connect", endpoint]
         self.port = port
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
@@ -312,7 +330,9 @@ class ViewerProcess:
         pytest.fail(f"viewer status: {what} not seen in {timeout:g} s; last {status}")
 
     def stop(self) -> int:
+        """SIGTERM twice in a row (as ``timeout`` or an impatient Ctrl-C); the exit code."""
         if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
             self.proc.send_signal(signal.SIGTERM)
             try:
                 self.proc.wait(10)
@@ -344,10 +364,18 @@ def _publish_key_poses(endpoint: str, fleet: str) -> str:
     not CHROMIUM.exists(), reason="needs Debian's chromium (/usr/bin/chromium): apt-get install"
 )
 def test_browser_shows_the_robot_and_follows_it_through_the_example_task(tmp_path: Path) -> None:
+    started = time.monotonic()
+    phases: dict[str, float] = {}
+
+    def phase(name: str) -> None:
+        phases[name] = round(time.monotonic() - started, 1)
+
     with Fleet("ur10", overrides={"executor.rate": "max"}) as fleet:
-        viewer = ViewerProcess(fleet, free_port())
+        phase("fleet ready")
+        viewer = ViewerProcess(fleet.name, fleet.endpoint, free_port())
         try:
             url = viewer.wait_url(30.0)
+            phase("viewer serving")
             assert url == f"http://127.0.0.1:{viewer.port}"
             listening = [
                 c.laddr
@@ -362,6 +390,7 @@ def test_browser_shows_the_robot_and_follows_it_through_the_example_task(tmp_pat
             )
 
             before = robot_screenshot(url, tmp_path, "waiting")
+            phase("first picture")
 
             goal_id = _publish_key_poses(fleet.endpoint, fleet.name)
             viewer.wait_status(
@@ -383,9 +412,13 @@ def test_browser_shows_the_robot_and_follows_it_through_the_example_task(tmp_pat
             viewer.wait_status("the arm's motion", lambda s: s["commands"] > commands, 10.0)
             time.sleep(0.5)  # let the last joint state of the task reach the view
 
+            phase("task done")
             after = robot_screenshot(url, tmp_path, "after")
+            phase("second picture")
             moved = int((before ^ after)[CENTRE].sum())
             assert moved >= MIN_MOVED_PIXELS, f"only {moved} robot pixels changed"
         finally:
             code = viewer.stop()
         assert code == 0, viewer.lines[-20:]
+    phase("fleet stopped")
+    print(f"seconds since the start: {phases}")

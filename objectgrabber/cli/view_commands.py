@@ -40,7 +40,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         except ViewerError as exc:
             raise CliExit(EXIT_ERROR_REPLY, str(exc)) from exc
         previous = {
-            sig: signal.signal(sig, lambda *_: viewer.stop())
+            sig: signal.signal(sig, lambda *_: viewer.request_stop())
             for sig in (signal.SIGINT, signal.SIGTERM)
         }
         try:

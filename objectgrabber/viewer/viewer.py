@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,8 @@ from schemas.codes import ActionCode, GoalStatus
 
 log = logging.getLogger(__name__)
 
+#: How often :meth:`Viewer.wait` looks for a stop request from a signal handler [s].
+STOP_POLL = 0.1
 #: Joint changes below this are not redrawn [rad or m]; pose changes below it neither [m].
 EPSILON = 1e-5
 
@@ -80,6 +83,7 @@ class Viewer:
         )
         self.feed = LiveFeed(session, self.fleet, robot_spec.name, poll_rate)
         self._stop = threading.Event()
+        self._stop_requested = False
         self._thread: threading.Thread | None = None
         self._failure: BaseException | None = None
         self._joints: np.ndarray | None = None
@@ -108,15 +112,27 @@ class Viewer:
         return self.url
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until :meth:`stop` (True) or ``timeout`` [s] (False); re-raise an update error."""
-        stopped = self._stop.wait(timeout)
+        """Block until a stop (True) or ``timeout`` [s] (False); re-raise an update error."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if self._stop_requested:
+                self._stop.set()
+            if self._stop.wait(STOP_POLL):
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
         if self._failure is not None:
             raise self._failure
-        return stopped
+        return True
 
     def stop(self) -> None:
-        """Ask the update loop to end (any thread, signal handlers included)."""
+        """Ask the update loop to end (from any thread)."""
         self._stop.set()
+
+    def request_stop(self) -> None:
+        """Ask :meth:`wait` to return; safe in a signal handler (it takes no lock, so a second
+        signal arriving during the first cannot deadlock on the stop event's lock)."""
+        self._stop_requested = True
 
     def close(self) -> None:
         """Stop following the fleet and serving (bounded)."""

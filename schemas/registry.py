@@ -18,6 +18,7 @@ from schemas import (
     params,
     sim,
     trajectory,
+    viewer,
 )
 
 _MODULES = (
@@ -32,6 +33,7 @@ _MODULES = (
     cart_move,
     object_grabber,
     sim,
+    viewer,
 )
 
 

@@ -62,6 +62,7 @@ from schemas.trajectory import (
     JointTrajectory,
     TrajectoryPoint,
 )
+from schemas.viewer import GoalKeyPoses
 
 GID = "0f8fad5b-d9cb-469f-a165-70867728950e"
 POSE = Pose(Point(0.5, -0.35, 0.7921), Quaternion(0.0, 0.0, 0.8415, 0.5403))
@@ -118,6 +119,7 @@ EXAMPLES: dict[str, Any] = {
     "FingersCommand": FingersCommand(0.02, 20.0),
     "FingersState": FingersState(0.035, True, 0.0, False),
     "HardwareState": HardwareState(VacuumState(False), None),
+    "GoalKeyPoses": GoalKeyPoses(GID, 101, 1000, STAMPED, STAMPED, STAMPED, STAMPED),
 }
 
 

@@ -27,6 +27,7 @@ from schemas.codes import ActionCode, GoalStatus, GrabberReturn
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from schemas.trajectory import JointState
+from schemas.viewer import GoalKeyPoses
 
 pytestmark = pytest.mark.slow
 
@@ -137,8 +138,18 @@ def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
 
 
 def test_straddle_object(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PICK))
-    assert status == GoalStatus.SUCCEEDED, result
+    announced = Latest(fresh, "object_grabber/key_poses", GoalKeyPoses)
+    try:
+        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PICK))
+        assert status == GoalStatus.SUCCEEDED, result
+        poses = announced.get()  # the chosen key poses, for viewers
+    finally:
+        announced.close()
+    assert poses.action_code == ActionCode.STRADDLE_OBJECT and poses.object_id == 1000
+    assert poses.grasp.pose.position.z == pytest.approx(
+        {"ur10": 0.7921 + 0.0175, "baxter": 0.7921}[fresh.name], abs=1e-6
+    )
+    assert poses.approach.pose.position.z == pytest.approx(poses.grasp.pose.position.z + 0.1)
     assert not GripperClient(fresh.session, fresh.name).holding()
     position, _ = block_error(fresh, PICK.pose)
     assert position < 0.005  # straddled, not pushed

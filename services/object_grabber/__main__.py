@@ -16,6 +16,7 @@ from compose.fleet import FleetSpec
 from objectgrabber.bus.node import Node, run_node
 from schemas.codes import GrabberReturn, GripperCommand
 from schemas.object_grabber import ObjectGrabberGoal, ObjectGrabberResult
+from schemas.viewer import KEY_POSES
 from services.object_grabber.layers import Layers
 from services.object_grabber.tasks import Grabber
 
@@ -31,7 +32,8 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     layers = Layers(node.session, node.fleet, gripper_id)
     holding = layers.gripper(int(GripperCommand.TEST_GRASP)).holding
     log.info("gripper %d is %s", gripper_id, "holding an object" if holding else "empty")
-    grabber = Grabber(layers)
+    key_poses = node.publisher(KEY_POSES)
+    grabber = Grabber(layers, key_poses.put)
     node.action_server(
         "object_grabber",
         ObjectGrabberGoal,

@@ -10,6 +10,7 @@ to the desired object pose.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from objectgrabber.bus.action import GoalHandle
@@ -17,6 +18,7 @@ from schemas.cart_move import CartMoveGoal, CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GrabberReturn, GripperCommand, QueryCode
 from schemas.geometry import PoseStamped
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
+from schemas.viewer import GoalKeyPoses
 from services.object_grabber.errors import Cancelled, GrabberFailure
 from services.object_grabber.keyposes import KeyPoses, key_poses
 from services.object_grabber.layers import Layers
@@ -49,8 +51,11 @@ class PlannedTask:
 class Grabber:
     """Runs object_grabber goals against the layers below."""
 
-    def __init__(self, layers: Layers) -> None:
+    def __init__(
+        self, layers: Layers, publish_key_poses: Callable[[GoalKeyPoses], None] | None = None
+    ) -> None:
         self.layers = layers
+        self._publish_key_poses = publish_key_poses
         self.speed_factor = 1.0
         self.last_choice: tuple[int, int] | None = None
 
@@ -151,6 +156,24 @@ class Grabber:
         )
         return reply.success
 
+    def _announce(
+        self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal, task: PlannedTask
+    ) -> None:
+        """Publish the chosen key poses (for viewers); nothing is published without a sink."""
+        if self._publish_key_poses is None or goal.object_frame is None:
+            return
+        self._publish_key_poses(
+            GoalKeyPoses(
+                handle.goal_id,
+                goal.action_code,
+                goal.object_id,
+                goal.object_frame,
+                task.poses.approach,
+                task.poses.grasp,
+                task.poses.depart,
+            )
+        )
+
     # ---- planning ------------------------------------------------------------------------
     def _options(
         self, object_id: int, preferred: int, first: tuple[int, int] | None = None
@@ -228,6 +251,7 @@ class Grabber:
         task = self._plan(
             object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
         )
+        self._announce(handle, goal, task)
         approach, grasp, depart = task.plans
         self._feedback(handle, "open", 0.05)
         if not self._gripper(GripperCommand.RELEASE):
@@ -284,6 +308,7 @@ class Grabber:
         self._feedback(handle, "plan", 0.02)
         options = self._options(goal.object_id, goal.grasp_option, self.last_choice)
         task = self._plan(object_pose, options, self._speed(goal))
+        self._announce(handle, goal, task)
         approach, place, depart = task.plans
         moved = self._execute(
             handle, approach, "approach", 0.05, 0.45, GrabberReturn.FAILED_CANNOT_APPROACH
@@ -311,6 +336,7 @@ class Grabber:
         task = self._plan(
             object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
         )
+        self._announce(handle, goal, task)
         self._feedback(handle, "open", 0.05)
         if not self._gripper(GripperCommand.RELEASE):
             raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "could not open the gripper")

@@ -3,8 +3,10 @@
 A :class:`Service` decodes each query by its encoding (msgpack, JSON, or JSON when none is set),
 validates it against the request type, calls the handler and replies in the request's encoding.
 Every failure is answered with ``reply_err`` carrying ``{"code", "message"}``; the service keeps
-serving. Cheap handlers answer inline on the queryable's own thread; slow ones run on a worker
-so Zenoh's callback thread stays free.
+serving. A wildcard query (``grabber/F/**``) reaches every queryable it matches: services refuse
+it (``invalid_request``) instead of running, so that a stray ``z_get`` cannot reset the world,
+cancel goals or switch the vacuum off. Cheap handlers answer inline on the queryable's own
+thread; slow ones run on a worker so Zenoh's callback thread stays free.
 """
 
 from __future__ import annotations
@@ -87,6 +89,12 @@ class Service(Generic[Req]):
             self.calls += 1
         try:
             fmt = codec.format_of(query.encoding)
+            if "*" in str(query.key_expr):
+                raise ServiceError(
+                    ErrorCode.INVALID_REQUEST,
+                    f"{self.name} answers queries on its own key only, not the wildcard "
+                    f"{str(query.key_expr)!r}: name the service",
+                )
             payload = query.payload
             data = payload.to_bytes() if payload is not None else b""
             if len(data) > self._max_payload:

@@ -37,17 +37,20 @@ def live_services(
 def supervisor_states(
     session: zenoh.Session, fleet: str | None = None, timeout: float = 2.0
 ) -> dict[str, dict[str, str]]:
-    """Service states reported by running supervisors (``grabber/<fleet>/_supervisor/state``)."""
+    """Service states reported by running supervisors: ``grabber/<fleet>/_supervisor/state``,
+    or ``_supervisor/<host>/state`` for each host part of a fleet that spans hosts (merged)."""
     import msgspec
 
-    pattern = f"{keys.fleet_prefix(fleet) if fleet else keys.ROOT + '/*'}/_supervisor/state"
+    pattern = f"{keys.fleet_prefix(fleet) if fleet else keys.ROOT + '/*'}/_supervisor/**"
     states: dict[str, dict[str, str]] = {}
-    for reply in session.get(pattern, timeout=timeout):
-        if reply.ok is None:
+    replies = session.get(pattern, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
+    for reply in replies:
+        if reply.ok is None or not str(reply.ok.key_expr).endswith("/state"):
             continue
         try:
             data: Any = msgspec.json.decode(reply.ok.payload.to_bytes())
-            states[str(data["fleet"])] = {str(k): str(v) for k, v in data["services"].items()}
-        except (msgspec.DecodeError, KeyError, TypeError):
+            part = {str(k): str(v) for k, v in data["services"].items()}
+        except (msgspec.DecodeError, KeyError, TypeError, AttributeError):
             continue
+        states.setdefault(str(data["fleet"]), {}).update(part)
     return states

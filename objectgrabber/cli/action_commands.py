@@ -41,7 +41,11 @@ def cmd_send_goal(args: argparse.Namespace) -> int:
     with session(args) as s:
         client: ActionClient[Any, Any] = ActionClient(s, key, fmt=codec.WireFormat.JSON)
         if not client.server_alive():
-            print(f"grabber: no action server on {key!r} (is the fleet up?)", file=sys.stderr)
+            print(
+                f"grabber: no action server on {key!r}: no such action, or the router's access "
+                "control denied it (is the fleet up? `grabber list`)",
+                file=sys.stderr,
+            )
             return EXIT_NO_SERVICE
         goal_id = new_goal_id()
         handle = client.send_goal(goal, on_feedback if args.feedback else None, goal_id)

@@ -7,15 +7,18 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
+import msgspec
 import pytest
 import zenoh
 
 from objectgrabber.bus.session import open_client
+from schemas.trajectory import JointState
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -195,3 +198,19 @@ def _stop_shared_fleets() -> Iterator[None]:
     for handle in _FLEETS.values():
         handle.close()
     _FLEETS.clear()
+
+
+def latest_joints(bus: Bus, fleet: str, timeout: float = 5.0) -> JointState:
+    """The next joint_states message of ``fleet`` (bounded wait)."""
+    box: list[JointState] = []
+    got = threading.Event()
+
+    def on_sample(sample: Any) -> None:
+        if not got.is_set():
+            box.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
+            got.set()
+
+    sub = bus.session.declare_subscriber(f"grabber/{fleet}/joint_states", on_sample)
+    assert got.wait(timeout), "no joint_states"
+    sub.undeclare()
+    return box[0]

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
-import msgspec
 import pytest
-from conftest import Bus, run_cli, wait_until
+from conftest import Bus, latest_joints, run_cli, wait_until
 
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
@@ -21,7 +19,6 @@ from schemas.sim import SpawnModel
 from schemas.trajectory import (
     FollowJointTrajectoryFeedback,
     FollowJointTrajectoryResult,
-    JointState,
 )
 
 pytestmark = pytest.mark.slow
@@ -32,21 +29,6 @@ def fleet(request: pytest.FixtureRequest, module_bus: Bus) -> Iterator[tuple[Bus
     proc = module_bus.service("services.executor", request.param, "--rate", "max", timeout=60)
     yield module_bus, request.param
     proc.stop()
-
-
-def latest_joints(bus: Bus, fleet: str, timeout: float = 5.0) -> JointState:
-    box: list[JointState] = []
-    got = threading.Event()
-
-    def on_sample(sample: Any) -> None:
-        if not got.is_set():
-            box.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
-            got.set()
-
-    sub = bus.session.declare_subscriber(f"grabber/{fleet}/joint_states", on_sample)
-    assert got.wait(timeout), "no joint_states"
-    sub.undeclare()
-    return box[0]
 
 
 def smoothstep(s: float) -> float:

@@ -2,41 +2,23 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import numpy as np
 import pytest
 from arm_placement import arm_joints, gripper_target, move_joints, place_at_block
-from conftest import Bus, run_cli
+from conftest import Bus, latest_joints, run_cli
 
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.service import ServiceClient
 from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.sim import SimClient
 from schemas.codes import GripperCommand
-from schemas.trajectory import JointState
 from services.cart_move.kinematics import arm_kinematics
 
 pytestmark = pytest.mark.slow
-
-
-def joint_state(bus: Bus, fleet: str) -> JointState:
-    box: list[JointState] = []
-    got = threading.Event()
-
-    def on_sample(sample: Any) -> None:
-        if not got.is_set():
-            box.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
-            got.set()
-
-    sub = bus.session.declare_subscriber(f"grabber/{fleet}/joint_states", on_sample)
-    assert got.wait(5)
-    sub.undeclare()
-    return box[0]
 
 
 @pytest.fixture(scope="module", params=["ur10", "baxter"])
@@ -72,7 +54,7 @@ def test_grasp_the_block_then_release(fleet: tuple[Bus, str]) -> None:
     gripper = GripperClient(bus.session, name)
     assert gripper.release().success
     block = sim.get_model_state("toy_block")
-    at = place_at_block(bus.session, name, block, arm_joints(joint_state(bus, name), name))
+    at = place_at_block(bus.session, name, block, arm_joints(latest_joints(bus, name), name))
     grasp = gripper.grasp()
     assert grasp.success and grasp.holding, grasp.message
     assert gripper.holding()

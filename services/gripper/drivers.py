@@ -111,16 +111,27 @@ class FingersDriver:
             False, False, f"fingers closed to {position * 1000:.1f} mm without meeting an object"
         )
 
+    #: Open commands a RELEASE sends before it reports the fingers stuck (pads squeezed into a
+    #: box can cling for a moment, which the hardware reports as a stall).
+    RELEASE_ATTEMPTS = 3
+
     def release(self) -> GripperReply:
         """Open fully; success if nothing is held afterwards."""
-        self._hw.fingers(self._spec.max_opening, self._hardware.max_effort)
-        try:
-            position, stalled = self._settle()
-        except TimeoutError as exc:
-            return GripperReply(False, True, str(exc))
-        if stalled:
-            return GripperReply(False, True, f"fingers stalled opening at {position * 1000:.1f} mm")
-        return GripperReply(True, False, f"fingers open at {position * 1000:.1f} mm")
+        position, stalled = 0.0, True
+        for _ in range(self.RELEASE_ATTEMPTS):
+            self._hw.fingers(self._spec.max_opening, self._hardware.max_effort)
+            try:
+                position, stalled = self._settle()
+            except TimeoutError as exc:
+                return GripperReply(False, True, str(exc))
+            if not stalled:
+                return GripperReply(True, False, f"fingers open at {position * 1000:.1f} mm")
+        return GripperReply(
+            False,
+            True,
+            f"fingers stalled opening at {position * 1000:.1f} mm "
+            f"({self.RELEASE_ATTEMPTS} attempts)",
+        )
 
     def test_grasp(self) -> GripperReply:
         """Whether the fingers are stalled on something."""

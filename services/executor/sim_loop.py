@@ -25,8 +25,10 @@ log = logging.getLogger(__name__)
 STATE_PERIOD = 1.0 / 120.0
 #: Most state messages per wall-clock second.
 MAX_STATE_RATE = 250.0
-#: Physics steps per chunk taken under the world's lock.
-CHUNK = 2
+#: Physics steps per chunk taken under the world's lock: one when paced (a trajectory starts
+#: and ends within a step of being asked), a few when running flat out (less overhead).
+CHUNK_PACED = 1
+CHUNK_MAX = 4
 #: Simulated time a "max" loop keeps running flat out after the world came to rest [s].
 IDLE_AFTER = 0.25
 
@@ -85,8 +87,9 @@ class SimLoop:
         min_wall = 1.0 / MAX_STATE_RATE
         try:
             while not self._stop.is_set():
-                now_sim = self.world.step(CHUNK)
-                self.steps += CHUNK
+                chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
+                now_sim = self.world.step(chunk)
+                self.steps += chunk
                 now_wall = time.monotonic()
                 if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
                     now_wall - last_state_wall >= min_wall

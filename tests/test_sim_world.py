@@ -477,7 +477,7 @@ def test_wrong_hardware_is_refused(world: SimWorld) -> None:
 
 def test_vacuum_attaches_only_at_the_block(world: SimWorld) -> None:
     if world.vacuum is None:
-        pytest.skip("fingers")
+        pytest.skip("this robot has no vacuum (its gripper hardware is fingers)")
     assert world.set_vacuum(True).holding == ""  # at the waiting pose: nothing at the cup
     world.step(24)
     assert world.vacuum_state().holding == ""
@@ -493,7 +493,7 @@ def test_vacuum_attaches_only_at_the_block(world: SimWorld) -> None:
 
 def test_vacuum_refuses_over_capacity(world: SimWorld) -> None:
     if world.vacuum is None:
-        pytest.skip("fingers")
+        pytest.skip("this robot has no vacuum (its gripper hardware is fingers)")
     world.spawn_model("anvil", "box", [0.1, 0.1, 0.05], 20.0, pose(0.7, 0.0, 0.8, 0.3))
     world.step(60)
     above = ik(world, *tool_target(world, "anvil", 0.025, 0.1))
@@ -509,7 +509,7 @@ def test_vacuum_refuses_over_capacity(world: SimWorld) -> None:
 
 def test_fingers_close_on_the_block_and_lift_it(world: SimWorld) -> None:
     if world.fingers is None:
-        pytest.skip("vacuum")
+        pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
     hardware = world.fingers.hardware
     assert world.fingers_state().position == pytest.approx(hardware.max_gap, abs=1e-4)
     pick_block(world)
@@ -523,7 +523,7 @@ def test_fingers_close_on_the_block_and_lift_it(world: SimWorld) -> None:
 
 def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     if world.fingers is None:
-        pytest.skip("vacuum")
+        pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
     world.set_fingers(0.0)
     assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
     fingers = world.fingers_state()

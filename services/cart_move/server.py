@@ -259,14 +259,15 @@ class CartMoveServer:
         f = goal.speed_factor
         with self._plan_lock:
             checker = self.planner.checker
-            state = self.scene.state(self.planner.tool_pose(q_now))
+            tool_now = self.planner.tool_pose(q_now)
+            state = self.scene.state(tool_now)
             if checker is not None:
                 checker.set_world(self.scene.obstacles(state))
                 if other:
                     checker.set_other_joints(
                         {k: v for k, v in other.items() if k in checker.known_joints}
                     )
-            query = self.scene.query(state, self.planner.tool_pose(q_now), line)
+            query = self.scene.query(state, tool_now, line)
             plan = self._make_plan(code, goal, q0, target, f, query)
             plan_id = goal.plan_id or f"plan-{next(self._ids)}"
             self._store(plan_id, plan)

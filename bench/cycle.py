@@ -183,7 +183,7 @@ def random_pose(rng: np.random.Generator) -> PoseStamped:
 def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
     """Pick at a random pose, place at another; success rate and pose errors; wall clock."""
     rng = np.random.default_rng(seed)
-    ok = 0
+    ok = precise = 0
     failures: dict[str, int] = {}
     errors_mm: list[float] = []
     errors_deg: list[float] = []
@@ -220,6 +220,8 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
                 position, angle = pose_error(sim, place)
                 errors_mm.append(position * 1000)
                 errors_deg.append(math.degrees(angle))
+                if position <= 0.002 and angle <= math.radians(1):
+                    precise += 1
                 if position <= 0.01 and angle <= math.radians(3):
                     ok += 1
                 else:
@@ -231,6 +233,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
         "robot": robot,
         "trials": n,
         "success_rate": ok / n,
+        "precise_rate": precise / n,
         "failures": failures,
         "position_error_mm_median": statistics.median(errors_mm) if errors_mm else math.nan,
         "position_error_mm_max": max(errors_mm, default=math.nan),
@@ -258,12 +261,15 @@ def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> 
     print()
     print("random poses (fleet at --rate max)")
     print(
-        f"{'robot':<8}{'trials':>7}{'success':>9}{'mm med':>8}{'mm max':>8}{'deg med':>8}"
-        f"{'deg max':>8}{'wall s':>8}{'x real':>8}   goal: >= 98 %, <= 2 mm, <= 1 deg"
+        f"{'robot':<8}{'trials':>7}{'success':>9}{'precise':>9}{'mm med':>8}{'mm max':>8}"
+        f"{'deg med':>8}{'deg max':>8}{'wall s':>8}{'x real':>8}"
+        "   success: <= 1 cm, 3 deg (the tests' tolerance); precise: <= 2 mm, 1 deg;"
+        " goal >= 98 %"
     )
     for t in trials:
         print(
             f"{t['robot']:<8}{t['trials']:>7}{t['success_rate'] * 100:>8.1f}%"
+            f"{t['precise_rate'] * 100:>8.1f}%"
             f"{t['position_error_mm_median']:>8.2f}{t['position_error_mm_max']:>8.2f}"
             f"{t['yaw_error_deg_median']:>8.2f}{t['yaw_error_deg_max']:>8.2f}"
             f"{t['wall_s_median']:>8.2f}{t['sim_speed_median']:>8.1f}"

@@ -85,6 +85,17 @@ class ExtraLink(msgspec.Struct, forbid_unknown_fields=True):
     mass: float = 0.0
 
 
+class CollisionOverride(msgspec.Struct, forbid_unknown_fields=True):
+    """Replaces every collision shape of URDF link ``link`` by ``geometry`` at ``xyz`` [m] /
+    ``rpy`` [rad] in the link frame (visuals are kept). For shapes the physics engine handles
+    poorly, e.g. a rounded finger pad that touches a box in one contact point."""
+
+    link: str
+    geometry: BoxGeometry | CylinderGeometry
+    xyz: list[float]
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
 class VacuumHardware(msgspec.Struct, tag_field="kind", tag="vacuum", forbid_unknown_fields=True):
     """A vacuum cup on ``link``: holds objects within ``attach_distance`` [m], ≤ capacity [kg]."""
 
@@ -158,6 +169,7 @@ class RobotSpec(msgspec.Struct, forbid_unknown_fields=True):
     gripper_hardware: GripperHardware
     description: str = ""
     extra_links: list[ExtraLink] = []
+    collision_overrides: list[CollisionOverride] = []
     frames: list[StaticFrame] = []
     render: RenderSpec = msgspec.field(default_factory=RenderSpec)
 

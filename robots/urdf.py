@@ -15,7 +15,14 @@ from functools import cache
 from importlib import metadata
 from pathlib import Path
 
-from robots.spec import ExtraLink, RobotSpec, RobotSpecError
+from robots.spec import (
+    BoxGeometry,
+    CollisionOverride,
+    CylinderGeometry,
+    ExtraLink,
+    RobotSpec,
+    RobotSpecError,
+)
 
 _PACKAGE_PREFIX = "package://example-robot-data/"
 
@@ -48,12 +55,9 @@ def _fmt(values: tuple[float, ...] | list[float]) -> str:
     return " ".join(f"{v:.9g}" for v in values)
 
 
-def _geometry_element(link: ExtraLink) -> ET.Element:
+def _geometry_element(geo: BoxGeometry | CylinderGeometry) -> ET.Element:
     geometry = ET.Element("geometry")
-    geo = link.geometry
-    if geo is None:
-        raise ValueError("link has no geometry")
-    if hasattr(geo, "size"):
+    if isinstance(geo, BoxGeometry):
         ET.SubElement(geometry, "box", size=_fmt(geo.size))
     else:
         ET.SubElement(
@@ -69,11 +73,11 @@ def _add_link(robot: ET.Element, link: ExtraLink) -> None:
     element = ET.SubElement(robot, "link", name=link.name)
     if link.geometry is not None:
         visual = ET.SubElement(element, "visual")
-        visual.append(_geometry_element(link))
+        visual.append(_geometry_element(link.geometry))
         material = ET.SubElement(visual, "material", name=f"{link.name}_material")
         ET.SubElement(material, "color", rgba=_fmt(link.color))
         collision = ET.SubElement(element, "collision")
-        collision.append(_geometry_element(link))
+        collision.append(_geometry_element(link.geometry))
     if link.mass > 0:
         inertial = ET.SubElement(element, "inertial")
         ET.SubElement(inertial, "mass", value=f"{link.mass:.9g}")
@@ -86,8 +90,21 @@ def _add_link(robot: ET.Element, link: ExtraLink) -> None:
     ET.SubElement(joint, "origin", xyz=_fmt(link.xyz), rpy=_fmt(link.rpy))
 
 
+def _override_collision(robot: ET.Element, override: CollisionOverride, spec_name: str) -> None:
+    for element in robot.iter("link"):
+        if element.get("name") == override.link:
+            for old in element.findall("collision"):
+                element.remove(old)
+            collision = ET.SubElement(element, "collision")
+            ET.SubElement(collision, "origin", xyz=_fmt(override.xyz), rpy=_fmt(override.rpy))
+            collision.append(_geometry_element(override.geometry))
+            return
+    raise RobotSpecError(f"{spec_name}: collision override for unknown link {override.link!r}")
+
+
 def derived_urdf_text(spec: RobotSpec) -> str:
-    """The derived URDF as text: absolute mesh paths and the spec's extra links."""
+    """The derived URDF as text: absolute mesh paths, the spec's collision overrides and its
+    extra links."""
     share = example_robot_data_share()
     tree = ET.parse(source_urdf(spec))
     robot = tree.getroot()
@@ -95,6 +112,8 @@ def derived_urdf_text(spec: RobotSpec) -> str:
         filename = mesh.get("filename", "")
         if filename.startswith(_PACKAGE_PREFIX):
             mesh.set("filename", str(share / filename[len(_PACKAGE_PREFIX) :]))
+    for override in spec.collision_overrides:
+        _override_collision(robot, override, spec.name)
     names = {link.get("name") for link in robot.iter("link")}
     for extra in spec.extra_links:
         if extra.parent not in names:

@@ -10,12 +10,16 @@ import math
 import subprocess
 import sys
 import threading
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
+from robots.urdf import derived_urdf_text
 from schemas.codes import GoalStatus, TrajectoryError
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.trajectory import FollowJointTrajectoryResult, JointTrajectory, TrajectoryPoint
@@ -521,6 +525,42 @@ def test_fingers_close_on_the_block_and_lift_it(world: SimWorld) -> None:
     assert world.step_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 1.0)
 
 
+def _block_in_tool(world: SimWorld) -> tuple[np.ndarray, Rotation]:
+    tool, block = world.link_pose(TOOL), world.get_model_state("toy_block")
+    r_tool = Rotation.from_quat(tool.orientation.as_list())
+    offset = np.subtract(block.position.as_list(), tool.position.as_list())
+    return r_tool.inv().apply(offset), r_tool.inv() * Rotation.from_quat(
+        block.orientation.as_list()
+    )
+
+
+def test_held_block_stays_put_through_fast_moves_and_is_let_go(world: SimWorld) -> None:
+    """The block neither pivots nor slides in the fingers while the arm swings at full speed, and
+    the fingers open freely once it is back on the table (cylinder pads touching in one point
+    pivoted it by degrees; stale contact points kept the pads stuck to it on opening)."""
+    if world.fingers is None:
+        pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
+    grasp = ik(world, *tool_target(world, "toy_block", 0.0, 0.0))
+    pick_block(world)
+    lifted = np.array(world.arm_positions())
+    offset0, rotation0 = _block_in_tool(world)
+    swing = lifted.copy()
+    swing[0] += 0.5  # shoulder yaw
+    swing[4:7] += [0.8, -0.6, 1.2]  # the wrist
+    move_to(world, swing, 1.0)
+    move_to(world, lifted, 1.0)
+    offset1, rotation1 = _block_in_tool(world)
+    assert np.linalg.norm(offset1 - offset0) < 1e-3
+    assert math.degrees((rotation0.inv() * rotation1).magnitude()) < 1.0
+    assert world.fingers_state().stalled
+    move_to(world, grasp, 1.5)
+    world.set_fingers(world.fingers.hardware.max_gap)
+    assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
+    fingers = world.fingers_state()
+    assert not fingers.stalled
+    assert fingers.position == pytest.approx(world.fingers.hardware.max_gap, abs=1e-3)
+
+
 def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     if world.fingers is None:
         pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
@@ -606,3 +646,22 @@ def test_world_file_errors_say_what_is_known(tmp_path: Path) -> None:
     with pytest.raises(WorldFileError, match="diameter, height"):
         load_world(bad)
     assert [m.name for m in load_world("cafe_table").models] == ["table", "toy_block"]
+
+
+def test_collision_overrides_replace_the_link_shapes() -> None:
+    spec = load_robot("baxter")
+    root = ET.fromstring(derived_urdf_text(spec))
+    tips = {link.get("name"): link for link in root.iter("link")}
+    for name in ("r_gripper_l_finger_tip", "r_gripper_r_finger_tip"):
+        collisions = tips[name].findall("collision")
+        assert len(collisions) == 1
+        assert collisions[0].find("geometry/box") is not None
+        assert tips[name].find("visual/geometry/mesh") is not None  # the visual is kept
+    broken = msgspec.structs.replace(
+        spec,
+        collision_overrides=[
+            CollisionOverride("r_gripper_thumb", BoxGeometry([0.01, 0.01, 0.01]), [0.0, 0.0, 0.0])
+        ],
+    )
+    with pytest.raises(RobotSpecError, match="unknown link 'r_gripper_thumb'"):
+        derived_urdf_text(broken)

@@ -119,6 +119,9 @@ class SimWorld:
         c = self.client
         c.setGravity(*self.world.physics.gravity)
         c.setTimeStep(self.dt)
+        c.setPhysicsEngineParameter(
+            contactBreakingThreshold=self.world.physics.contact_breaking_threshold
+        )
         urdf = derived_urdf(robot)
         self.robot = RobotBody(c, self.spec, urdf)
         if self.spec.render.link_color is not None:

@@ -83,11 +83,14 @@ class ModelSpec(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class PhysicsSpec(msgspec.Struct, forbid_unknown_fields=True):
-    """Physics rate [Hz], gravity [m/s^2] and whether there is a floor plane at z = 0."""
+    """Physics rate [Hz], gravity [m/s^2], whether there is a floor plane at z = 0, and Bullet's
+    contact breaking threshold [m]: how far apart two shapes may drift before a cached contact
+    point is dropped (Bullet's default 0.02 keeps points whose normals went stale)."""
 
     rate: Annotated[float, msgspec.Meta(gt=0.0, le=10000.0)] = 240.0
     gravity: Vector3 = msgspec.field(default_factory=lambda: [0.0, 0.0, -9.81])
     ground: bool = True
+    contact_breaking_threshold: Annotated[float, msgspec.Meta(gt=0.0, le=0.1)] = 0.02
 
 
 class WorldSpec(msgspec.Struct, forbid_unknown_fields=True):

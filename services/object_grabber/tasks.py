@@ -17,6 +17,7 @@ from objectgrabber.bus.action import GoalHandle
 from schemas.cart_move import CartMoveGoal, CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GrabberReturn, GripperCommand, QueryCode
 from schemas.geometry import PoseStamped
+from schemas.gripper import GripperReply
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from schemas.viewer import GoalKeyPoses
 from services.object_grabber.errors import Cancelled, GrabberFailure
@@ -145,7 +146,7 @@ class Grabber:
             raise GrabberFailure(failure, f"{stage}: {result.message}")
         return plan.computed_arrival_time
 
-    def _gripper(self, cmd: GripperCommand) -> bool:
+    def _gripper(self, cmd: GripperCommand) -> GripperReply:
         reply = self.layers.gripper(int(cmd))
         log.info(
             "gripper %s: success=%s holding=%s (%s)",
@@ -154,7 +155,7 @@ class Grabber:
             reply.holding,
             reply.message,
         )
-        return reply.success
+        return reply
 
     def _announce(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal, task: PlannedTask
@@ -254,8 +255,11 @@ class Grabber:
         self._announce(handle, goal, task)
         approach, grasp, depart = task.plans
         self._feedback(handle, "open", 0.05)
-        if not self._gripper(GripperCommand.RELEASE):
-            raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "could not open the gripper")
+        opened = self._gripper(GripperCommand.RELEASE)
+        if not opened.success:
+            raise GrabberFailure(
+                GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
+            )
         moved = self._execute(
             handle, approach, "approach", 0.1, 0.4, GrabberReturn.FAILED_CANNOT_APPROACH
         )
@@ -317,8 +321,11 @@ class Grabber:
             handle, place, "place", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE
         )
         self._feedback(handle, "release", 0.65)
-        if not self._gripper(GripperCommand.RELEASE):
-            raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "the gripper did not let go")
+        released = self._gripper(GripperCommand.RELEASE)
+        if not released.success:
+            raise GrabberFailure(
+                GrabberReturn.GRIPPER_FAILURE, f"the gripper did not let go: {released.message}"
+            )
         moved += self._execute(
             handle, depart, "depart", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
@@ -338,8 +345,11 @@ class Grabber:
         )
         self._announce(handle, goal, task)
         self._feedback(handle, "open", 0.05)
-        if not self._gripper(GripperCommand.RELEASE):
-            raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "could not open the gripper")
+        opened = self._gripper(GripperCommand.RELEASE)
+        if not opened.success:
+            raise GrabberFailure(
+                GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
+            )
         moved = self._execute(
             handle, task.plans[0], "approach", 0.1, 0.6, GrabberReturn.FAILED_CANNOT_APPROACH
         )

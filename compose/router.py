@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from collections.abc import Sequence
 import zenoh
 
 from objectgrabber.bus.session import default_endpoints, open_router
+from objectgrabber.bus.shutdown import install_stop_signals
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -27,8 +27,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     listen = args.listen or default_endpoints()
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    install_stop_signals("router", stop.set)
     try:
         router = open_router(listen, args.peer or [], json.loads(args.config))
     except zenoh.ZError as exc:

@@ -407,3 +407,40 @@ def test_no_child_outlives_a_supervisor_killed_with_sigkill(pf: Path, tmp_path: 
         assert down.returncode == 0 and "already gone" in down.stdout
     finally:
         fleet.stop()
+
+
+_STUCK_ON_STOP = """
+import sys, time
+from objectgrabber.bus.shutdown import install_stop_signals
+install_stop_signals("stuck", lambda: print("stop asked", flush=True), grace=0.5)
+print("ready", flush=True)
+time.sleep(float(sys.argv[1]))  # a main thread that does not stop when asked
+"""
+
+
+@pytest.mark.parametrize("stuck_for, code", [(30.0, 1), (0.1, 0)])
+def test_a_process_that_does_not_stop_is_ended_after_its_grace(stuck_for: float, code: int) -> None:
+    """SIGTERM asks for a clean stop; a process still running after the grace ends itself with
+    exit code 1 and says why (so nothing outlives a killed supervisor); one that stops in time
+    exits normally."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _STUCK_ON_STOP, str(stuck_for)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        started = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+        assert proc.returncode == code
+        if code:
+            assert "stop asked" in out
+            assert "still running 0.5 s after the stop signal" in err
+            assert 0.4 < time.monotonic() - started < 5.0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 import time
@@ -24,6 +23,7 @@ from objectgrabber.bus.action import ActionClient, ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusError, BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
 from objectgrabber.bus.session import default_endpoints, open_client
+from objectgrabber.bus.shutdown import install_stop_signals
 from robots.spec import RobotSpecError
 from schemas import keys
 
@@ -228,8 +228,7 @@ def run_node(
         print(f"{name}: {exc}", file=sys.stderr)
         return 2
     node = Node(name, args.fleet, session)
-    signal.signal(signal.SIGTERM, lambda *_: node.shutdown())
-    signal.signal(signal.SIGINT, lambda *_: node.shutdown())
+    install_stop_signals(name, node.shutdown)
     try:
         setup(node, fleet, args)
         node.ready()

@@ -4,11 +4,13 @@ A service stops by closing its Zenoh session, which can block (a router that die
 moment, a callback still running). A process that outlives its supervisor is worse than one that
 skips a clean close, so :func:`install_stop_signals` also arms a watchdog: the interpreter's
 wake-up fd tells a daemon thread about the first signal even while the main thread is stuck in
-native code, and the thread ends the process ``grace`` seconds later if it still runs.
+native code, and the thread ends the process ``grace`` seconds later if it still runs, after
+printing every thread's stack to stderr (the service's log) to show where it was stuck.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -45,6 +47,7 @@ def install_stop_signals(
             file=sys.stderr,
             flush=True,
         )
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)  # where it was stuck
         os._exit(1)
 
     threading.Thread(target=watchdog, name=f"{name}-stop-watchdog", daemon=True).start()

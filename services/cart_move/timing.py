@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import ruckig
@@ -35,6 +36,10 @@ _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 #: Fractions of the largest ṡ, and of the largest s̈ it leaves, tried by :func:`path_limits`.
 _SPLIT_VELOCITY = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1)
 _SPLIT_ACCELERATION = (1.0, 0.85, 0.7, 0.55, 0.4, 0.25)
+#: Samples of a timed path checked against the joint limits by :func:`_time_compression`.
+_CHECK_SAMPLES = 400
+#: Share of each joint limit a compressed path profile may reach (the check is on samples).
+_COMPRESSION_MARGIN = 0.99
 
 
 @dataclass(frozen=True)
@@ -321,6 +326,45 @@ def path_limits(deriv: PathDerivatives, limits: Limits, length: float) -> PathLi
     return best
 
 
+def _one_dof_profile(length: float, lim: PathLimits) -> Any:
+    traj, _ = _rest_to_rest(
+        np.zeros(1), np.array([length]), Limits.of([lim.velocity], [lim.acceleration], [lim.jerk])
+    )
+    return traj
+
+
+def _time_compression(
+    traj: Any, path: Callable[[FloatArray, int], FloatArray], lim: PathLimits, limits: Limits
+) -> float:
+    """How much faster [×] the timed path ``traj`` may run and keep every joint within
+    ``limits`` (≥ 1 where :func:`path_limits` was conservative).
+
+    :func:`path_limits` budgets for the worst of q′, q″, q‴ along the path *and* the largest ṡ
+    and s̈ at once; a real profile never has both. Here the joint velocity, acceleration and
+    jerk of the timed path are evaluated on samples instead (q̇ = q′ṡ, q̈ = q′s̈ + q″ṡ²,
+    q⃛ = q′s⃛ + 3q″ṡs̈ + q‴ṡ³, with |s⃛| at its limit). Running the same profile ``rate`` times
+    faster scales them by rate, rate² and rate³, which is what scaling the s-limits the same
+    way does to ruckig's time-optimal profile.
+    """
+    times = np.linspace(0.0, float(traj.duration), _CHECK_SAMPLES)
+    s, sd, sdd = np.empty(times.size), np.empty(times.size), np.empty(times.size)
+    for i, t in enumerate(times):
+        p, v, a = traj.at_time(float(t))
+        s[i], sd[i], sdd[i] = p[0], v[0], a[0]
+    d1, d2, d3 = path(s, 1), path(s, 2), path(s, 3)
+    sd_, sdd_ = sd[:, None], sdd[:, None]
+    velocity = np.abs(d1 * sd_)
+    acceleration = np.abs(d1 * sdd_ + d2 * sd_**2)
+    jerk = np.abs(3.0 * d2 * sd_ * sdd_ + d3 * sd_**3) + np.abs(d1) * lim.jerk
+    used = (
+        float(np.max(velocity / limits.velocity)),
+        float(np.max(acceleration / limits.acceleration)),
+        float(np.max(jerk / limits.jerk)),
+    )
+    rates = [(_COMPRESSION_MARGIN / u) ** (1.0 / k) for k, u in enumerate(used, 1) if u > 0.0]
+    return max(1.0, min(rates, default=1.0))
+
+
 def path_profile(
     path: Callable[[FloatArray, int], FloatArray],
     deriv: PathDerivatives,
@@ -336,9 +380,11 @@ def path_profile(
     if not length > 0:
         raise TimingError(f"path length must be positive, got {length}")
     lim = path_limits(deriv, limits, length)
-    traj, _ = _rest_to_rest(
-        np.zeros(1), np.array([length]), Limits.of([lim.velocity], [lim.acceleration], [lim.jerk])
-    )
+    traj = _one_dof_profile(length, lim)
+    rate = _time_compression(traj, path, lim, limits)
+    if rate > 1.0:
+        lim = PathLimits(lim.velocity * rate, lim.acceleration * rate**2, lim.jerk * rate**3)
+        traj = _one_dof_profile(length, lim)
 
     def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         n = times.size

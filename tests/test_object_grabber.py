@@ -137,6 +137,22 @@ def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
     assert back.computed_move_time > 0
 
 
+def test_a_plan_right_after_a_reset_starts_from_the_reset_arm(fresh: FleetHandle) -> None:
+    """The executor publishes the reset arm before it answers, so a plan sent right after the
+    reply starts from the waiting pose (it used to start from the joints before the reset, and
+    its execution failed: "plan … starts 1.9 rad away from the arm's joints")."""
+    grabber = ObjectGrabber(fresh.session, fresh.name)
+    sim = SimClient(fresh.session, fresh.name)
+    away = object_pose(0.55, -0.2, 1.05)
+    away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
+    for _ in range(3):
+        grabber.send(
+            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+        )
+        sim.reset()
+        assert grabber.move_to_waiting_pose().return_code == 0
+
+
 def test_straddle_object(fresh: FleetHandle) -> None:
     announced = Latest(fresh, "object_grabber/key_poses", GoalKeyPoses)
     try:

@@ -111,8 +111,16 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     hw_state = node.publisher("hw/state")
 
     def publish_state() -> None:
-        joint_states.put(world.joint_state())
-        clock.put(Clock(world.sim_time))
+        with world.lock:  # a state published after a reset is never the older one
+            joint_states.put(world.joint_state())
+            clock.put(Clock(world.sim_time))
+
+    def reset() -> None:
+        """Reset the world and publish its new state before the reply, so that a client's next
+        request (a plan from the current joints, say) finds subscribers already up to date."""
+        with world.lock:
+            world.reset()
+            publish_state()
 
     loop = SimLoop(
         world, parse_rate(args.rate), publish_state, lambda: hw_state.put(world.hardware_state())
@@ -151,7 +159,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         ModelName,
         guarded(acknowledged(lambda r: world.delete_model(r.model_name))),
     )
-    node.service("sim/reset", Empty, guarded(acknowledged(lambda r: world.reset())))
+    node.service("sim/reset", Empty, guarded(acknowledged(lambda r: reset())))
     node.service(
         "sim/snapshot",
         Snapshot,

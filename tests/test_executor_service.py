@@ -179,6 +179,9 @@ def test_models_reset_and_errors(fleet: tuple[Bus, str]) -> None:
     assert "can" in sim.list_models()
     sim.delete_model("can")
     assert "can" not in sim.list_models()
+    several = sim.get_model_states(["toy_block", "nothing", "table"])
+    assert list(several) == ["toy_block", "table"]  # asked at once; an unknown model left out
+    assert several["toy_block"].position.x == pytest.approx(0.6, abs=0.002)
     sim.reset()
     assert sim.get_model_state("toy_block").position.x == pytest.approx(0.5, abs=0.002)
     png = sim.snapshot()

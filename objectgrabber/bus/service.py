@@ -169,16 +169,36 @@ class ServiceClient(Generic[Rep]):
         Raises :class:`ServiceError` for an error reply and :class:`NoServiceError` if nothing
         answered within the timeout [s].
         """
+        return self.request(request, timeout=timeout).result()
+
+    def request(self, request: Any = None, *, timeout: float | None = None) -> PendingReply[Rep]:
+        """Send ``request`` now and return at once; :meth:`PendingReply.result` waits for the
+        reply (several requests in flight at once cost about one round trip)."""
         kwargs: dict[str, Any] = {"timeout": self.timeout if timeout is None else timeout}
         if request is not None:
             kwargs["payload"] = codec.encode(request, self._fmt)
             kwargs["encoding"] = self._fmt.value
-        for reply in self._session.get(self.key, **kwargs):
+        return PendingReply(self.key, self._session.get(self.key, **kwargs), self._reply_type)
+
+
+class PendingReply(Generic[Rep]):
+    """A request in flight (see :meth:`ServiceClient.request`)."""
+
+    def __init__(self, key: str, replies: Any, reply_type: Any) -> None:
+        self._key = key
+        self._replies = replies
+        self._reply_type = reply_type
+
+    def result(self) -> Rep:
+        """The reply; :class:`ServiceError` for an error reply, :class:`NoServiceError` if
+        nothing answered within the request's timeout."""
+        for reply in self._replies:
             if reply.ok is not None:
                 sample = reply.ok
                 fmt = codec.format_of(sample.encoding)
-                return codec.decode(sample.payload.to_bytes(), self._reply_type, fmt)
+                decoded: Rep = codec.decode(sample.payload.to_bytes(), self._reply_type, fmt)
+                return decoded
             err = reply.err
             assert err is not None
             raise decode_error_reply(err.payload.to_bytes(), err.encoding)
-        raise NoServiceError(self.key)
+        raise NoServiceError(self._key)

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import zenoh
 
-from objectgrabber.bus.service import ServiceClient
+from objectgrabber.bus.errors import ServiceError
+from objectgrabber.bus.service import PendingReply, ServiceClient
 from schemas import keys
+from schemas.codes import ErrorCode
 from schemas.geometry import Pose
 from schemas.sim import (
     FingersCommand,
@@ -42,6 +45,20 @@ class SimClient:
         """The pose of a model in ``world``."""
         reply: ModelState = self._client("get_model_state", ModelState).call(ModelName(model_name))
         return reply.pose
+
+    def get_model_states(self, model_names: Sequence[str]) -> dict[str, Pose]:
+        """The poses of several models in ``world``, asked all at once; a model the simulator
+        does not have is left out."""
+        client = self._client("get_model_state", ModelState)
+        pending = [(name, client.request(ModelName(name))) for name in model_names]
+        poses: dict[str, Pose] = {}
+        for name, reply in pending:
+            try:
+                poses[name] = reply.result().pose
+            except ServiceError as exc:
+                if exc.code != ErrorCode.UNKNOWN_MODEL:
+                    raise
+        return poses
 
     def set_model_state(self, model_name: str, pose: Pose) -> None:
         """Move a model to ``pose`` in ``world`` (at rest)."""
@@ -95,3 +112,7 @@ class HardwareClient:
     def state(self) -> HardwareState:
         """What the gripper hardware is doing and holding now."""
         return self._state.call(None)
+
+    def request_state(self) -> PendingReply[HardwareState]:
+        """Ask for :meth:`state` now and return at once (``.result()`` waits for it)."""
+        return self._state.request(None)

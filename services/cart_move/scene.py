@@ -12,20 +12,17 @@ the intended contacts (DESIGN §6).
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from objectgrabber import transforms as tf
-from objectgrabber.bus.errors import BusError
 from objectgrabber.sdk.sim import HardwareClient, SimClient
+from schemas.sim import HardwareState
 from services.cart_move.collision import ATTACHED, GRIPPER, AllowedContacts, pair
 from services.cart_move.planner import CollisionQuery
 from services.cart_move.world import AttachedObject, obstacles_from_world
 from services.executor.world_file import WorldSpec, load_world
-
-log = logging.getLogger(__name__)
 
 #: Farthest a stalled gripper's held object may be from the tool [m].
 HOLD_RADIUS = 0.06
@@ -53,17 +50,15 @@ class Scene:
         self.static = [m.name for m in self.spec.models if m.mass == 0]
 
     def state(self, tool: np.ndarray) -> SceneState:
-        """Live poses of the world file's models and what the gripper holds (tool pose 4×4)."""
-        poses: dict[str, np.ndarray] = {}
-        for model in self.spec.models:
-            try:
-                poses[model.name] = tf.from_pose(self._sim.get_model_state(model.name))
-            except BusError as exc:  # deleted from the simulation: its file pose is used
-                log.debug("no live pose for %s: %s", model.name, exc)
-        return SceneState(poses, self._held(poses, tool))
+        """Live poses of the world file's models and what the gripper holds (tool pose 4×4);
+        all asked at once. A model deleted from the simulation is left out (its file pose is
+        used for collisions)."""
+        hardware = self._hw.request_state()
+        live = self._sim.get_model_states([model.name for model in self.spec.models])
+        poses = {name: tf.from_pose(pose) for name, pose in live.items()}
+        return SceneState(poses, self._held(poses, tool, hardware.result()))
 
-    def _held(self, poses: dict[str, np.ndarray], tool: np.ndarray) -> str:
-        state = self._hw.state()
+    def _held(self, poses: dict[str, np.ndarray], tool: np.ndarray, state: HardwareState) -> str:
         if state.vacuum is not None:
             return state.vacuum.holding
         fingers = state.fingers

@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 import statistics
@@ -44,8 +43,6 @@ from schemas.trajectory import Clock, JointState  # noqa: E402
 from services.cart_move.timing import Limits, minimum_time  # noqa: E402
 from services.object_grabber.keyposes import key_poses  # noqa: E402
 
-MOVING = 1e-3  # [rad/s] a joint faster than this is moving
-
 
 class Recorder:
     """Every joint_states message and the latest clock of a fleet."""
@@ -74,15 +71,6 @@ class Recorder:
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
-
-
-def motion_time(messages: list[JointState], n: int) -> float:
-    """Simulated time during which any arm joint moved faster than MOVING [s]."""
-    total = 0.0
-    for prev, cur in itertools.pairwise(messages):
-        if max(abs(v) for v in cur.velocity[:n]) > MOVING:
-            total += cur.stamp - prev.stamp
-    return total
 
 
 def key_configuration_bounds(session: Any, fleet: str, robot: str) -> tuple[float, float]:
@@ -117,47 +105,55 @@ def key_configuration_bounds(session: Any, fleet: str, robot: str) -> tuple[floa
     return planned, bound
 
 
-def cycle_at_real_time(robot: str) -> dict[str, Any]:
-    """The example's grab and drop-off at real time: motion segments, bounds and dead time."""
-    n = len(load_robot(robot).arm.joints)
+def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
+    """The example's grab and drop-off at real time, ``repeats`` times: the median cycle, its
+    motion and dead time, against the bound of the same key configurations."""
+    runs: list[dict[str, float]] = []
     with Fleet(robot, overrides={"executor.rate": "realtime"}, ready_timeout=120) as fleet:
         session = open_client([fleet.endpoint])
         try:
             sim = SimClient(session, fleet.name)
-            sim.reset()
             grabber = ObjectGrabber(session, fleet.name)
-            grabber.move_to_waiting_pose()
             rec = Recorder(session, fleet.name)
-            time.sleep(0.3)
-            rec.take()
-            t0 = rec.clock
-            grab = grabber.grab(1000, PICK)
-            drop = grabber.dropoff(1000, PLACE)
-            t1 = rec.clock
-            time.sleep(0.2)
-            messages = rec.take()
+            for _ in range(repeats):
+                sim.reset()
+                grabber.move_to_waiting_pose()
+                time.sleep(0.3)
+                rec.take()
+                t0 = rec.clock
+                grab = grabber.grab(1000, PICK)
+                drop = grabber.dropoff(1000, PLACE)
+                t1 = rec.clock
+                error = pose_error(sim, PLACE)
+                runs.append(
+                    {
+                        "cycle": t1 - t0,
+                        "planned": grab.computed_move_time + drop.computed_move_time,
+                        "position": error[0],
+                        "angle": error[1],
+                    }
+                )
             rec.close()
-            error = pose_error(sim, PLACE)
             sim.reset()  # the arm back at its waiting pose; the block out of the way of the plans
             sim.set_model_state("toy_block", tf.to_pose(tf.make((0.75, 0.3, 0.7925))))
             time.sleep(0.2)
             _, bound = key_configuration_bounds(session, fleet.name, robot)
         finally:
             session.close()
-    moving = motion_time(messages, n)
-    planned = grab.computed_move_time + drop.computed_move_time
-    cycle = t1 - t0
+    median = sorted(runs, key=lambda r: r["cycle"])[len(runs) // 2]
+    cycle, planned = median["cycle"], median["planned"]
     return {
         "robot": robot,
+        "repeats": repeats,
         "cycle_sim_s": cycle,
-        "moving_s": moving,
+        "cycle_sim_s_all": [r["cycle"] for r in runs],
         "planned_motion_s": planned,
         "bound_s": bound,
         "motion_ratio": planned / bound if bound else math.nan,
         "dead_time_s": cycle - planned,
         "cycle_over_bound_s": cycle - bound,
-        "position_error_mm": error[0] * 1000,
-        "yaw_error_deg": math.degrees(error[1]),
+        "position_error_mm": median["position"] * 1000,
+        "yaw_error_deg": math.degrees(median["angle"]),
     }
 
 
@@ -245,7 +241,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
 
 
 def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> None:
-    print("example grab + drop-off (fleet at real time; simulated seconds)")
+    print("example grab + drop-off (fleet at real time; simulated seconds; median of the runs)")
     print(
         f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
         f"{'c-bound':>8}{'err mm':>8}{'err deg':>8}"

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import statistics
@@ -113,13 +114,20 @@ def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
         session = open_client([fleet.endpoint])
         try:
             sim = SimClient(session, fleet.name)
-            grabber = ObjectGrabber(session, fleet.name)
             rec = Recorder(session, fleet.name)
+            stages: list[tuple[float, str]] = []
+
+            def on_feedback(fb: Any) -> None:
+                if not stages or stages[-1][1] != fb.stage:
+                    stages.append((rec.clock, fb.stage))
+
+            grabber = ObjectGrabber(session, fleet.name, feedback=on_feedback)
             for _ in range(repeats):
                 sim.reset()
                 grabber.move_to_waiting_pose()
                 time.sleep(0.3)
                 rec.take()
+                stages.clear()
                 t0 = rec.clock
                 grab = grabber.grab(1000, PICK)
                 drop = grabber.dropoff(1000, PLACE)
@@ -131,6 +139,7 @@ def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
                         "planned": grab.computed_move_time + drop.computed_move_time,
                         "position": error[0],
                         "angle": error[1],
+                        "actuation": gripper_actuation(stages, t1),
                     }
                 )
             rec.close()
@@ -151,10 +160,26 @@ def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
         "bound_s": bound,
         "motion_ratio": planned / bound if bound else math.nan,
         "dead_time_s": cycle - planned,
+        "gripper_actuation_s": median["actuation"],
         "cycle_over_bound_s": cycle - bound,
+        "cycle_over_bound_and_actuation_s": cycle - bound - median["actuation"],
         "position_error_mm": median["position"] * 1000,
         "yaw_error_deg": math.degrees(median["angle"]),
     }
+
+
+#: The grabber's feedback stages during which only the gripper acts (opening before the
+#: approach, closing on the object, letting go at the place pose).
+GRIPPER_STAGES = ("open", "grasp", "release")
+
+
+def gripper_actuation(stages: list[tuple[float, str]], end: float) -> float:
+    """Simulated time [s] spent in the gripper's own stages, from the grabber's feedback."""
+    total = 0.0
+    for (t, stage), (t_next, _) in itertools.pairwise([*stages, (end, "")]):
+        if stage in GRIPPER_STAGES:
+            total += t_next - t
+    return total
 
 
 def pose_error(sim: SimClient, goal: PoseStamped) -> tuple[float, float]:
@@ -244,14 +269,15 @@ def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> 
     print("example grab + drop-off (fleet at real time; simulated seconds; median of the runs)")
     print(
         f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
-        f"{'c-bound':>8}{'err mm':>8}{'err deg':>8}"
-        "   goal: ratio <= 1.15, cycle - bound <= grip + 0.3"
+        f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}"
+        "   goals: ratio <= 1.15; c-b-grip (cycle - bound - gripper actuation) <= 0.3"
     )
     for c in cycles:
         print(
             f"{c['robot']:<8}{c['cycle_sim_s']:>8.3f}{c['planned_motion_s']:>8.3f}"
             f"{c['bound_s']:>8.3f}{c['motion_ratio']:>7.3f}{c['dead_time_s']:>7.3f}"
-            f"{c['cycle_over_bound_s']:>8.3f}{c['position_error_mm']:>8.2f}"
+            f"{c['cycle_over_bound_s']:>8.3f}{c['gripper_actuation_s']:>7.3f}"
+            f"{c['cycle_over_bound_and_actuation_s']:>9.3f}{c['position_error_mm']:>8.2f}"
             f"{c['yaw_error_deg']:>8.2f}"
         )
     print()

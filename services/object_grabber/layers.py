@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -47,9 +47,20 @@ class Layers:
     # ---- manip_query ---------------------------------------------------------------------
     def manip(self, object_id: int, query_code: int, grasp_option: int = 0) -> ManipQueryReply:
         """Ask manip_query about ``object_id`` with the fitted gripper."""
-        request = ManipQueryRequest(object_id, self.gripper_id, query_code, grasp_option)
+        return self.manip_all(object_id, [query_code], grasp_option)[0]
+
+    def manip_all(
+        self, object_id: int, query_codes: Sequence[int], grasp_option: int = 0
+    ) -> list[ManipQueryReply]:
+        """Several manip_query questions about ``object_id``, asked at once (one round trip)."""
         try:
-            return self._manip.call(request)
+            pending = [
+                self._manip.request(
+                    ManipQueryRequest(object_id, self.gripper_id, code, grasp_option)
+                )
+                for code in query_codes
+            ]
+            return [reply.result() for reply in pending]
         except ServiceError as exc:
             if exc.code == ErrorCode.UNKNOWN_OBJECT:
                 raise GrabberFailure(GrabberReturn.FAILED_OBJECT_UNKNOWN, exc.message) from exc

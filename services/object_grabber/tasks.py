@@ -192,14 +192,16 @@ class Grabber:
             strategies.insert(0, preferred)
         options = []
         for strategy in strategies:
-            poses = [
-                self.layers.manip(object_id, int(q), strategy).gripper_pose_options
-                for q in (
-                    QueryCode.GET_APPROACH_POSE_TRANSFORMS,
-                    QueryCode.GET_GRASP_POSE_TRANSFORMS,
-                    QueryCode.GET_DEPART_POSE_TRANSFORMS,
-                )
-            ]
+            replies = self.layers.manip_all(
+                object_id,
+                [
+                    int(QueryCode.GET_APPROACH_POSE_TRANSFORMS),
+                    int(QueryCode.GET_GRASP_POSE_TRANSFORMS),
+                    int(QueryCode.GET_DEPART_POSE_TRANSFORMS),
+                ],
+                strategy,
+            )
+            poses = [reply.gripper_pose_options for reply in replies]
             for i in range(min(len(p) for p in poses)):
                 options.append((strategy, i, [p[i] for p in poses]))
         if first is not None:

@@ -10,6 +10,7 @@ to the desired object pose.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -210,6 +211,7 @@ class Grabber:
 
     def _plan(self, object_pose: PoseStamped, options: list, speed: float) -> PlannedTask:
         """The first option whose three motions all plan; nothing moves."""
+        started = time.monotonic()
         deepest = -1
         reasons: list[str] = []
         for strategy, index, (approach, grasp, depart) in options:
@@ -236,6 +238,13 @@ class Grabber:
                 task.plans.append(result)
                 q_start = result.q_arm
             else:
+                log.info(
+                    "planned strategy %d option %d in %.1f ms%s",
+                    strategy,
+                    index,
+                    (time.monotonic() - started) * 1000,
+                    f" (refused first: {' | '.join(reasons)})" if reasons else "",
+                )
                 return task
         code = GrabberReturn.FAILED_CANNOT_REACH if deepest <= 0 else _PLAN_FAILURES[deepest]
         raise GrabberFailure(code, "no option could be planned; " + " | ".join(reasons[:6]))

@@ -92,7 +92,9 @@ def test_joint_move_then_straight_descent_stays_on_the_line(
     arm.execute_planned_path(move.plan_id)
     reached = arm.get_tool_pose()
     assert reached.pose.position.as_list() == pytest.approx([0.6, -0.25, 1.0], abs=1e-3)
-    descent = arm.plan_path_current_to_goal_dp_xyz([0.0, 0.0, -0.1])
+    # a quarter speed: at --rate max the executor publishes at most 250 states per wall second,
+    # and a full-speed 0.6 s descent lasts only ~40 ms of wall time
+    descent = arm.plan_path_current_to_goal_dp_xyz([0.0, 0.0, -0.1], speed_factor=0.25)
     recorder = Recorder(fleet)
     try:
         arm.execute_planned_path(descent.plan_id)
@@ -106,7 +108,7 @@ def test_joint_move_then_straight_descent_stays_on_the_line(
     direction = (end - start) / np.linalg.norm(end - start)
     offsets = points - start
     off_line = np.linalg.norm(offsets - np.outer(offsets @ direction, direction), axis=1)
-    assert len(points) > 10
+    assert len(points) > 20
     assert off_line.max() < 0.002, off_line.max()
     assert points[-1] == pytest.approx(end, abs=1e-3)
 

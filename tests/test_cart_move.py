@@ -108,7 +108,8 @@ def test_joint_move_then_straight_descent_stays_on_the_line(
     direction = (end - start) / np.linalg.norm(end - start)
     offsets = points - start
     off_line = np.linalg.norm(offsets - np.outer(offsets @ direction, direction), axis=1)
-    assert len(points) > 20
+    along = (offsets @ direction) / np.linalg.norm(end - start)
+    assert np.count_nonzero((along > 0.2) & (along < 0.8)) >= 3, "too few samples mid-line"
     assert off_line.max() < 0.002, off_line.max()
     assert points[-1] == pytest.approx(end, abs=1e-3)
 

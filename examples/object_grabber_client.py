@@ -27,10 +27,22 @@ PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
 PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
 
 
-def show(feedback: ObjectGrabberFeedback) -> None:
-    """Print one feedback line: stage and progress."""
-    note = f"  {feedback.message}" if feedback.message else ""
-    print(f"    {feedback.stage:<13} {feedback.progress * 100:5.1f} %{note}", flush=True)
+class Progress:
+    """Prints feedback as it comes: a line per stage, then one per 10 % of progress."""
+
+    STEP = 0.1
+
+    def __init__(self) -> None:
+        self._stage = ""
+        self._shown = 0.0
+
+    def __call__(self, feedback: ObjectGrabberFeedback) -> None:
+        new_stage = feedback.stage != self._stage
+        if not new_stage and not feedback.message and feedback.progress < self._shown + self.STEP:
+            return
+        self._stage, self._shown = feedback.stage, feedback.progress
+        note = f"  {feedback.message}" if feedback.message else ""
+        print(f"    {feedback.stage:<13} {feedback.progress * 100:5.1f} %{note}", flush=True)
 
 
 def report(args: argparse.Namespace, step: str, result: ObjectGrabberResult, wall: float) -> None:
@@ -68,7 +80,7 @@ def main() -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     quiet = args.quiet or args.json
-    grabber = ObjectGrabber(session, args.fleet, feedback=None if quiet else show)
+    grabber = ObjectGrabber(session, args.fleet, feedback=None if quiet else Progress())
     f = args.speed_factor
     steps: list[tuple[str, Callable[[], ObjectGrabberResult]]] = [
         ("move to the waiting pose", lambda: grabber.move_to_waiting_pose(f)),

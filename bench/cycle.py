@@ -19,12 +19,10 @@ import json
 import math
 import statistics
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,44 +32,15 @@ from compose.testing import Fleet  # noqa: E402
 from examples.object_grabber_client import PICK, PLACE  # noqa: E402
 from objectgrabber import transforms as tf  # noqa: E402
 from objectgrabber.bus.session import open_client  # noqa: E402
+from objectgrabber.demo import SimClock  # noqa: E402
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose  # noqa: E402
 from objectgrabber.sdk.arm import ArmMotionCommander  # noqa: E402
 from objectgrabber.sdk.manip_query import ManipQueryClient  # noqa: E402
 from robots.spec import load_robot  # noqa: E402
 from schemas.codes import QueryCode  # noqa: E402
 from schemas.geometry import PoseStamped  # noqa: E402
-from schemas.trajectory import Clock, JointState  # noqa: E402
 from services.cart_move.timing import Limits, minimum_time  # noqa: E402
 from services.object_grabber.keyposes import key_poses  # noqa: E402
-
-
-class Recorder:
-    """Every joint_states message and the latest clock of a fleet."""
-
-    def __init__(self, session: Any, fleet: str) -> None:
-        self.messages: list[JointState] = []
-        self.clock = 0.0
-        self._lock = threading.Lock()
-        self._subs = [
-            session.declare_subscriber(f"grabber/{fleet}/joint_states", self._on_joints),
-            session.declare_subscriber(f"grabber/{fleet}/clock", self._on_clock),
-        ]
-
-    def _on_joints(self, sample: Any) -> None:
-        with self._lock:
-            self.messages.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
-
-    def _on_clock(self, sample: Any) -> None:
-        self.clock = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock).time
-
-    def take(self) -> list[JointState]:
-        with self._lock:
-            out, self.messages = self.messages, []
-        return out
-
-    def close(self) -> None:
-        for sub in self._subs:
-            sub.undeclare()
 
 
 def key_configuration_bounds(session: Any, fleet: str, robot: str) -> tuple[float, float]:
@@ -114,24 +83,23 @@ def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
         session = open_client([fleet.endpoint])
         try:
             sim = SimClient(session, fleet.name)
-            rec = Recorder(session, fleet.name)
+            clock = SimClock(session, fleet.name)
             stages: list[tuple[float, str]] = []
 
             def on_feedback(fb: Any) -> None:
                 if not stages or stages[-1][1] != fb.stage:
-                    stages.append((rec.clock, fb.stage))
+                    stages.append((clock.time, fb.stage))
 
             grabber = ObjectGrabber(session, fleet.name, feedback=on_feedback)
             for _ in range(repeats):
                 sim.reset()
                 grabber.move_to_waiting_pose()
                 time.sleep(0.3)
-                rec.take()
                 stages.clear()
-                t0 = rec.clock
+                t0 = clock.now()
                 grab = grabber.grab(1000, PICK)
                 drop = grabber.dropoff(1000, PLACE)
-                t1 = rec.clock
+                t1 = clock.now()
                 error = pose_error(sim, PLACE)
                 runs.append(
                     {
@@ -142,7 +110,7 @@ def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
                         "actuation": gripper_actuation(stages, t1),
                     }
                 )
-            rec.close()
+            clock.close()
             sim.reset()  # the arm back at its waiting pose; the block out of the way of the plans
             sim.set_model_state("toy_block", tf.to_pose(tf.make((0.75, 0.3, 0.7925))))
             time.sleep(0.2)
@@ -215,7 +183,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
         try:
             sim = SimClient(session, fleet.name)
             grabber = ObjectGrabber(session, fleet.name)
-            rec = Recorder(session, fleet.name)
+            clock = SimClock(session, fleet.name)
             for _ in range(n):
                 sim.reset()
                 pick, place = random_pose(rng), random_pose(rng)
@@ -228,7 +196,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
                 rest[2, 3] = 0.7925
                 sim.set_model_state("toy_block", tf.to_pose(rest))
                 time.sleep(0.05)
-                started, sim0 = time.monotonic(), rec.clock
+                started, sim0 = time.monotonic(), clock.now()
                 try:
                     grabber.grab(1000, pick)
                     grabber.dropoff(1000, place)
@@ -237,7 +205,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
                     continue
                 elapsed = time.monotonic() - started
                 wall.append(elapsed)
-                speed.append((rec.clock - sim0) / elapsed)
+                speed.append((clock.now() - sim0) / elapsed)
                 position, angle = pose_error(sim, place)
                 errors_mm.append(position * 1000)
                 errors_deg.append(math.degrees(angle))
@@ -247,7 +215,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
                     ok += 1
                 else:
                     failures["pose error"] = failures.get("pose error", 0) + 1
-            rec.close()
+            clock.close()
         finally:
             session.close()
     return {

@@ -346,16 +346,12 @@ def _time_compression(
     faster scales them by rate, rate² and rate³, which is what scaling the s-limits the same
     way does to ruckig's time-optimal profile.
     """
-    times = np.linspace(0.0, float(traj.duration), _CHECK_SAMPLES)
-    s, sd, sdd = np.empty(times.size), np.empty(times.size), np.empty(times.size)
-    for i, t in enumerate(times):
-        p, v, a = traj.at_time(float(t))
-        s[i], sd[i], sdd[i] = p[0], v[0], a[0]
+    s, sd, sdd = _ruckig_evaluator(traj, 1)(np.linspace(0.0, float(traj.duration), _CHECK_SAMPLES))
+    s = s[:, 0]
     d1, d2, d3 = path(s, 1), path(s, 2), path(s, 3)
-    sd_, sdd_ = sd[:, None], sdd[:, None]
-    velocity = np.abs(d1 * sd_)
-    acceleration = np.abs(d1 * sdd_ + d2 * sd_**2)
-    jerk = np.abs(3.0 * d2 * sd_ * sdd_ + d3 * sd_**3) + np.abs(d1) * lim.jerk
+    velocity = np.abs(d1 * sd)
+    acceleration = np.abs(d1 * sdd + d2 * sd**2)
+    jerk = np.abs(3.0 * d2 * sd * sdd + d3 * sd**3) + np.abs(d1) * lim.jerk
     used = (
         float(np.max(velocity / limits.velocity)),
         float(np.max(acceleration / limits.acceleration)),
@@ -386,18 +382,16 @@ def path_profile(
         lim = PathLimits(lim.velocity * rate, lim.acceleration * rate**2, lim.jerk * rate**3)
         traj = _one_dof_profile(length, lim)
 
+    profile = _ruckig_evaluator(traj, 1)
+
     def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        n = times.size
-        s, sd, sdd = np.empty(n), np.empty(n), np.empty(n)
-        for i, t in enumerate(times):
-            p, v, a = traj.at_time(float(t))
-            s[i], sd[i], sdd[i] = p[0], v[0], a[0]
-        s = np.clip(s, 0.0, length)
+        s, sd, sdd = profile(times)  # n×1 each
+        s = np.clip(s[:, 0], 0.0, length)
         q = path(s, 0)
         d1 = path(s, 1)
         d2 = path(s, 2)
-        qd = d1 * sd[:, None]
-        qdd = d2 * (sd**2)[:, None] + d1 * sdd[:, None]
+        qd = d1 * sd
+        qdd = d2 * sd**2 + d1 * sdd
         return q, qd, qdd
 
     return sample(evaluate, float(traj.duration), 1.0, dt)

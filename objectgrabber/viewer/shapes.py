@@ -38,6 +38,21 @@ def _uuid() -> str:
     return str(uuid.uuid4())
 
 
+def _typed_array(values: NDArray[Any], item_size: int) -> dict[str, Any]:
+    """A three.js buffer attribute: float32 (positions) or uint32 (indices) in meshcat's
+    msgpack typed-array extension."""
+    if values.dtype == np.float32:
+        kind, code = "Float32Array", _FLOAT32_ARRAY
+    else:
+        kind, code = "Uint32Array", _UINT32_ARRAY
+    return {
+        "itemSize": item_size,
+        "type": kind,
+        "array": msgspec.msgpack.Ext(code, np.ascontiguousarray(values).tobytes()),
+        "normalized": False,
+    }
+
+
 def hex_colour(rgba: Sequence[float]) -> int:
     """An RGB colour in [0, 1] as the 0xRRGGBB integer three.js wants."""
     r, g, b = (min(255, max(0, round(float(c) * 255))) for c in rgba[:3])
@@ -121,20 +136,8 @@ def triangles(
         "uuid": _uuid(),
         "type": "BufferGeometry",
         "data": {
-            "attributes": {
-                "position": {
-                    "itemSize": 3,
-                    "type": "Float32Array",
-                    "array": msgspec.msgpack.Ext(_FLOAT32_ARRAY, v.tobytes()),
-                    "normalized": False,
-                }
-            },
-            "index": {
-                "itemSize": 1,
-                "type": "Uint32Array",
-                "array": msgspec.msgpack.Ext(_UINT32_ARRAY, f.tobytes()),
-                "normalized": False,
-            },
+            "attributes": {"position": _typed_array(v, 3)},
+            "index": _typed_array(f, 1),
         },
     }
     return _mesh(geometry, rgba, np.eye(4))
@@ -155,16 +158,7 @@ def grid(
     geometry = {
         "uuid": _uuid(),
         "type": "BufferGeometry",
-        "data": {
-            "attributes": {
-                "position": {
-                    "itemSize": 3,
-                    "type": "Float32Array",
-                    "array": msgspec.msgpack.Ext(_FLOAT32_ARRAY, positions.tobytes()),
-                    "normalized": False,
-                }
-            }
-        },
+        "data": {"attributes": {"position": _typed_array(positions, 3)}},
     }
     mat = {"uuid": _uuid(), "type": "LineBasicMaterial", "color": hex_colour(rgba)}
     return {

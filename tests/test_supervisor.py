@@ -3,6 +3,7 @@ free loopback port, real service processes, every wait bounded, every PID checke
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -11,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -418,13 +419,18 @@ time.sleep(float(sys.argv[1]))  # a main thread that does not stop when asked
 """
 
 
-@pytest.mark.parametrize("stuck_for, code", [(30.0, 1), (0.1, 0)])
-def test_a_process_that_does_not_stop_is_ended_after_its_grace(stuck_for: float, code: int) -> None:
-    """SIGTERM asks for a clean stop; a process still running after the grace ends itself with
-    exit code 1 and says why (so nothing outlives a killed supervisor); one that stops in time
-    exits normally."""
+@contextlib.contextmanager
+def _stuck_process(
+    stuck_for: float, on_stop: str = 'print("stop asked", flush=True)'
+) -> Iterator[subprocess.Popen[str]]:
+    """A ready process running ``_STUCK_ON_STOP``, stdout and stderr on separate pipes."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", _STUCK_ON_STOP, str(stuck_for)],
+        [
+            sys.executable,
+            "-c",
+            _STUCK_ON_STOP.replace('print("stop asked", flush=True)', on_stop),
+            str(stuck_for),
+        ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -432,6 +438,19 @@ def test_a_process_that_does_not_stop_is_ended_after_its_grace(stuck_for: float,
     )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+
+
+@pytest.mark.parametrize("stuck_for, code", [(30.0, 1), (0.1, 0)])
+def test_a_process_that_does_not_stop_is_ended_after_its_grace(stuck_for: float, code: int) -> None:
+    """SIGTERM asks for a clean stop; a process still running after the grace ends itself with
+    exit code 1 and says why (so nothing outlives a killed supervisor); one that stops in time
+    exits normally."""
+    with _stuck_process(stuck_for) as proc:
         started = time.monotonic()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
@@ -440,7 +459,14 @@ def test_a_process_that_does_not_stop_is_ended_after_its_grace(stuck_for: float,
             assert "stop asked" in out
             assert "still running 0.5 s after the stop signal" in err
             assert 0.4 < time.monotonic() - started < 5.0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
+
+
+def test_a_stuck_process_whose_log_reader_died_still_ends() -> None:
+    """A SIGKILLed supervisor leaves its children's output pipes without a reader: the
+    watchdog's last words then fail with EPIPE, and the process must still end."""
+    with _stuck_process(30.0, on_stop="None") as proc:
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.close()  # the reader is gone: every later write gets EPIPE
+        proc.stderr.close()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 1

@@ -42,12 +42,14 @@ def install_stop_signals(
             if not data or wanted.intersection(data):
                 break
         time.sleep(grace)
-        print(
-            f"{name}: still running {grace:g} s after the stop signal; ending the process",
-            file=sys.stderr,
-            flush=True,
-        )
-        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)  # where it was stuck
-        os._exit(1)
+        try:
+            print(
+                f"{name}: still running {grace:g} s after the stop signal; ending the process",
+                file=sys.stderr,
+                flush=True,
+            )
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)  # where it was stuck
+        finally:  # a dead log reader (a SIGKILLed supervisor) makes these writes raise EPIPE
+            os._exit(1)
 
     threading.Thread(target=watchdog, name=f"{name}-stop-watchdog", daemon=True).start()

@@ -251,6 +251,21 @@ def test_descent_stays_on_the_line(task: Task) -> None:
         assert rotation_error(pose, task.grasp) <= 0.01
 
 
+def test_a_line_led_by_one_joint_runs_at_the_time_optimal_bound(task: Task) -> None:
+    """Baxter's descent is set by one joint moving one way: timed by that joint's travel, the
+    line takes its bound. The UR10's two leading joints trade off along the line; the tool
+    travel parameter stays the faster there (3.5 % over the bound)."""
+    task.checker.set_world(TABLE)
+    q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
+    plan = task.planner.plan_line(q_approach, task.grasp)
+    assert_within_limits(plan, task)
+    ratio = plan.duration / plan.bound
+    assert ratio <= (1.005 if task.robot == "baxter" else 1.04), ratio
+    path = plan_line(task.kin, q_approach, task.grasp)
+    still = int(np.argmin(np.abs(path.q[-1] - path.q[0])))
+    assert path.by_joint_travel(still) is None  # a joint that barely moves cannot lead
+
+
 @pytest.mark.parametrize("speed_factor", [1.0, 0.5])
 def test_trajectories_respect_limits(task: Task, speed_factor: float) -> None:
     task.checker.set_world(TABLE)

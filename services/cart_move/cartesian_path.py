@@ -32,13 +32,17 @@ ROTATION_RADIUS = 0.1
 MAX_JOINT_STEP = 0.15
 #: Fewest IK intervals of a path (the quintic spline needs ≥ 6 samples).
 _MIN_INTERVALS = 5
+#: Smallest step of a joint between two samples, as a share of its mean step, for it to serve
+#: as the path parameter (:meth:`CartesianPath.by_joint_travel`).
+MIN_TRAVEL_STEP_SHARE = 0.5
 #: Sub-steps used to tell a fast but continuous joint motion from a jump between branches.
 _SUBSTEPS = 4
 
 
 @dataclass(frozen=True)
 class CartesianPath:
-    """A straight tool line: IK samples ``q`` (n×dof) at path parameters ``s`` [m]."""
+    """A straight tool line: IK samples ``q`` (n×dof) at path parameters ``s`` [m] (tool
+    travel; [rad] for a joint-travel parameter, :meth:`by_joint_travel`)."""
 
     start_pose: Pose
     goal_pose: Pose
@@ -60,6 +64,28 @@ class CartesianPath:
         n = max(2, (self.s.size - 1) * per_interval + 1)
         s = np.linspace(0.0, self.length, n)
         return PathDerivatives(s, self.at(s, 1), self.at(s, 2), self.at(s, 3))
+
+    def by_joint_travel(self, joint: int) -> CartesianPath | None:
+        """The same IK samples with joint ``joint``'s travel |q_j − q_j(0)| [rad] as the path
+        parameter, or None unless that joint moves one way, never nearly still, between every
+        two samples (elsewhere the other joints' rates per radian of it would blow up).
+
+        Timed by one profile of its parameter, a path runs each joint as the profile runs the
+        parameter, scaled by dq/du. With the joint that sets the time-optimal bound as the
+        parameter, that joint moves exactly as in its own fastest rest-to-rest move, so the line
+        can reach the bound; the tool-length parameter makes a line 3–4 % slower when the
+        joints' rates per metre vary along it. Where two joints nearly tie and their rates
+        trade off along the line, the tool-length parameter stays the faster.
+        """
+        steps = np.diff(self.q[:, joint])
+        mean = float(np.mean(np.abs(steps)))
+        if mean <= 0.0 or np.any(np.sign(steps) != np.sign(steps[0])):
+            return None
+        if float(np.min(np.abs(steps))) < MIN_TRAVEL_STEP_SHARE * mean:
+            return None
+        u = np.concatenate(([0.0], np.cumsum(np.abs(steps))))
+        spline = make_interp_spline(u, self.q, k=5)
+        return CartesianPath(self.start_pose, self.goal_pose, u, self.q, spline)
 
 
 def path_length(start: Pose, goal: Pose) -> float:

@@ -29,6 +29,7 @@ from services.cart_move.timing import (
     Limits,
     Trajectory,
     check_speed_factor,
+    joint_minimum_times,
     joint_profile,
     minimum_time,
     path_profile,
@@ -254,8 +255,22 @@ class MotionPlanner:
         path: CartesianPath = plan_line(self.kin, q0, goal)
         p = goal[:3, 3]
         self._check(path.q, collision, f"straight line to ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m")
-        trajectory = path_profile(path.at, path.derivatives(), path.length, limits, self.dt)
+        trajectory = self._time_line(path, limits)
         return self._plan(kind, trajectory, q0, path.q[-1], limits, speed_factor, np.array(goal))
+
+    def _time_line(self, path: CartesianPath, limits: Limits) -> Trajectory:
+        """The faster of two timings of a line: by tool travel, and by the travel of the joint
+        that sets the time-optimal bound (:meth:`CartesianPath.by_joint_travel`)."""
+        best = path_profile(path.at, path.derivatives(), path.length, limits, self.dt)
+        slowest = int(np.argmax(joint_minimum_times(path.q[0], path.q[-1], limits)))
+        by_joint = path.by_joint_travel(slowest)
+        if by_joint is not None:
+            candidate = path_profile(
+                by_joint.at, by_joint.derivatives(), by_joint.length, limits, self.dt
+            )
+            if candidate.duration < best.duration:
+                best = candidate
+        return best
 
     def plan_line_dp(
         self,

@@ -216,8 +216,15 @@ def minimum_time(
     q1 = np.asarray(goal, dtype=float)
     if np.allclose(q0, q1, atol=1e-12, rtol=0.0):
         return 0.0
-    traj, _ = _rest_to_rest(q0, q1, limits)
-    return float(max(traj.independent_min_durations))
+    return float(np.max(joint_minimum_times(q0, q1, limits)))
+
+
+def joint_minimum_times(
+    start: Sequence[float] | FloatArray, goal: Sequence[float] | FloatArray, limits: Limits
+) -> FloatArray:
+    """Each joint's own minimum rest-to-rest time [s] (the largest is the time-optimal bound)."""
+    traj, _ = _rest_to_rest(np.asarray(start, dtype=float), np.asarray(goal, dtype=float), limits)
+    return np.asarray(traj.independent_min_durations, dtype=float)
 
 
 # ---------------------------------------------------------------- path-parameter timing

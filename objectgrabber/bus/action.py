@@ -319,10 +319,9 @@ class GoalOutcome(Generic[Result]):
 class ClientGoal(Generic[Result]):
     """A goal sent by an :class:`ActionClient`: wait for its result or cancel it."""
 
-    def __init__(self, client: ActionClient[Any, Result], goal_id: str, sub: Any) -> None:
+    def __init__(self, client: ActionClient[Any, Result], goal_id: str) -> None:
         self.goal_id = goal_id
         self._client = client
-        self._feedback_sub = sub
 
     def result(
         self, timeout: float | None = None, interrupt: threading.Event | None = None
@@ -342,9 +341,7 @@ class ClientGoal(Generic[Result]):
 
     def close(self) -> None:
         """Stop listening for feedback."""
-        if self._feedback_sub is not None:
-            self._feedback_sub.undeclare()
-            self._feedback_sub = None
+        self._client._forget_feedback(self.goal_id)
 
 
 class ActionClient(Generic[Goal, Result]):
@@ -372,6 +369,68 @@ class ActionClient(Generic[Goal, Result]):
         self._cancel = ServiceClient[CancelReply](
             session, keys.action_key(key, "cancel_goal"), CancelReply, fmt=fmt
         )
+        # One feedback subscriber and one server-token subscriber per client, declared at its
+        # first goal and kept: declaring them per goal cost more than the goal's round trips.
+        self._lock = threading.Lock()
+        self._feedback_sub: Any = None
+        self._feedback_callbacks: dict[str, Callable[[Any], None]] = {}
+        self._token_sub: Any = None
+        self._waiting: set[threading.Event] = set()
+
+    def close(self) -> None:
+        """Undeclare the client's subscribers (the session's close does it too)."""
+        with self._lock:
+            subs = [self._feedback_sub, self._token_sub]
+            self._feedback_sub = self._token_sub = None
+        for sub in subs:
+            if sub is not None:
+                sub.undeclare()
+
+    def _listen_feedback(self, goal_id: str, callback: Callable[[Any], None]) -> None:
+        with self._lock:
+            self._feedback_callbacks[goal_id] = callback
+            if self._feedback_sub is None:
+                self._feedback_sub = self._session.declare_subscriber(
+                    keys.action_key(self.key, "feedback/**"), self._on_feedback
+                )
+
+    def _forget_feedback(self, goal_id: str) -> None:
+        with self._lock:
+            self._feedback_callbacks.pop(goal_id, None)
+
+    def _on_feedback(self, sample: zenoh.Sample) -> None:
+        goal_id = str(sample.key_expr).removeprefix(keys.action_key(self.key, "feedback/"))
+        with self._lock:
+            callback = self._feedback_callbacks.get(goal_id)
+        if callback is None:
+            return  # another client's goal, or one that already ended
+        try:
+            msg = codec.decode(
+                sample.payload.to_bytes(), FeedbackMessage, codec.format_of(sample.encoding)
+            )
+            callback(msgspec.convert(msg.feedback, self._feedback_type))
+        except (msgspec.MsgspecError, ValueError) as exc:
+            log.warning("%s: bad feedback message: %s", self.key, exc)
+
+    def _watch_server(self, gone: threading.Event) -> None:
+        """Set ``gone`` when the server's liveliness token disappears (until :meth:`_unwatch`)."""
+        with self._lock:
+            self._waiting.add(gone)
+            if self._token_sub is None:
+                self._token_sub = self._session.liveliness().declare_subscriber(
+                    keys.action_key(self.key, "server"), self._on_token
+                )
+
+    def _unwatch(self, gone: threading.Event) -> None:
+        with self._lock:
+            self._waiting.discard(gone)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self._lock:
+                waiting = list(self._waiting)
+            for gone in waiting:
+                gone.set()
 
     def server_alive(self, timeout: float = 1.0) -> bool:
         """Whether the server's liveliness token is present."""
@@ -389,35 +448,19 @@ class ActionClient(Generic[Goal, Result]):
     ) -> ClientGoal[Result]:
         """Send a goal (subscribing to its feedback first); GoalRejectedError if not accepted."""
         gid = goal_id or new_goal_id()
-        sub = None
         if feedback is not None:
-            ftype = self._feedback_type
-
-            def on_feedback(sample: zenoh.Sample) -> None:
-                try:
-                    msg = codec.decode(
-                        sample.payload.to_bytes(), FeedbackMessage, codec.format_of(sample.encoding)
-                    )
-                    feedback(msgspec.convert(msg.feedback, ftype))
-                except (msgspec.MsgspecError, ValueError) as exc:
-                    log.warning("%s: bad feedback message: %s", self.key, exc)
-
-            sub = self._session.declare_subscriber(
-                keys.action_key(self.key, f"feedback/{gid}"), on_feedback
-            )
+            self._listen_feedback(gid, feedback)
         try:
             reply = self._send.call(
                 SendGoalRequest(gid, msgspec.to_builtins(goal)), timeout=timeout
             )
         except BaseException:
-            if sub is not None:
-                sub.undeclare()
+            self._forget_feedback(gid)
             raise
         if not reply.accepted:
-            if sub is not None:
-                sub.undeclare()
+            self._forget_feedback(gid)
             raise GoalRejectedError(self.key, reply.reason)
-        return ClientGoal(self, gid, sub)
+        return ClientGoal(self, gid)
 
     def cancel(self, goal_id: str = "") -> CancelReply:
         """Cancel a goal (``""`` = every goal of the server)."""
@@ -428,19 +471,12 @@ class ActionClient(Generic[Goal, Result]):
     ) -> GoalOutcome[Result]:
         deadline = None if timeout is None else time.monotonic() + timeout
         gone = threading.Event()
-
-        def on_token(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                gone.set()
-
-        token_sub = self._session.liveliness().declare_subscriber(
-            keys.action_key(self.key, "server"), on_token
-        )
+        self._watch_server(gone)
         try:
             while True:
                 if interrupt is not None and interrupt.is_set():
                     raise GoalInterrupted(self.key, goal_id)
-                if gone.is_set() or not self.server_alive():
+                if gone.is_set():
                     raise ServerGoneError(self.key, goal_id)
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -454,7 +490,7 @@ class ActionClient(Generic[Goal, Result]):
                 if outcome is not None:
                     return outcome
         finally:
-            token_sub.undeclare()
+            self._unwatch(gone)
 
     def _ask_result(
         self,
@@ -485,8 +521,10 @@ class ActionClient(Generic[Goal, Result]):
                 raise GoalInterrupted(self.key, goal_id)
             if time.monotonic() > end:
                 return None
-        if not box:
-            time.sleep(0.05)  # no queryable answered: check the server's token again
+        if not box:  # no queryable answered: is the server still there?
+            if not self.server_alive():
+                raise ServerGoneError(self.key, goal_id)
+            time.sleep(0.05)
             return None
         reply = box[0]
         if reply.ok is None:

@@ -41,6 +41,13 @@ from services.cart_move.world import AttachedObject
 FloatArray = NDArray[np.float64]
 
 
+#: A joint whose own minimum time exceeds every other joint's by this factor leads a line:
+#: the line is timed by that joint's travel. Where two joints nearly tie (the UR10's shoulder
+#: and elbow on a vertical line, 0.571 / 0.568 s) their rates trade off along the line and the
+#: tool travel times it faster (0.591 s against 0.617 s by either joint).
+CLEAR_LEAD = 0.95
+
+
 class PlanKind(enum.StrEnum):
     """What a plan does (the cart_move command that made it)."""
 
@@ -259,18 +266,16 @@ class MotionPlanner:
         return self._plan(kind, trajectory, q0, path.q[-1], limits, speed_factor, np.array(goal))
 
     def _time_line(self, path: CartesianPath, limits: Limits) -> Trajectory:
-        """The faster of two timings of a line: by tool travel, and by the travel of the joint
-        that sets the time-optimal bound (:meth:`CartesianPath.by_joint_travel`)."""
-        best = path_profile(path.at, path.derivatives(), path.length, limits, self.dt)
-        slowest = int(np.argmax(joint_minimum_times(path.q[0], path.q[-1], limits)))
-        by_joint = path.by_joint_travel(slowest)
-        if by_joint is not None:
-            candidate = path_profile(
-                by_joint.at, by_joint.derivatives(), by_joint.length, limits, self.dt
-            )
-            if candidate.duration < best.duration:
-                best = candidate
-        return best
+        """Time a line by one profile of its parameter: the travel of the joint that sets the
+        time-optimal bound when that joint leads the others clearly (its line then takes the
+        bound), else the tool travel (:meth:`CartesianPath.by_joint_travel`)."""
+        own = joint_minimum_times(path.q[0], path.q[-1], limits)
+        ranked = np.sort(own)
+        if own.size < 2 or ranked[-2] <= CLEAR_LEAD * ranked[-1]:
+            by_joint = path.by_joint_travel(int(np.argmax(own)))
+            if by_joint is not None:
+                path = by_joint
+        return path_profile(path.at, path.derivatives(), path.length, limits, self.dt)
 
     def plan_line_dp(
         self,

@@ -80,14 +80,27 @@ class Layers:
     # ---- gripper -------------------------------------------------------------------------
     def gripper(self, cmd_code: int) -> GripperReply:
         """Run a generic gripper command; service errors are GRIPPER_FAILURE."""
+        return self.gripper_soon(cmd_code)()
+
+    def gripper_soon(self, cmd_code: int) -> Callable[[], GripperReply]:
+        """Send a generic gripper command now; the returned function waits for its reply
+        (other questions asked meanwhile share the round trip). Errors as :meth:`gripper`."""
         try:
-            return self._gripper.call(GripperRequest(cmd_code))
-        except ServiceError as exc:
-            raise GrabberFailure(
-                GrabberReturn.GRIPPER_FAILURE, f"gripper: {exc.code}: {exc.message}"
-            ) from exc
+            pending = self._gripper.request(GripperRequest(cmd_code))
         except BusError as exc:
             raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, f"gripper: {exc}") from exc
+
+        def reply() -> GripperReply:
+            try:
+                return pending.result()
+            except ServiceError as exc:
+                raise GrabberFailure(
+                    GrabberReturn.GRIPPER_FAILURE, f"gripper: {exc.code}: {exc.message}"
+                ) from exc
+            except BusError as exc:
+                raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, f"gripper: {exc}") from exc
+
+        return reply
 
     # ---- cart_move -----------------------------------------------------------------------
     def cart(self, goal: CartMoveGoal) -> CartMoveResult:

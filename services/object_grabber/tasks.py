@@ -255,14 +255,14 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "plan", 0.0)
-        if self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+        held = self.layers.gripper_soon(int(GripperCommand.TEST_GRASP))
+        options = self._options(goal.object_id, goal.grasp_option)
+        if held().holding:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE,
                 "the gripper already holds an object: drop it off (DROPOFF_OBJECT) first",
             )
-        task = self._plan(
-            object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
-        )
+        task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         approach, grasp, depart = task.plans
         self._feedback(handle, "open", 0.05)
@@ -278,9 +278,9 @@ class Grabber:
             handle, grasp, "descend", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE
         )
         self._feedback(handle, "grasp", 0.65)
-        self._gripper(GripperCommand.GRASP)
+        grasped = self._gripper(GripperCommand.GRASP)  # its reply says whether it holds
         self._feedback(handle, "verify", 0.7)
-        if not self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+        if not grasped.holding:
             self._gripper(GripperCommand.RELEASE)
             self._execute(
                 handle,
@@ -315,13 +315,14 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "verify", 0.0)
-        if not self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+        held = self.layers.gripper_soon(int(GripperCommand.TEST_GRASP))
+        options = self._options(goal.object_id, goal.grasp_option, self.last_choice)
+        if not held().holding:
             raise GrabberFailure(
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER,
                 "nothing is held: there is nothing to drop off",
             )
         self._feedback(handle, "plan", 0.02)
-        options = self._options(goal.object_id, goal.grasp_option, self.last_choice)
         task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         approach, place, depart = task.plans

@@ -316,12 +316,24 @@ class GoalOutcome(Generic[Result]):
     result: Result
 
 
+@dataclass
+class _ResultQuery:
+    """A get_result query in flight: its replies land in ``box``; ``done`` when it ends."""
+
+    done: threading.Event
+    box: list[Any]
+    end: float  # when to stop waiting for it [s, monotonic]
+
+
 class ClientGoal(Generic[Result]):
     """A goal sent by an :class:`ActionClient`: wait for its result or cancel it."""
 
-    def __init__(self, client: ActionClient[Any, Result], goal_id: str) -> None:
+    def __init__(
+        self, client: ActionClient[Any, Result], goal_id: str, early: _ResultQuery | None = None
+    ) -> None:
         self.goal_id = goal_id
         self._client = client
+        self._early = early
 
     def result(
         self, timeout: float | None = None, interrupt: threading.Event | None = None
@@ -331,7 +343,8 @@ class ClientGoal(Generic[Result]):
         If ``interrupt`` is set while waiting, :class:`GoalInterrupted` is raised and the goal
         keeps running (cancel it, then call ``result`` again).
         """
-        outcome = self._client._wait_result(self.goal_id, timeout, interrupt)
+        early, self._early = self._early, None
+        outcome = self._client._wait_result(self.goal_id, timeout, interrupt, early)
         self.close()
         return outcome
 
@@ -451,23 +464,32 @@ class ActionClient(Generic[Goal, Result]):
         if feedback is not None:
             self._listen_feedback(gid, feedback)
         try:
-            reply = self._send.call(
+            pending = self._send.request(
                 SendGoalRequest(gid, msgspec.to_builtins(goal)), timeout=timeout
             )
+            # Ask for the result right behind the goal, not after its acceptance: the server
+            # sees the two in order and holds the second until the goal ends (one round trip
+            # less; if it overtakes the goal, it answers unknown_goal and is asked again).
+            early = self._send_result_query(gid, self._query_timeout)
+            reply = pending.result()
         except BaseException:
             self._forget_feedback(gid)
             raise
         if not reply.accepted:
             self._forget_feedback(gid)
             raise GoalRejectedError(self.key, reply.reason)
-        return ClientGoal(self, gid)
+        return ClientGoal(self, gid, early)
 
     def cancel(self, goal_id: str = "") -> CancelReply:
         """Cancel a goal (``""`` = every goal of the server)."""
         return self._cancel.call(GoalIdRequest(goal_id))
 
     def _wait_result(
-        self, goal_id: str, timeout: float | None, interrupt: threading.Event | None = None
+        self,
+        goal_id: str,
+        timeout: float | None,
+        interrupt: threading.Event | None = None,
+        early: _ResultQuery | None = None,
     ) -> GoalOutcome[Result]:
         deadline = None if timeout is None else time.monotonic() + timeout
         gone = threading.Event()
@@ -486,52 +508,61 @@ class ActionClient(Generic[Goal, Result]):
                     if remaining is None
                     else min(self._query_timeout, remaining)
                 )
-                outcome = self._ask_result(goal_id, per_query, gone, interrupt)
+                if early is not None:
+                    query, early = early, None
+                    query.end = min(query.end, time.monotonic() + per_query + 0.5)
+                    outcome = self._await_result(query, goal_id, gone, interrupt, early=True)
+                else:
+                    query = self._send_result_query(goal_id, per_query)
+                    outcome = self._await_result(query, goal_id, gone, interrupt)
                 if outcome is not None:
                     return outcome
         finally:
             self._unwatch(gone)
 
-    def _ask_result(
-        self,
-        goal_id: str,
-        timeout: float,
-        gone: threading.Event,
-        interrupt: threading.Event | None,
-    ) -> GoalOutcome[Result] | None:
-        done = threading.Event()
-        box: list[Any] = []
+    def _send_result_query(self, goal_id: str, timeout: float) -> _ResultQuery:
+        query = _ResultQuery(threading.Event(), [], time.monotonic() + timeout + 0.5)
 
         def on_reply(reply: zenoh.Reply) -> None:
-            box.append(reply)
-            done.set()
+            query.box.append(reply)
+            query.done.set()
 
         self._session.get(
             keys.action_key(self.key, "get_result"),
-            zenoh.handlers.Callback(on_reply, done.set),
+            zenoh.handlers.Callback(on_reply, query.done.set),
             payload=codec.encode(GoalIdRequest(goal_id), self._fmt),
             encoding=self._fmt.value,
             timeout=timeout,
         )
-        end = time.monotonic() + timeout + 0.5
-        while not done.wait(0.002 if interrupt is not None else 0.05):
+        return query
+
+    def _await_result(
+        self,
+        query: _ResultQuery,
+        goal_id: str,
+        gone: threading.Event,
+        interrupt: threading.Event | None,
+        early: bool = False,
+    ) -> GoalOutcome[Result] | None:
+        """The outcome ``query`` brought, or None to ask again."""
+        while not query.done.wait(0.002 if interrupt is not None else 0.05):
             if gone.is_set():
                 raise ServerGoneError(self.key, goal_id)
             if interrupt is not None and interrupt.is_set():
                 raise GoalInterrupted(self.key, goal_id)
-            if time.monotonic() > end:
+            if time.monotonic() > query.end:
                 return None
-        if not box:  # no queryable answered: is the server still there?
+        if not query.box:  # no queryable answered: is the server still there?
             if not self.server_alive():
                 raise ServerGoneError(self.key, goal_id)
             time.sleep(0.05)
             return None
-        reply = box[0]
+        reply = query.box[0]
         if reply.ok is None:
             err = decode_error_reply(reply.err.payload.to_bytes(), reply.err.encoding)
-            if err.code == ErrorCode.UNKNOWN_GOAL:
+            if err.code == ErrorCode.UNKNOWN_GOAL and not early:
                 raise err
-            return None  # Zenoh's own query timeout: ask again
+            return None  # Zenoh's own query timeout, or a query that overtook its goal
         data = codec.decode(
             reply.ok.payload.to_bytes(), ResultReply, codec.format_of(reply.ok.encoding)
         )

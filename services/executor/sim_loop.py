@@ -31,6 +31,11 @@ CHUNK_PACED = 1
 CHUNK_MAX = 4
 #: Simulated time a "max" loop keeps running flat out after the world came to rest [s].
 IDLE_AFTER = 0.25
+#: How far a paced loop may fall behind its rate before it gives the lag up [s, wall clock].
+#: A loop that was held up (a slow step, a snapshot, a busy machine) does not sprint to catch
+#: up: simulated time then never runs faster than the rate, so a client's latency costs the
+#: same simulated time as it costs wall-clock time (as Gazebo's real-time factor drops below 1).
+MAX_LAG = 0.01
 
 
 def parse_rate(text: str) -> float:
@@ -111,7 +116,7 @@ class SimLoop:
                     ahead = (now_sim - sim0) / rate - (now_wall - wall0)
                     if ahead > 0:
                         self._stop.wait(ahead)
-                    elif ahead < -0.5:  # fell behind (e.g. a slow snapshot): do not sprint
+                    elif ahead < -MAX_LAG:  # held up: give the lag up rather than sprint
                         wall0 = now_wall - (now_sim - sim0) / rate
                 else:
                     paced_rate = math.inf

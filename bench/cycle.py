@@ -75,7 +75,7 @@ def key_configuration_bounds(session: Any, fleet: str, robot: str) -> tuple[floa
     return planned, bound
 
 
-def cycle_at_real_time(robot: str, repeats: int = 3) -> dict[str, Any]:
+def cycle_at_real_time(robot: str, repeats: int = 5) -> dict[str, Any]:
     """The example's grab and drop-off at real time, ``repeats`` times: the median cycle, its
     motion and dead time, against the bound of the same key configurations."""
     runs: list[dict[str, float]] = []
@@ -234,7 +234,7 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
 
 
 def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> None:
-    print("example grab + drop-off (fleet at real time; simulated seconds; median of the runs)")
+    print("example grab + drop-off (fleet at real time; simulated seconds; median of 5 runs)")
     print(
         f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
         f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}"

@@ -9,12 +9,17 @@ import msgspec
 from schemas.geometry import Finite, PoseStamped
 from schemas.object_grabber import SpeedFactor
 
+#: Joins plan ids in EXECUTE_PLANNED_PATH's ``plan_id``: ``"a+b"`` runs plan a, then plan b, as
+#: one trajectory (no hand-off between them); each must start where the one before it ends.
+PLAN_CHAIN = "+"
+
 
 class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     """A cart_move command; see :class:`schemas.codes.CartCommand`.
 
     ``arm_dp`` is a Cartesian displacement [m]; ``q_goal`` / ``q_start`` are arm joints [rad]
-    (``q_start`` plans from these joints instead of the current ones).
+    (``q_start`` plans from these joints instead of the current ones). EXECUTE_PLANNED_PATH
+    runs ``plan_id`` (empty: the latest plan), or the plans ``"a+b+…"`` back to back.
     """
 
     command_code: int

@@ -125,6 +125,34 @@ def test_sequence_planned_before_moving(fleet: FleetHandle, arm: ArmMotionComman
     assert arm.get_q_data() == pytest.approx(load_robot(fleet.name).arm.waiting_pose, abs=0.01)
 
 
+def test_a_chain_of_plans_runs_as_one_trajectory(
+    fleet: FleetHandle, arm: ArmMotionCommander
+) -> None:
+    """``"a+b"`` runs plan a then plan b in one execution (one result, no hand-off between
+    them); plans that do not join, or an unknown one in the chain, are refused and nothing
+    moves."""
+    first = arm.plan_jspace_path_current_to_cart_gripper_pose(stamped(0.55, -0.3, 1.0))
+    second = arm.plan_path_current_to_goal_gripper_pose(
+        stamped(0.55, -0.3, 0.92), q_start=first.q_arm
+    )
+    q_before = arm.get_q_data()
+    with pytest.raises(MotionFailed, match=r"starts .* rad away from the end of"):
+        arm.execute_planned_path(f"{second.plan_id}+{first.plan_id}")
+    with pytest.raises(MotionFailed, match="no plan 'nope'"):
+        arm.execute_planned_path(f"{first.plan_id}+nope")
+    assert arm.get_q_data() == pytest.approx(q_before, abs=1e-3)
+    done = arm.execute_planned_path(f"{first.plan_id}+{second.plan_id}")
+    assert done.plan_id == f"{first.plan_id}+{second.plan_id}"
+    total = first.computed_arrival_time + second.computed_arrival_time
+    assert done.computed_arrival_time == pytest.approx(total)
+    assert done.q_arm == pytest.approx(second.q_arm, abs=0.01)
+    assert arm.get_tool_pose().pose.position.as_list() == pytest.approx(
+        [0.55, -0.3, 0.92], abs=1e-3
+    )
+    back = arm.plan_move_to_waiting_pose()
+    arm.execute_planned_path(back.plan_id)
+
+
 def test_speed_factor_and_time_rescale(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
     target = stamped(0.6, -0.1, 1.0)
     full = arm.plan_jspace_path_current_to_cart_gripper_pose(target)

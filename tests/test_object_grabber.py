@@ -116,6 +116,24 @@ def test_example_client_moves_the_block(fresh: FleetHandle) -> None:
     assert not GripperClient(fresh.session, fresh.name).holding()
 
 
+def test_feedback_names_every_stage_in_order(fresh: FleetHandle) -> None:
+    """The approach and the descent run as one trajectory (no hand-off between them), yet the
+    feedback still names each stage in turn, with progress that never goes back."""
+    seen: list[ObjectGrabberFeedback] = []
+    grabber = ObjectGrabber(fresh.session, fresh.name, feedback=seen.append)
+    grabber.grab(1000, PICK)
+    stages = [fb.stage for i, fb in enumerate(seen) if i == 0 or seen[i - 1].stage != fb.stage]
+    assert stages == ["plan", "open", "approach", "descend", "grasp", "verify", "depart", "done"]
+    progress = [fb.progress for fb in seen]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+    seen.clear()
+    grabber.dropoff(1000, PLACE)
+    stages = [fb.stage for i, fb in enumerate(seen) if i == 0 or seen[i - 1].stage != fb.stage]
+    assert stages == ["verify", "plan", "approach", "place", "release", "depart", "done"]
+    progress = [fb.progress for fb in seen]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+
+
 def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
     status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
     assert status == GoalStatus.SUCCEEDED and result.return_code == 0

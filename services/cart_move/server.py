@@ -18,6 +18,7 @@ from typing import Any
 
 import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
 from objectgrabber.bus.action import ActionClient, GoalHandle
@@ -25,7 +26,7 @@ from objectgrabber.bus.errors import BusError, GoalInterrupted, ServiceError
 from objectgrabber.bus.node import Node
 from objectgrabber.bus.service import ServiceClient
 from schemas import keys
-from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
+from schemas.cart_move import PLAN_CHAIN, CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import CartCommand, CartReturn, GoalStatus
 from schemas.geometry import Header, PoseStamped, TransformStamped
 from schemas.trajectory import (
@@ -41,6 +42,7 @@ from services.cart_move.planner import MotionPlanner, Plan
 from services.cart_move.scene import Scene
 
 log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
 
 #: Plans kept (oldest dropped first).
 MAX_PLANS = 500
@@ -48,6 +50,8 @@ MAX_PLANS = 500
 TIMEOUT_MARGIN = 2.0
 #: Largest gap allowed between a plan's start and the arm's joints when executing [rad].
 START_TOLERANCE = 0.05
+#: Largest gap between one chained plan's end and the next one's start [rad].
+CHAIN_TOLERANCE = 1e-6
 #: Frames that are the world for every robot.
 WORLD_FRAMES = ("world",)
 #: A simulated clock that goes back by more than this is a restarted executor's (from 0) [s].
@@ -327,21 +331,39 @@ class CartMoveServer:
     def execute(self, handle: GoalHandle[CartMoveGoal]) -> CartMoveResult:
         """Send a plan to the executor and wait, bounded in simulated time (the caller holds
         the execution claim taken by :meth:`accept`)."""
-        plan_id, plan = self._plan_by_id(handle.goal.plan_id)
+        plan_id, plans = self._chain_by_id(handle.goal.plan_id)
         q_now, _ = self.current()
-        gap = float(np.max(np.abs(q_now - plan.q_start)))
+        gap = float(np.max(np.abs(q_now - plans[0].q_start)))
         if gap > START_TOLERANCE:
             raise CommandFailed(
                 CartReturn.PATH_NOT_VALID,
                 f"plan {plan_id} starts {gap:.3f} rad away from the arm's "
                 f"joints (at most {START_TOLERANCE} rad): plan again",
             )
-        return self._follow_plan(handle, plan_id, plan)
+        return self._follow_plan(handle, plan_id, plans)
+
+    def _chain_by_id(self, plan_id: str) -> tuple[str, list[Plan]]:
+        """The plan ``plan_id``, or the chain ``"a+b+…"`` of plans each starting where the one
+        before it ends (a plan whose own id contains ``+`` is found under its own id)."""
+        if plan_id in self._plans or PLAN_CHAIN not in plan_id:
+            key, plan = self._plan_by_id(plan_id)
+            return key, [plan]
+        chain = [self._plan_by_id(part) for part in plan_id.split(PLAN_CHAIN)]
+        for (a_id, a), (b_id, b) in itertools.pairwise(chain):
+            gap = float(np.max(np.abs(a.q_end - b.q_start)))
+            if gap > CHAIN_TOLERANCE:
+                raise CommandFailed(
+                    CartReturn.PATH_NOT_VALID,
+                    f"plan {b_id} starts {gap:.4f} rad away from the end of {a_id}: chain plans "
+                    "planned one from the other's end (q_start = the previous plan's q_arm)",
+                )
+        return plan_id, [plan for _, plan in chain]
 
     def _follow_plan(
-        self, handle: GoalHandle[CartMoveGoal], plan_id: str, plan: Plan
+        self, handle: GoalHandle[CartMoveGoal], plan_id: str, plans: list[Plan]
     ) -> CartMoveResult:
-        trajectory = to_joint_trajectory(plan)
+        trajectory = to_joint_trajectory(plans)
+        duration = sum(plan.duration for plan in plans)
 
         def on_feedback(fb: FollowJointTrajectoryFeedback) -> None:
             handle.publish_feedback(CartMoveFeedback(fb.progress, fb.time, "executing"))
@@ -351,7 +373,7 @@ class CartMoveServer:
         except BusError as exc:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
         started = self.sim_time
-        bound = plan.duration + TIMEOUT_MARGIN
+        bound = duration + TIMEOUT_MARGIN
         stop = threading.Event()
         watchdog = threading.Thread(
             target=self._watch, args=(handle, started, bound, stop), daemon=True
@@ -378,7 +400,7 @@ class CartMoveServer:
                 int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
                 f"not finished within {bound:.2f} s of simulated time; stopped",
                 plan_id,
-                plan.duration,
+                duration,
                 q_end.tolist(),
                 pose,
             )
@@ -387,7 +409,7 @@ class CartMoveServer:
                 int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
                 f"cancelled: {outcome.result.message}",
                 plan_id,
-                plan.duration,
+                duration,
                 q_end.tolist(),
                 pose,
             )
@@ -396,15 +418,15 @@ class CartMoveServer:
                 int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
                 f"executor: {outcome.result.message}",
                 plan_id,
-                plan.duration,
+                duration,
                 q_end.tolist(),
                 pose,
             )
         return CartMoveResult(
             0,
-            f"executed {plan_id} ({plan.duration:.3f} s)",
+            f"executed {plan_id} ({duration:.3f} s)",
             plan_id,
-            plan.duration,
+            duration,
             q_end.tolist(),
             pose,
         )
@@ -419,20 +441,36 @@ class CartMoveServer:
                 return
 
 
-def to_joint_trajectory(plan: Plan, max_points: int = 2000) -> JointTrajectory:
-    """A plan as timed points (positions, velocities, accelerations) for the executor."""
-    n = len(plan.times)
+def to_joint_trajectory(plans: Plan | list[Plan], max_points: int = 2000) -> JointTrajectory:
+    """One plan, or a chain of plans run one after the other, as timed points (positions,
+    velocities, accelerations) for the executor."""
+    chain = plans if isinstance(plans, list) else [plans]
+    parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
+    offset = 0.0
+    for k, plan in enumerate(chain):
+        first = 0 if k == 0 else 1  # a chained plan's first point is the previous one's last
+        parts.append(
+            (
+                plan.times[first:] + offset,
+                plan.positions[first:],
+                plan.velocities[first:],
+                plan.accelerations[first:],
+            )
+        )
+        offset += plan.duration
+    t, q, qd, qdd = (np.concatenate([part[i] for part in parts]) for i in range(4))
+    n = len(t)
     step = max(1, math.ceil(n / max_points))
     index = list(range(0, n, step))
     if index[-1] != n - 1:
         index.append(n - 1)
     points = [
         TrajectoryPoint(
-            [float(v) for v in plan.positions[i]],
-            float(plan.times[i]),
-            [float(v) for v in plan.velocities[i]],
-            [float(v) for v in plan.accelerations[i]],
+            [float(v) for v in q[i]],
+            float(t[i]),
+            [float(v) for v in qd[i]],
+            [float(v) for v in qdd[i]],
         )
         for i in index
     ]
-    return JointTrajectory(list(plan.joint_names), points)
+    return JointTrajectory(list(chain[0].joint_names), points)

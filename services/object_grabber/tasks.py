@@ -9,13 +9,15 @@ to the desired object pose.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from objectgrabber.bus.action import GoalHandle
-from schemas.cart_move import CartMoveGoal, CartMoveResult
+from schemas.cart_move import PLAN_CHAIN, CartMoveGoal, CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GrabberReturn, GripperCommand, QueryCode
 from schemas.geometry import PoseStamped
 from schemas.gripper import GripperReply
@@ -33,6 +35,17 @@ _PLAN_FAILURES = (
     GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE,
     GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE,
 )
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A planned motion to execute, its feedback stage, progress span and failure code."""
+
+    plan: CartMoveResult
+    stage: str
+    start: float
+    span: float
+    failure: GrabberReturn
 
 
 @dataclass
@@ -136,16 +149,41 @@ class Grabber:
         failure: GrabberReturn,
     ) -> float:
         """Execute one planned motion, reporting progress from ``start`` over ``span``."""
-        self._feedback(handle, stage, start, f"{plan.computed_arrival_time:.2f} s planned")
+        return self._execute_chain(handle, [Motion(plan, stage, start, span, failure)])
+
+    def _execute_chain(self, handle: GoalHandle[ObjectGrabberGoal], motions: list[Motion]) -> float:
+        """Execute planned motions back to back as one trajectory (cart_move runs the chain
+        ``"a+b"`` without a hand-off between them), reporting each one's stage and progress; a
+        failure gets the code of the motion that was running."""
+        durations = [m.plan.computed_arrival_time for m in motions]
+        total = sum(durations)
+        ends = list(itertools.accumulate(durations))
+        running = [0]
+
+        def announce(k: int) -> None:
+            m = motions[k]
+            self._feedback(handle, m.stage, m.start, f"{durations[k]:.2f} s planned")
 
         def on_feedback(fb: object) -> None:
-            progress = float(getattr(fb, "progress", 0.0))
-            handle.publish_feedback(ObjectGrabberFeedback(stage, round(start + span * progress, 4)))
+            elapsed = float(getattr(fb, "progress", 0.0)) * total
+            k = min(bisect.bisect_left(ends, elapsed), len(motions) - 1)
+            while running[0] < k:
+                running[0] += 1
+                announce(running[0])
+            m = motions[k]
+            begin = ends[k] - durations[k]
+            local = (elapsed - begin) / durations[k] if durations[k] > 0 else 1.0
+            handle.publish_feedback(
+                ObjectGrabberFeedback(m.stage, round(m.start + m.span * min(local, 1.0), 4))
+            )
 
-        result = self.layers.execute(plan.plan_id, handle.cancel_event, on_feedback)
+        announce(0)
+        plan_id = PLAN_CHAIN.join(m.plan.plan_id for m in motions)
+        result = self.layers.execute(plan_id, handle.cancel_event, on_feedback)
         if not self.layers.cart_ok(result):
-            raise GrabberFailure(failure, f"{stage}: {result.message}")
-        return plan.computed_arrival_time
+            failed = motions[running[0]]
+            raise GrabberFailure(failed.failure, f"{failed.stage}: {result.message}")
+        return total
 
     def _gripper(self, cmd: GripperCommand) -> GripperReply:
         reply = self.layers.gripper(int(cmd))
@@ -271,11 +309,12 @@ class Grabber:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
             )
-        moved = self._execute(
-            handle, approach, "approach", 0.1, 0.4, GrabberReturn.FAILED_CANNOT_APPROACH
-        )
-        moved += self._execute(
-            handle, grasp, "descend", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE
+        moved = self._execute_chain(
+            handle,
+            [
+                Motion(approach, "approach", 0.1, 0.4, GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(grasp, "descend", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
+            ],
         )
         self._feedback(handle, "grasp", 0.65)
         grasped = self._gripper(GripperCommand.GRASP)  # its reply says whether it holds
@@ -326,11 +365,12 @@ class Grabber:
         task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         approach, place, depart = task.plans
-        moved = self._execute(
-            handle, approach, "approach", 0.05, 0.45, GrabberReturn.FAILED_CANNOT_APPROACH
-        )
-        moved += self._execute(
-            handle, place, "place", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE
+        moved = self._execute_chain(
+            handle,
+            [
+                Motion(approach, "approach", 0.05, 0.45, GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(place, "place", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE),
+            ],
         )
         self._feedback(handle, "release", 0.65)
         released = self._gripper(GripperCommand.RELEASE)
@@ -362,11 +402,13 @@ class Grabber:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
             )
-        moved = self._execute(
-            handle, task.plans[0], "approach", 0.1, 0.6, GrabberReturn.FAILED_CANNOT_APPROACH
-        )
-        moved += self._execute(
-            handle, task.plans[1], "descend", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE
+        approach, descend = task.plans[0], task.plans[1]
+        moved = self._execute_chain(
+            handle,
+            [
+                Motion(approach, "approach", 0.1, 0.6, GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(descend, "descend", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
+            ],
         )
         return ObjectGrabberResult(0, f"straddling object {goal.object_id}", moved)
 

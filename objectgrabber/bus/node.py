@@ -29,6 +29,14 @@ from schemas import keys
 
 log = logging.getLogger(__name__)
 
+#: How long a busy Python thread keeps the GIL while another waits for it [s] (CPython's
+#: default 5 ms). A service answers queries on Zenoh's threads while its own threads plan or
+#: step the physics; at 5 ms every answer could wait several such slices (a trajectory's
+#: acceptance took 5–14 ms). At 0.5 ms the example cycle's dead time drops 20–40 ms on the
+#: UR10, and a pick-and-place at --rate max runs faster too (UR10 0.39 → 0.36 s, Baxter
+#: 1.44 → 1.25 s of wall clock): the waiting costs more than the extra switches.
+SWITCH_INTERVAL = 0.0005
+
 
 class Publisher:
     """A msgpack publisher on a fleet key."""
@@ -216,6 +224,7 @@ def run_node(
     if add_arguments is not None:
         add_arguments(parser)
     args = parser.parse_args(argv)
+    sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(
         level=args.log_level.upper(),
         stream=sys.stderr,

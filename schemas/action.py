@@ -40,11 +40,13 @@ class GoalIdRequest(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class ResultReply(msgspec.Struct):
-    """``get_result`` reply: the goal's final status and its result."""
+    """``get_result`` reply: the goal's final status and its result, and how many feedback
+    messages the server published for the goal before it (0: not counted)."""
 
     goal_id: str
     status: int
     result: Any
+    feedback_count: int = 0
 
 
 class CancelReply(msgspec.Struct):
@@ -55,10 +57,11 @@ class CancelReply(msgspec.Struct):
 
 
 class FeedbackMessage(msgspec.Struct):
-    """``feedback/<goal_id>`` publication."""
+    """``feedback/<goal_id>`` publication; ``seq`` counts the goal's feedback from 1."""
 
     goal_id: str
     feedback: Any
+    seq: int = 0
 
 
 class GoalStatusEntry(msgspec.Struct):

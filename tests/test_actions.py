@@ -42,6 +42,17 @@ def test_accept_feedback_in_order_and_result(server: Bus) -> None:
     assert seen == [7, 6, 5, 4, 3, 2, 1, 0]
 
 
+def test_every_feedback_arrives_before_the_result(server: Bus) -> None:
+    """A goal that publishes its feedback in a burst and ends at once: feedback and result take
+    separate paths, yet when ``result()`` returns every feedback message has been delivered."""
+    c = client(server)
+    for _ in range(20):
+        seen: list[CountdownFeedback] = []
+        outcome = c.run({"steps": 5, "period": 0.0}, feedback=seen.append, timeout=10)
+        assert [f.remaining for f in seen] == [4, 3, 2, 1, 0]
+        assert outcome.feedback_count == 5
+
+
 def test_nonzero_code_ends_aborted(server: Bus) -> None:
     outcome = client(server).run({"steps": 1, "period": 0.01, "fail": True}, timeout=10)
     assert outcome.status == GoalStatus.ABORTED and outcome.result.return_code == 3

@@ -51,6 +51,8 @@ log = logging.getLogger(__name__)
 Goal = TypeVar("Goal")
 Result = TypeVar("Result")
 
+#: Longest wait for a goal's feedback still on its way when its result arrived [s].
+FEEDBACK_GRACE = 0.2
 #: How long finished goals' results are kept [s] (ROS 2 keeps them ≥ 60 s by default here).
 RESULT_RETENTION = 120.0
 _TERMINAL = (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
@@ -80,6 +82,7 @@ class _GoalRecord:
     finished_at: float = 0.0
     cancel_event: threading.Event = field(default_factory=threading.Event)
     waiters: list[tuple[zenoh.Query, codec.WireFormat]] = field(default_factory=list)
+    feedback_count: int = 0
 
 
 class GoalHandle(Generic[Goal]):
@@ -256,14 +259,21 @@ class ActionServer(Generic[Goal, Result]):
             query.drop()
 
     def _reply_result(self, query: zenoh.Query, fmt: codec.WireFormat, rec: _GoalRecord) -> None:
-        reply = ResultReply(rec.goal_id, int(rec.status), rec.result)
+        reply = ResultReply(rec.goal_id, int(rec.status), rec.result, rec.feedback_count)
         query.reply(query.key_expr, codec.encode(reply, fmt), encoding=fmt.value)
 
     def publish_feedback(self, goal_id: str, feedback: Any) -> None:
-        """Publish feedback for a goal."""
+        """Publish feedback for a goal, numbered (so that a client can tell, when the result
+        arrives, whether all of the goal's feedback has reached it)."""
+        with self._lock:
+            record = self._goals.get(goal_id)
+            seq = 0
+            if record is not None:
+                record.feedback_count += 1
+                seq = record.feedback_count
         self._session.put(
             keys.action_key(self.key, f"feedback/{goal_id}"),
-            codec.encode(FeedbackMessage(goal_id, feedback), codec.WireFormat.MSGPACK),
+            codec.encode(FeedbackMessage(goal_id, feedback, seq), codec.WireFormat.MSGPACK),
             encoding=codec.MSGPACK,
         )
 
@@ -314,6 +324,7 @@ class GoalOutcome(Generic[Result]):
     goal_id: str
     status: GoalStatus
     result: Result
+    feedback_count: int = 0  # feedback messages the server published for the goal
 
 
 @dataclass
@@ -345,6 +356,8 @@ class ClientGoal(Generic[Result]):
         """
         early, self._early = self._early, None
         outcome = self._client._wait_result(self.goal_id, timeout, interrupt, early)
+        # Feedback and result travel separate paths: let the goal's last feedback arrive first.
+        self._client._await_feedback(self.goal_id, outcome.feedback_count, FEEDBACK_GRACE)
         self.close()
         return outcome
 
@@ -385,8 +398,10 @@ class ActionClient(Generic[Goal, Result]):
         # One feedback subscriber and one server-token subscriber per client, declared at its
         # first goal and kept: declaring them per goal cost more than the goal's round trips.
         self._lock = threading.Lock()
+        self._feedback_arrived = threading.Condition(self._lock)
         self._feedback_sub: Any = None
         self._feedback_callbacks: dict[str, Callable[[Any], None]] = {}
+        self._feedback_seen: dict[str, int] = {}
         self._token_sub: Any = None
         self._waiting: set[threading.Event] = set()
 
@@ -410,6 +425,19 @@ class ActionClient(Generic[Goal, Result]):
     def _forget_feedback(self, goal_id: str) -> None:
         with self._lock:
             self._feedback_callbacks.pop(goal_id, None)
+            self._feedback_seen.pop(goal_id, None)
+
+    def _await_feedback(self, goal_id: str, count: int, timeout: float) -> None:
+        """Wait (at most ``timeout`` [s]) until the goal's ``count`` feedback messages arrived."""
+        deadline = time.monotonic() + timeout
+        with self._feedback_arrived:
+            while (
+                goal_id in self._feedback_callbacks and self._feedback_seen.get(goal_id, 0) < count
+            ):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return  # lost on the way (Zenoh may drop publications under load)
+                self._feedback_arrived.wait(remaining)
 
     def _on_feedback(self, sample: zenoh.Sample) -> None:
         goal_id = str(sample.key_expr).removeprefix(keys.action_key(self.key, "feedback/"))
@@ -424,6 +452,11 @@ class ActionClient(Generic[Goal, Result]):
             callback(msgspec.convert(msg.feedback, self._feedback_type))
         except (msgspec.MsgspecError, ValueError) as exc:
             log.warning("%s: bad feedback message: %s", self.key, exc)
+        finally:
+            with self._feedback_arrived:
+                if goal_id in self._feedback_callbacks:
+                    self._feedback_seen[goal_id] = self._feedback_seen.get(goal_id, 0) + 1
+                self._feedback_arrived.notify_all()
 
     def _watch_server(self, gone: threading.Event) -> None:
         """Set ``gone`` when the server's liveliness token disappears (until :meth:`_unwatch`)."""
@@ -567,7 +600,7 @@ class ActionClient(Generic[Goal, Result]):
             reply.ok.payload.to_bytes(), ResultReply, codec.format_of(reply.ok.encoding)
         )
         result = msgspec.convert(data.result, self._result_type)
-        return GoalOutcome(data.goal_id, GoalStatus(data.status), result)
+        return GoalOutcome(data.goal_id, GoalStatus(data.status), result, data.feedback_count)
 
     def run(
         self,

@@ -96,14 +96,15 @@ def cycle_at_real_time(robot: str, repeats: int = 5) -> dict[str, Any]:
                 grabber.move_to_waiting_pose()
                 time.sleep(0.3)
                 stages.clear()
-                t0 = clock.now()
+                t0, w0 = clock.now(), time.monotonic()
                 grab = grabber.grab(1000, PICK)
                 drop = grabber.dropoff(1000, PLACE)
-                t1 = clock.now()
+                t1, w1 = clock.now(), time.monotonic()
                 error = pose_error(sim, PLACE)
                 runs.append(
                     {
                         "cycle": t1 - t0,
+                        "wall": w1 - w0,
                         "planned": grab.computed_move_time + drop.computed_move_time,
                         "position": error[0],
                         "angle": error[1],
@@ -124,6 +125,8 @@ def cycle_at_real_time(robot: str, repeats: int = 5) -> dict[str, Any]:
         "repeats": repeats,
         "cycle_sim_s": cycle,
         "cycle_sim_s_all": [r["cycle"] for r in runs],
+        "cycle_wall_s": median["wall"],
+        "real_time_factor": cycle / median["wall"],
         "planned_motion_s": planned,
         "bound_s": bound,
         "motion_ratio": planned / bound if bound else math.nan,
@@ -237,8 +240,9 @@ def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> 
     print("example grab + drop-off (fleet at real time; simulated seconds; median of 5 runs)")
     print(
         f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
-        f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}"
-        "   goals: ratio <= 1.15; c-b-grip (cycle - bound - gripper actuation) <= 0.3"
+        f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}{'wall':>7}"
+        f"{'rtf':>6}   goals: ratio <= 1.15; c-b-grip (cycle - bound - gripper actuation) <= 0.3;"
+        " wall: the same cycle in wall-clock s; rtf: simulated / wall-clock time"
     )
     for c in cycles:
         print(
@@ -246,7 +250,7 @@ def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> 
             f"{c['bound_s']:>8.3f}{c['motion_ratio']:>7.3f}{c['dead_time_s']:>7.3f}"
             f"{c['cycle_over_bound_s']:>8.3f}{c['gripper_actuation_s']:>7.3f}"
             f"{c['cycle_over_bound_and_actuation_s']:>9.3f}{c['position_error_mm']:>8.2f}"
-            f"{c['yaw_error_deg']:>8.2f}"
+            f"{c['yaw_error_deg']:>8.2f}{c['cycle_wall_s']:>7.3f}{c['real_time_factor']:>6.2f}"
         )
     print()
     print("random poses (fleet at --rate max)")

@@ -140,6 +140,8 @@ def test_a_chain_of_plans_runs_as_one_trajectory(
         arm.execute_planned_path(f"{second.plan_id}+{first.plan_id}")
     with pytest.raises(MotionFailed, match="no plan 'nope'"):
         arm.execute_planned_path(f"{first.plan_id}+nope")
+    with pytest.raises(MotionFailed, match="has an empty plan id"):
+        arm.execute_planned_path(f"{first.plan_id}+")
     assert arm.get_q_data() == pytest.approx(q_before, abs=1e-3)
     done = arm.execute_planned_path(f"{first.plan_id}+{second.plan_id}")
     assert done.plan_id == f"{first.plan_id}+{second.plan_id}"

@@ -348,7 +348,13 @@ class CartMoveServer:
         if plan_id in self._plans or PLAN_CHAIN not in plan_id:
             key, plan = self._plan_by_id(plan_id)
             return key, [plan]
-        chain = [self._plan_by_id(part) for part in plan_id.split(PLAN_CHAIN)]
+        parts = plan_id.split(PLAN_CHAIN)
+        if not all(parts):
+            raise CommandFailed(
+                CartReturn.PATH_NOT_VALID,
+                f"chain {plan_id!r} has an empty plan id; expected ids joined by {PLAN_CHAIN!r}",
+            )
+        chain = [self._plan_by_id(part) for part in parts]
         for (a_id, a), (b_id, b) in itertools.pairwise(chain):
             gap = float(np.max(np.abs(a.q_end - b.q_start)))
             if gap > CHAIN_TOLERANCE:

@@ -14,6 +14,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 from typing import Any
 
 import msgspec
@@ -447,10 +448,9 @@ class CartMoveServer:
                 return
 
 
-def to_joint_trajectory(plans: Plan | list[Plan], max_points: int = 2000) -> JointTrajectory:
-    """One plan, or a chain of plans run one after the other, as timed points (positions,
+def to_joint_trajectory(chain: Sequence[Plan], max_points: int = 2000) -> JointTrajectory:
+    """Plans run one after the other (often just one) as timed points (positions,
     velocities, accelerations) for the executor."""
-    chain = plans if isinstance(plans, list) else [plans]
     parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
     offset = 0.0
     for k, plan in enumerate(chain):

@@ -85,10 +85,7 @@ class Layers:
     def gripper_soon(self, cmd_code: int) -> Callable[[], GripperReply]:
         """Send a generic gripper command now; the returned function waits for its reply
         (other questions asked meanwhile share the round trip). Errors as :meth:`gripper`."""
-        try:
-            pending = self._gripper.request(GripperRequest(cmd_code))
-        except BusError as exc:
-            raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, f"gripper: {exc}") from exc
+        pending = self._gripper.request(GripperRequest(cmd_code))
 
         def reply() -> GripperReply:
             try:

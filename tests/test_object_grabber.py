@@ -134,6 +134,14 @@ def test_feedback_names_every_stage_in_order(fresh: FleetHandle) -> None:
     assert progress == sorted(progress) and progress[-1] == 1.0
 
 
+def test_a_preferred_strategy_that_is_not_available_falls_back(fresh: FleetHandle) -> None:
+    """The grabber asks for the preferred strategy's poses together with the strategy list; a
+    preference manip_query refuses costs nothing: the first available strategy is taken."""
+    result = ObjectGrabber(fresh.session, fresh.name).grab(1000, PICK, grasp_option=99)
+    assert result.return_code == 0 and "strategy 0" in result.message, result
+    assert GripperClient(fresh.session, fresh.name).holding()
+
+
 def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
     status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
     assert status == GoalStatus.SUCCEEDED and result.return_code == 0

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
@@ -49,15 +49,24 @@ class SimClient:
     def get_model_states(self, model_names: Sequence[str]) -> dict[str, Pose]:
         """The poses of several models in ``world``, asked all at once; a model the simulator
         does not have is left out."""
+        return self.request_model_states(model_names)()
+
+    def request_model_states(self, model_names: Sequence[str]) -> Callable[[], dict[str, Pose]]:
+        """Ask for :meth:`get_model_states` now and return at once; the returned function
+        waits for the answers."""
         client = self._client("get_model_state", ModelState)
         pending = [(name, client.request(ModelName(name))) for name in model_names]
-        poses: dict[str, Pose] = {}
-        for name, reply in pending:
-            try:
-                poses[name] = reply.result().pose
-            except ServiceError as exc:
-                if exc.code != ErrorCode.UNKNOWN_MODEL:
-                    raise
+
+        def poses() -> dict[str, Pose]:
+            found: dict[str, Pose] = {}
+            for name, reply in pending:
+                try:
+                    found[name] = reply.result().pose
+                except ServiceError as exc:
+                    if exc.code != ErrorCode.UNKNOWN_MODEL:
+                        raise
+            return found
+
         return poses
 
     def set_model_state(self, model_name: str, pose: Pose) -> None:

@@ -13,7 +13,7 @@ Tool poses are poses of ``generic_gripper_frame`` in ``world`` (= ``system_ref_f
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -64,6 +64,12 @@ class CollisionQuery:
 
     attached: AttachedObject | None = None
     allowed: AllowedContacts = field(default_factory=AllowedContacts)
+
+
+#: What a plan is checked against: a query, or a function that gives it when the check is due
+#: (cart_move asks the simulator for the scene and computes the path meanwhile); ``None``
+#: checks against the checker's world with no held object and no intended contacts.
+CollisionSource = CollisionQuery | Callable[[], CollisionQuery] | None
 
 
 @dataclass(frozen=True)
@@ -152,10 +158,10 @@ class MotionPlanner:
 
     # ------------------------------------------------------------------ checks
 
-    def _check(self, positions: FloatArray, query: CollisionQuery | None, what: str) -> None:
+    def _check(self, positions: FloatArray, source: CollisionSource, what: str) -> None:
         if self.checker is None:
             return
-        q = query or CollisionQuery()
+        q = source() if callable(source) else (source or CollisionQuery())
         try:
             self.checker.check_path(
                 positions, q.attached, q.allowed, resolution=self.collision_resolution
@@ -191,7 +197,7 @@ class MotionPlanner:
         q_start: Sequence[float] | Joints,
         q_goal: Sequence[float] | Joints,
         speed_factor: float = 1.0,
-        collision: CollisionQuery | None = None,
+        collision: CollisionSource = None,
         kind: PlanKind = PlanKind.JOINT,
     ) -> Plan:
         """Jerk-limited, time-synchronised joint move ``q_start`` → ``q_goal`` [rad]."""
@@ -210,7 +216,7 @@ class MotionPlanner:
         self,
         q_start: Sequence[float] | Joints,
         speed_factor: float = 1.0,
-        collision: CollisionQuery | None = None,
+        collision: CollisionSource = None,
     ) -> Plan:
         """Joint move to the robot's waiting pose."""
         return self.plan_joint(
@@ -222,7 +228,7 @@ class MotionPlanner:
         q_start: Sequence[float] | Joints,
         goal: Pose,
         speed_factor: float = 1.0,
-        collision: CollisionQuery | None = None,
+        collision: CollisionSource = None,
     ) -> Plan:
         """IK for tool pose ``goal`` (world), then a joint move; the nearest collision-free
         IK solution (weighted joint distance from ``q_start``) wins."""
@@ -249,7 +255,7 @@ class MotionPlanner:
         q_start: Sequence[float] | Joints,
         goal: Pose,
         speed_factor: float = 1.0,
-        collision: CollisionQuery | None = None,
+        collision: CollisionSource = None,
         kind: PlanKind = PlanKind.LINE,
     ) -> Plan:
         """Straight tool line from FK(``q_start``) to tool pose ``goal`` (world)."""
@@ -282,7 +288,7 @@ class MotionPlanner:
         q_start: Sequence[float] | Joints,
         dp: Sequence[float],
         speed_factor: float = 1.0,
-        collision: CollisionQuery | None = None,
+        collision: CollisionSource = None,
     ) -> Plan:
         """Straight tool line by ``dp`` = [dx, dy, dz] [m] in world, orientation kept."""
         if len(dp) != 3 or not all(np.isfinite(dp)):

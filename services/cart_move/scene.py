@@ -12,6 +12,7 @@ the intended contacts (DESIGN §6).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,10 +54,19 @@ class Scene:
         """Live poses of the world file's models and what the gripper holds (tool pose 4×4);
         all asked at once. A model deleted from the simulation is left out (its file pose is
         used for collisions)."""
+        return self.request_state(tool)()
+
+    def request_state(self, tool: np.ndarray) -> Callable[[], SceneState]:
+        """Ask for :meth:`state` now and return at once; the returned function waits for the
+        answers (a plan computes its path meanwhile)."""
         hardware = self._hw.request_state()
-        live = self._sim.get_model_states([model.name for model in self.spec.models])
-        poses = {name: tf.from_pose(pose) for name, pose in live.items()}
-        return SceneState(poses, self._held(poses, tool, hardware.result()))
+        live = self._sim.request_model_states([model.name for model in self.spec.models])
+
+        def state() -> SceneState:
+            poses = {name: tf.from_pose(pose) for name, pose in live().items()}
+            return SceneState(poses, self._held(poses, tool, hardware.result()))
+
+        return state
 
     def _held(self, poses: dict[str, np.ndarray], tool: np.ndarray, state: HardwareState) -> str:
         if state.vacuum is not None:

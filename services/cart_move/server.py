@@ -8,6 +8,7 @@ a time: a second EXECUTE_PLANNED_PATH while one runs is rejected ``busy``. Plans
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import math
@@ -39,7 +40,7 @@ from schemas.trajectory import (
     TrajectoryPoint,
 )
 from services.cart_move.errors import MotionError
-from services.cart_move.planner import MotionPlanner, Plan
+from services.cart_move.planner import CollisionQuery, CollisionSource, MotionPlanner, Plan
 from services.cart_move.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -265,15 +266,20 @@ class CartMoveServer:
         with self._plan_lock:
             checker = self.planner.checker
             tool_now = self.planner.tool_pose(q_now)
-            state = self.scene.state(tool_now)
-            if checker is not None:
-                checker.set_world(self.scene.obstacles(state))
-                if other:
-                    checker.set_other_joints(
-                        {k: v for k, v in other.items() if k in checker.known_joints}
-                    )
-            query = self.scene.query(state, tool_now, line)
-            plan = self._make_plan(code, goal, q0, target, f, query)
+            scene = self.scene.request_state(tool_now)  # answered while the path is computed
+
+            @functools.cache
+            def collision() -> CollisionQuery:
+                state = scene()
+                if checker is not None:
+                    checker.set_world(self.scene.obstacles(state))
+                    if other:
+                        checker.set_other_joints(
+                            {k: v for k, v in other.items() if k in checker.known_joints}
+                        )
+                return self.scene.query(state, tool_now, line)
+
+            plan = self._make_plan(code, goal, q0, target, f, collision)
             plan_id = goal.plan_id or f"plan-{next(self._ids)}"
             self._store(plan_id, plan)
         return self._plan_result(plan_id, plan, f"{plan.kind} planned")
@@ -285,7 +291,7 @@ class CartMoveServer:
         q0: np.ndarray,
         target: np.ndarray | None,
         f: float,
-        query: Any,
+        query: CollisionSource,
     ) -> Plan:
         p = self.planner
         if code == CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE:

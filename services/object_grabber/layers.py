@@ -15,7 +15,7 @@ import zenoh
 
 from objectgrabber.bus.action import ActionClient, GoalOutcome
 from objectgrabber.bus.errors import BusError, GoalInterrupted, GoalRejectedError, ServiceError
-from objectgrabber.bus.service import ServiceClient
+from objectgrabber.bus.service import PendingReply, ServiceClient
 from schemas import keys
 from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import CartCommand, CartReturn, ErrorCode, GoalStatus, GrabberReturn
@@ -45,21 +45,27 @@ class Layers:
         )
 
     # ---- manip_query ---------------------------------------------------------------------
-    def manip(self, object_id: int, query_code: int, grasp_option: int = 0) -> ManipQueryReply:
-        """Ask manip_query about ``object_id`` with the fitted gripper."""
-        return self.manip_all(object_id, [query_code], grasp_option)[0]
-
     def manip_all(
         self, object_id: int, query_codes: Sequence[int], grasp_option: int = 0
     ) -> list[ManipQueryReply]:
         """Several manip_query questions about ``object_id``, asked at once (one round trip)."""
+        return self.manip_soon(object_id, query_codes, grasp_option)()
+
+    def manip_soon(
+        self, object_id: int, query_codes: Sequence[int], grasp_option: int = 0
+    ) -> Callable[[], list[ManipQueryReply]]:
+        """Ask :meth:`manip_all` now; the returned function waits for the replies (errors as
+        :meth:`manip_all`, raised then). A reply never waited for is dropped."""
+        pending = [
+            self._manip.request(ManipQueryRequest(object_id, self.gripper_id, code, grasp_option))
+            for code in query_codes
+        ]
+        return lambda: self._manip_replies(pending)
+
+    def _manip_replies(
+        self, pending: Sequence[PendingReply[ManipQueryReply]]
+    ) -> list[ManipQueryReply]:
         try:
-            pending = [
-                self._manip.request(
-                    ManipQueryRequest(object_id, self.gripper_id, code, grasp_option)
-                )
-                for code in query_codes
-            ]
             return [reply.result() for reply in pending]
         except ServiceError as exc:
             if exc.code == ErrorCode.UNKNOWN_OBJECT:

@@ -1,10 +1,10 @@
 """The object grabber's tasks: GRAB, DROPOFF, STRADDLE, waiting pose, Cartesian goal, speed.
 
 A grab tries grasp strategies × pose options in preference order and takes the first whose
-approach, grasp and depart motions are all planned (from ``q_start``, before anything moves); it
-then opens the gripper, moves to the approach pose (joint space), descends in a straight line,
-grasps and verifies, and departs in a straight line. A drop-off applies the same relative poses
-to the desired object pose.
+approach, grasp and depart motions are all planned (from ``q_start``, before the arm moves; the
+gripper, checked empty, opens meanwhile); it then moves to the approach pose (joint space),
+descends in a straight line, grasps and verifies, and departs in a straight line. A drop-off
+applies the same relative poses to the desired object pose.
 """
 
 from __future__ import annotations
@@ -34,6 +34,13 @@ _PLAN_FAILURES = (
     GrabberReturn.FAILED_CANNOT_APPROACH,
     GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE,
     GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE,
+)
+
+#: The manip_query questions of one strategy's poses, in the order of a task's motions.
+_POSE_QUERIES = (
+    int(QueryCode.GET_APPROACH_POSE_TRANSFORMS),
+    int(QueryCode.GET_GRASP_POSE_TRANSFORMS),
+    int(QueryCode.GET_DEPART_POSE_TRANSFORMS),
 )
 
 
@@ -186,7 +193,20 @@ class Grabber:
         return total
 
     def _gripper(self, cmd: GripperCommand) -> GripperReply:
-        reply = self.layers.gripper(int(cmd))
+        return self._gripper_soon(cmd)()
+
+    def _gripper_soon(self, cmd: GripperCommand) -> Callable[[], GripperReply]:
+        """Send a gripper command now; the returned function waits for and logs its reply."""
+        pending = self.layers.gripper_soon(int(cmd))
+
+        def reply() -> GripperReply:
+            answer = pending()
+            self._log_gripper(cmd, answer)
+            return answer
+
+        return reply
+
+    def _log_gripper(self, cmd: GripperCommand, reply: GripperReply) -> None:
         log.info(
             "gripper %s: success=%s holding=%s (%s)",
             cmd.name,
@@ -194,7 +214,15 @@ class Grabber:
             reply.holding,
             reply.message,
         )
-        return reply
+
+    def _settle(self, pending: Callable[[], GripperReply], failure: GrabberFailure) -> None:
+        """Wait for a gripper command sent before ``failure`` so that the gripper is at rest
+        when the failure is reported; a gripper error is added to the failure's message."""
+        try:
+            pending()
+        except GrabberFailure as gripper:
+            message = f"{failure.message}; gripper: {gripper.message}"
+            raise GrabberFailure(failure.code, message) from gripper
 
     def _announce(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal, task: PlannedTask
@@ -218,8 +246,13 @@ class Grabber:
     def _options(
         self, object_id: int, preferred: int, first: tuple[int, int] | None = None
     ) -> list[tuple[int, int, list]]:
-        """(strategy, option index, [approach, grasp, depart] relative poses), preferred first."""
-        reply = self.layers.manip(object_id, int(QueryCode.GRASP_STRATEGY_OPTIONS_QUERY))
+        """(strategy, option index, [approach, grasp, depart] relative poses), preferred first.
+
+        The preferred strategy's poses are asked together with the list of strategies (one
+        round trip when it is available, as it most often is)."""
+        listed = self.layers.manip_soon(object_id, [int(QueryCode.GRASP_STRATEGY_OPTIONS_QUERY)])
+        preferred_poses = self.layers.manip_soon(object_id, _POSE_QUERIES, preferred)
+        reply = listed()[0]
         strategies = list(reply.grasp_strategy_options)
         if not reply.valid_reply or not strategies:
             raise GrabberFailure(
@@ -231,14 +264,10 @@ class Grabber:
             strategies.insert(0, preferred)
         options = []
         for strategy in strategies:
-            replies = self.layers.manip_all(
-                object_id,
-                [
-                    int(QueryCode.GET_APPROACH_POSE_TRANSFORMS),
-                    int(QueryCode.GET_GRASP_POSE_TRANSFORMS),
-                    int(QueryCode.GET_DEPART_POSE_TRANSFORMS),
-                ],
-                strategy,
+            replies = (
+                preferred_poses()
+                if strategy == preferred
+                else self.layers.manip_all(object_id, _POSE_QUERIES, strategy)
             )
             poses = [reply.gripper_pose_options for reply in replies]
             for i in range(min(len(p) for p in poses)):
@@ -300,11 +329,16 @@ class Grabber:
                 GrabberReturn.GRIPPER_FAILURE,
                 "the gripper already holds an object: drop it off (DROPOFF_OBJECT) first",
             )
-        task = self._plan(object_pose, options, self._speed(goal))
+        opening = self._gripper_soon(GripperCommand.RELEASE)  # holds nothing: opens as we plan
+        try:
+            task = self._plan(object_pose, options, self._speed(goal))
+        except GrabberFailure as failure:
+            self._settle(opening, failure)
+            raise
         self._announce(handle, goal, task)
         approach, grasp, depart = task.plans
         self._feedback(handle, "open", 0.05)
-        opened = self._gripper(GripperCommand.RELEASE)
+        opened = opening()
         if not opened.success:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"

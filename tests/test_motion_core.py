@@ -412,3 +412,23 @@ def test_self_collision_is_checked() -> None:
     assert contacts, "a folded elbow should collide"
     assert not checker.contacts(kin.waiting_pose)
     checker.close()
+
+
+def test_a_finely_sampled_path_is_checked_at_the_resolution_not_at_every_sample() -> None:
+    """A trajectory sampled every 10 ms holds more samples than its joint travel needs: the
+    check keeps the ends and enough samples between that every sample lies within the
+    resolution of a checked one, and no two checked samples are farther apart than that."""
+    from services.cart_move.collision import _densify, _thin
+
+    t = np.linspace(0.0, 1.0, 101)[:, None]
+    path = np.hstack([1.0 * (3 * t**2 - 2 * t**3), -0.4 * t, np.zeros_like(t)])  # 1 rad, rest to rest
+    resolution = 0.02
+    checked = _densify(_thin(path, resolution), resolution)
+    assert 50 <= len(checked) <= 0.8 * len(path)
+    assert checked[0] == pytest.approx(path[0]) and checked[-1] == pytest.approx(path[-1])
+    assert np.max(np.abs(np.diff(checked, axis=0))) <= resolution + 1e-12
+    nearest = np.min(np.max(np.abs(path[:, None, :] - checked[None, :, :]), axis=2), axis=1)
+    assert np.max(nearest) <= resolution + 1e-12
+    coarse = path[::25]  # samples farther apart than the resolution are filled in
+    filled = _densify(_thin(coarse, resolution), resolution)
+    assert np.max(np.abs(np.diff(filled, axis=0))) <= resolution + 1e-12

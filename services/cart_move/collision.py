@@ -471,13 +471,13 @@ class CollisionChecker:
         allowed: AllowedContacts | None = None,
         resolution: float = DEFAULT_RESOLUTION,
     ) -> None:
-        """Check joint path ``path`` (n×dof, [rad]) sample by sample, finer where it moves fast.
-
-        Consecutive samples more than ``resolution`` [rad] apart are interpolated linearly.
+        """Check joint path ``path`` (n×dof, [rad]) at ``resolution`` [rad]: samples closer
+        than that to a checked one are skipped, samples farther apart are interpolated linearly
+        (no joint moves more than ``resolution`` between two checked configurations).
         Raises :class:`CollisionError` at the first contact that ``allowed`` does not permit.
         """
         rules = allowed or AllowedContacts()
-        qs = _densify(np.atleast_2d(np.asarray(path, dtype=float)), resolution)
+        qs = _densify(_thin(np.atleast_2d(np.asarray(path, dtype=float)), resolution), resolution)
         with self._lock:
             self._set_attached(attached)
             always = self._expand(rules.always, attached)
@@ -542,6 +542,23 @@ def _descends(link: int, ancestor: int, parent: Mapping[int, int]) -> bool:
             return True
         node = parent[node]
     return False
+
+
+def _thin(path: FloatArray, resolution: float) -> FloatArray:
+    """``path`` without the samples it does not need at ``resolution`` [rad]: the first and
+    last samples and as few between as keep every stretch of dropped samples within
+    ``resolution`` (largest joint travel along the path) of a kept one (a trajectory sampled
+    finely in time holds many more samples than its joint travel needs)."""
+    if path.shape[0] < 3:
+        return path
+    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+    travel = np.concatenate(([0.0], np.cumsum(steps)))
+    last = path.shape[0] - 1
+    keep = [0]
+    while keep[-1] < last:
+        reach = int(np.searchsorted(travel, travel[keep[-1]] + resolution, side="right")) - 1
+        keep.append(min(last, max(reach, keep[-1] + 1)))
+    return path[keep]
 
 
 def _densify(path: FloatArray, resolution: float) -> FloatArray:

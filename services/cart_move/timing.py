@@ -262,19 +262,25 @@ class _PathBudget:
         ratio = np.where(moving, limits.velocity * self.inv_d1, np.inf)
         self.v_max = float(np.min(ratio))
 
-    def largest_acceleration(self, v: float) -> float:
-        """Largest s-acceleration with |q''| v² + |q'| s_dd ≤ a everywhere (≤ 0: v too fast)."""
-        room = self.a - self.d2 * v**2
-        if float(np.min(room)) <= 0.0:
-            return 0.0
-        return float(np.min((room * self.inv_d1)[self.moving]))
+    def largest_accelerations(self, v: FloatArray) -> FloatArray:
+        """For each ṡ of ``v`` (k), the largest s̈ with |q''| ṡ² + |q'| s̈ ≤ a everywhere
+        (0: that ṡ is too fast)."""
+        room = self.a - self.d2 * (v**2)[:, None, None]
+        return self._largest(room)
 
-    def largest_jerk(self, v: float, a: float) -> float:
-        """Largest s-jerk with |q'''| v³ + 3 |q''| v a + |q'| s_ddd ≤ j everywhere."""
-        room = self.j - self.d3 * v**3 - 3.0 * self.d2 * (v * a)
-        if float(np.min(room)) <= 0.0:
-            return 0.0
-        return float(np.min((room * self.inv_d1)[self.moving]))
+    def largest_jerks(self, v: FloatArray, a: FloatArray) -> FloatArray:
+        """For each pair (ṡ, s̈) of ``v`` and ``a`` (k each), the largest s⃛ with
+        |q'''| ṡ³ + 3 |q''| ṡ s̈ + |q'| s⃛ ≤ j everywhere (0: none)."""
+        room = self.j - self.d3 * (v**3)[:, None, None] - 3.0 * self.d2 * (v * a)[:, None, None]
+        return self._largest(room)
+
+    def _largest(self, room: FloatArray) -> FloatArray:
+        """min over the path of room / |q'| for moving joints, per candidate (k×n×dof → k);
+        0 where some joint has no room left."""
+        k = room.shape[0]
+        feasible = room.reshape(k, -1).min(axis=1) > 0.0
+        ratio = np.where(self.moving, room * self.inv_d1, np.inf).reshape(k, -1).min(axis=1)
+        return np.where(feasible, ratio, 0.0)
 
 
 class _OneDof:
@@ -309,20 +315,19 @@ def path_limits(deriv: PathDerivatives, limits: Limits, length: float) -> PathLi
     problem = _OneDof(length)
     best: PathLimits | None = None
     best_time = math.inf
-    for cv in _SPLIT_VELOCITY:
-        v = cv * budget.v_max
-        a_max = budget.largest_acceleration(v)
-        if a_max <= 0:
+    velocities = np.asarray(_SPLIT_VELOCITY) * budget.v_max
+    a_max = budget.largest_accelerations(velocities)
+    # every (ṡ, s̈) split at once, velocity-major as the search below takes them
+    v_grid = np.repeat(velocities, len(_SPLIT_ACCELERATION))
+    a_grid = (a_max[:, None] * np.asarray(_SPLIT_ACCELERATION)[None, :]).ravel()
+    j_grid = budget.largest_jerks(v_grid, a_grid)
+    for v, a, j in zip(v_grid.tolist(), a_grid.tolist(), j_grid.tolist(), strict=True):
+        if a <= 0 or j <= 0:
             continue
-        for ca in _SPLIT_ACCELERATION:
-            a = ca * a_max
-            j = budget.largest_jerk(v, a)
-            if j <= 0:
-                continue
-            candidate = PathLimits(v, a, j)
-            duration = problem.duration(candidate)
-            if duration < best_time:
-                best, best_time = candidate, duration
+        candidate = PathLimits(v, a, j)
+        duration = problem.duration(candidate)
+        if duration < best_time:
+            best, best_time = candidate, duration
     if best is None:
         raise TimingError(
             "no path-parameter limits keep the joints within their limits: the path's curvature "

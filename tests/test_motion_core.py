@@ -421,7 +421,8 @@ def test_a_finely_sampled_path_is_checked_at_the_resolution_not_at_every_sample(
     from services.cart_move.collision import _densify, _thin
 
     t = np.linspace(0.0, 1.0, 101)[:, None]
-    path = np.hstack([1.0 * (3 * t**2 - 2 * t**3), -0.4 * t, np.zeros_like(t)])  # 1 rad, rest to rest
+    # rest to rest: 1 rad on the first joint, 0.4 rad on the second
+    path = np.hstack([1.0 * (3 * t**2 - 2 * t**3), -0.4 * t, np.zeros_like(t)])
     resolution = 0.02
     checked = _densify(_thin(path, resolution), resolution)
     assert 50 <= len(checked) <= 0.8 * len(path)

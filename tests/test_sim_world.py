@@ -536,8 +536,9 @@ def _block_in_tool(world: SimWorld) -> tuple[np.ndarray, Rotation]:
 
 def test_held_block_stays_put_through_fast_moves_and_is_let_go(world: SimWorld) -> None:
     """The block neither pivots nor slides in the fingers while the arm swings at full speed, and
-    the fingers open freely once it is back on the table (cylinder pads touching in one point
-    pivoted it by degrees; stale contact points kept the pads stuck to it on opening)."""
+    the fingers open freely once it is back on the table, frictionless while they open, without
+    moving it (cylinder pads touching in one point pivoted it by degrees; stale contact points
+    kept the pads stuck to it on opening; a pad opening off it dragged it by millimetres)."""
     if world.fingers is None:
         pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
     grasp = ik(world, *tool_target(world, "toy_block", 0.0, 0.0))
@@ -554,11 +555,25 @@ def test_held_block_stays_put_through_fast_moves_and_is_let_go(world: SimWorld) 
     assert math.degrees((rotation0.inv() * rotation1).magnitude()) < 1.0
     assert world.fingers_state().stalled
     move_to(world, grasp, 1.5)
-    world.set_fingers(world.fingers.hardware.max_gap)
+    put_down = block_position(world)
+    hardware = world.fingers.hardware
+    world.set_fingers(hardware.max_gap)
+    assert _pad_friction(world) == [0.0] * len(world.fingers.pad_links)  # nothing to drag
     assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
     fingers = world.fingers_state()
     assert not fingers.stalled
-    assert fingers.position == pytest.approx(world.fingers.hardware.max_gap, abs=1e-3)
+    assert fingers.position == pytest.approx(hardware.max_gap, abs=1e-3)
+    assert np.linalg.norm(np.subtract(block_position(world), put_down)) < 5e-4
+    assert _pad_friction(world) == [hardware.friction] * len(world.fingers.pad_links)
+
+
+def _pad_friction(world: SimWorld) -> list[float]:
+    fingers = world.fingers
+    assert fingers is not None
+    return [
+        float(fingers.client.getDynamicsInfo(fingers.robot.body, link)[1])
+        for link in fingers.pad_links
+    ]
 
 
 def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:

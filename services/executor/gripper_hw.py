@@ -184,7 +184,7 @@ class Fingers:
                 rollingFriction=hardware.rolling_friction,
                 frictionAnchor=1,
             )
-        self._pad_friction = hardware.friction
+        self._slippery = False
 
     def _couple(self) -> None:
         """Gear constraints q_0 + r·q_j = o_0 + r·o_j, r = −m_0 / m_j (PyBullet's convention)."""
@@ -212,13 +212,20 @@ class Fingers:
                 maxForce=10.0 * self.hardware.max_effort,
             )
 
-    def _set_pad_friction(self, mu: float) -> None:
-        """Set the pads' friction coefficient (PyBullet multiplies it by the other body's)."""
-        if mu == self._pad_friction:
+    def _set_slippery(self, slippery: bool) -> None:
+        """Pads without friction (lateral, torsional, rolling) or with the hardware's."""
+        if slippery == self._slippery:
             return
-        self._pad_friction = mu
+        self._slippery = slippery
+        hw = self.hardware
         for link in self.pad_links:
-            self.client.changeDynamics(self.robot.body, link, lateralFriction=mu)
+            self.client.changeDynamics(
+                self.robot.body,
+                link,
+                lateralFriction=0.0 if slippery else hw.friction,
+                spinningFriction=0.0 if slippery else hw.spinning_friction,
+                rollingFriction=0.0 if slippery else hw.rolling_friction,
+            )
 
     def joint_targets(self, gap: float) -> list[float]:
         """Finger joint positions [m] for a pad gap [m]."""
@@ -243,8 +250,7 @@ class Fingers:
     def command(self, gap: float, max_effort: float) -> FingersState:
         """Move toward ``gap`` [m] (clamped to the hardware's range) pushing at most
         ``max_effort`` [N] per finger."""
-        opening = gap > self.gap() + self.ARRIVED
-        self._set_pad_friction(0.0 if opening else self.hardware.friction)
+        self._set_slippery(gap > self.gap() + self.ARRIVED)  # opening
         self.target = float(np.clip(gap, self.hardware.min_gap, self.hardware.max_gap))
         self.max_effort = float(max_effort)
         self._since_command = 0.0
@@ -292,7 +298,7 @@ class Fingers:
             self._stall_gap = gap
         self.moving = not arrived and not self.stalled
         if arrived:
-            self._set_pad_friction(self.hardware.friction)
+            self._set_slippery(False)
 
     def open_now(self) -> None:
         """Put the fingers fully open at once (world reset)."""

@@ -14,7 +14,7 @@
   (until they arrive or are commanded again): a pad that moves away from what it held no longer
   touches it, but PyBullet keeps the contact's friction anchor for a few steps, and a pad
   opening off a block that rested on the table dragged it along by up to 6.5 mm (3 of 30
-  random drop-offs; none after this change in 73).
+  random drop-offs traced stage by stage; none of 53 since).
 """
 
 from __future__ import annotations

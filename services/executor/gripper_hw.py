@@ -175,16 +175,9 @@ class Fingers:
         self._still_for = 0.0
         self._couple()
         self.pad_links = sorted({link for j in self.joints for link in robot.descendants(j)})
-        for link in self.pad_links:
-            client.changeDynamics(
-                robot.body,
-                link,
-                lateralFriction=hardware.friction,
-                spinningFriction=hardware.spinning_friction,
-                rollingFriction=hardware.rolling_friction,
-                frictionAnchor=1,
-            )
         self._slippery = False
+        for link in self.pad_links:
+            client.changeDynamics(robot.body, link, frictionAnchor=1, **self._friction())
 
     def _couple(self) -> None:
         """Gear constraints q_0 + r·q_j = o_0 + r·o_j, r = −m_0 / m_j (PyBullet's convention)."""
@@ -212,20 +205,22 @@ class Fingers:
                 maxForce=10.0 * self.hardware.max_effort,
             )
 
+    def _friction(self) -> dict[str, float]:
+        """The pads' friction coefficients now: the hardware's, or none while slippery."""
+        hw, off = self.hardware, self._slippery
+        return {
+            "lateralFriction": 0.0 if off else hw.friction,
+            "spinningFriction": 0.0 if off else hw.spinning_friction,
+            "rollingFriction": 0.0 if off else hw.rolling_friction,
+        }
+
     def _set_slippery(self, slippery: bool) -> None:
         """Pads without friction (lateral, torsional, rolling) or with the hardware's."""
         if slippery == self._slippery:
             return
         self._slippery = slippery
-        hw = self.hardware
         for link in self.pad_links:
-            self.client.changeDynamics(
-                self.robot.body,
-                link,
-                lateralFriction=0.0 if slippery else hw.friction,
-                spinningFriction=0.0 if slippery else hw.spinning_friction,
-                rollingFriction=0.0 if slippery else hw.rolling_friction,
-            )
+            self.client.changeDynamics(self.robot.body, link, **self._friction())
 
     def joint_targets(self, gap: float) -> list[float]:
         """Finger joint positions [m] for a pad gap [m]."""

@@ -157,3 +157,54 @@ class ErrorCode:
     UNKNOWN_GOAL = "unknown_goal"
     INTERNAL = "internal_error"
     UNAVAILABLE = "unavailable"
+
+
+class ManipTask(IntEnum):
+    """coordinator ``action_code`` (the original's ManipTask numbers)."""
+
+    GET_PICKUP_POSE = 1
+    FIND_TABLE_SURFACE = 2
+    GRAB_OBJECT = 3
+    DROPOFF_OBJECT = 4
+    MANIP_OBJECT = 5
+    MOVE_TO_PRE_POSE = 7
+    STRADDLE_OBJECT = 8
+    CART_MOVE_TO_GRIPPER_POSE = 9
+
+
+class PerceptionSource(IntEnum):
+    """coordinator ``perception_source``."""
+
+    PCL_VISION = 1
+    BLIND_MANIP = 2
+
+
+class ManipReturn(IntEnum):
+    """coordinator result ``manip_return_code``."""
+
+    MANIP_SUCCESS = 0
+    FAILED_PERCEPTION = 1
+    FAILED_PICKUP_PLAN = 2
+    FAILED_DROPOFF_PLAN = 3
+    FAILED_PICKUP = 4
+    FAILED_DROPOFF = 5
+    DROPPED_OBJECT = 6
+    ABORTED = 7
+    PENDING = 8
+    FAILED_MOVE = 9
+
+
+class ManipFeedback(IntEnum):
+    """coordinator feedback ``feedback_status``."""
+
+    RECEIVED_NEW_TASK = 0
+    PERCEPTION_BUSY = 1
+    PICKUP_PLANNING_BUSY = 2
+    PICKUP_MOTION_BUSY = 3
+    DROPOFF_PLANNING_BUSY = 4
+    DROPOFF_MOTION_BUSY = 5
+    COMPLETED_MOVE = 8
+    COMPLETED_DROPOFF = 9
+    PREPOSE_MOVE_BUSY = 10
+    MOVE_BUSY = 11
+    PICKUP_SUCCESSFUL = 103

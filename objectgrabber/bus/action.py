@@ -63,9 +63,10 @@ def new_goal_id() -> str:
     return str(uuid.uuid4())
 
 
-def result_code(result: Any) -> int:
-    """The success code of a result: ``return_code`` or ``error_code`` (0 = success)."""
-    for name in ("return_code", "error_code"):
+def result_code(result: Any, field: str | None = None) -> int:
+    """The success code of a result (0 = success): its field ``field``, or by default
+    ``return_code`` or ``error_code``."""
+    for name in (field,) if field else ("return_code", "error_code"):
         if hasattr(result, name):
             return int(getattr(result, name))
         if isinstance(result, dict) and name in result:
@@ -137,9 +138,11 @@ class ActionServer(Generic[Goal, Result]):
         one_at_a_time: bool = True,
         name: str | None = None,
         accept: Callable[[Goal], str | None] | None = None,
+        code_field: str | None = None,
     ) -> None:
         self.key = key
         self._accept = accept
+        self._code_field = code_field
         self.name = name or key
         self._session = session
         self._goal_type = goal_type
@@ -246,7 +249,7 @@ class ActionServer(Generic[Goal, Result]):
         with self._lock:
             if record.cancel_event.is_set():
                 record.status = GoalStatus.CANCELED
-            elif result_code(result) == 0:
+            elif result_code(result, self._code_field) == 0:
                 record.status = GoalStatus.SUCCEEDED
             else:
                 record.status = GoalStatus.ABORTED

@@ -104,8 +104,10 @@ class Node:
         *,
         one_at_a_time: bool = True,
         accept: Callable[[Any], str | None] | None = None,
+        code_field: str | None = None,
     ) -> ActionServer[Any, Any]:
-        """Serve the action ``grabber/<fleet>/<relative>``."""
+        """Serve the action ``grabber/<fleet>/<relative>`` (``code_field``: the result's
+        success code, by default ``return_code`` or ``error_code``)."""
         server: ActionServer[Any, Any] = ActionServer(
             self.session,
             self.key(relative),
@@ -115,6 +117,7 @@ class Node:
             one_at_a_time=one_at_a_time,
             name=relative,
             accept=accept,
+            code_field=code_field,
         )
         self._closables.append(server)
         return server

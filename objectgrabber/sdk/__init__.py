@@ -10,7 +10,8 @@ from collections.abc import Sequence
 import zenoh
 
 from objectgrabber.bus.session import open_client
-from objectgrabber.sdk.errors import MotionFailed, TaskFailed
+from objectgrabber.sdk.coordinator import Coordinator
+from objectgrabber.sdk.errors import ManipFailed, MotionFailed, TaskFailed
 from objectgrabber.sdk.object_grabber import ObjectGrabber
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from schemas.geometry import Header, PoseStamped
@@ -31,7 +32,9 @@ def object_pose(
 
 
 __all__ = [
+    "Coordinator",
     "HardwareClient",
+    "ManipFailed",
     "MotionFailed",
     "ObjectGrabber",
     "SimClient",

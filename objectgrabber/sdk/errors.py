@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from objectgrabber.bus.errors import BusError
-from schemas.codes import CartReturn, GoalStatus, GrabberReturn
+from schemas.codes import CartReturn, GoalStatus, GrabberReturn, ManipReturn
+from schemas.coordinator import CoordinatorResult
 
 
 class TaskFailed(BusError):
@@ -31,3 +32,18 @@ class MotionFailed(BusError):
         except ValueError:
             self.name = f"code {code}"
         super().__init__(f"{self.name}: {message}")
+
+
+class ManipFailed(BusError):
+    """A coordinator goal ended without MANIP_SUCCESS; ``result`` is its full result."""
+
+    def __init__(self, result: CoordinatorResult, status: GoalStatus) -> None:
+        self.result = result
+        self.code = result.manip_return_code
+        self.message = result.message
+        self.status = status
+        try:
+            self.name = ManipReturn(self.code).name
+        except ValueError:
+            self.name = f"code {self.code}"
+        super().__init__(f"{self.name} ({status.name}): {self.message}")

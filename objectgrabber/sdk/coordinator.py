@@ -73,6 +73,16 @@ class Coordinator:
         assert result.object_pose is not None
         return result.object_pose
 
+    def on_table(self, object_id: int, x: float, y: float, yaw: float = 0.0) -> PoseStamped:
+        """The pose of ``object_id`` resting upright on the support surface at (x, y) [m] with
+        ``yaw`` [rad]: the surface height the camera finds plus the object's half height."""
+        from objectgrabber.sdk import object_pose
+        from robots.catalogue import load_object_catalogue
+
+        spec = load_object_catalogue()[object_id]
+        surface = self.find_surface().pose.position.z
+        return object_pose(x, y, surface + spec.top, yaw)
+
     def grab(
         self, object_id: int, at: PoseStamped | Pose | None = None, speed_factor: float = 1.0
     ) -> CoordinatorResult:

@@ -52,6 +52,11 @@ def main() -> int:
         ["cycle.py", "--n", "10" if args.quick else "50"],
         results,
     )
+    run(
+        "coordinator soak",
+        ["soak.py", "--trials", "20" if args.quick else "500"],
+        results,
+    )
     path = Path(args.json)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(results, indent=2))

@@ -46,6 +46,14 @@ class ObjectId(IntEnum):
     TABLE_SURFACE = 1002
 
 
+class FindCode(IntEnum):
+    """object_finder ``found_object_code``."""
+
+    OBJECT_NOT_FOUND = 0
+    OBJECT_FOUND = 1
+    OBJECT_CODE_NOT_RECOGNIZED = 2
+
+
 class GripperCommand(IntEnum):
     """gripper ``cmd_code``."""
 

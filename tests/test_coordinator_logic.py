@@ -26,7 +26,7 @@ from schemas.codes import (
 )
 from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal
 from schemas.geometry import PoseStamped
-from schemas.object_finder import FoundObject, ObjectFinderReply
+from schemas.object_finder import FindReply, FoundObject
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from services.coordinator.errors import ManipFailure, TaskCancelled
 from services.coordinator.layers import GrabberOutcome
@@ -72,20 +72,20 @@ class FakeCell:
     goals: list[ObjectGrabberGoal] = field(default_factory=list)
     hidden_until_prepose: bool = False
 
-    def find(self, object_id: int, surface_ht: float | None = None) -> ObjectFinderReply:
+    def find(self, object_id: int, surface_ht: float | None = None) -> FindReply:
         self.finds.append(object_id)
         if object_id not in (BLOCK, CAN, 1002, 0):
-            return ObjectFinderReply(2, message=f"no shape for {object_id}")
+            return FindReply(2, message=f"no shape for {object_id}")
         if self.hidden_until_prepose:
-            return ObjectFinderReply(0, message="0 clusters on the surface at z 0.775")
+            return FindReply(0, message="0 clusters on the surface at z 0.775")
         found = [
             FoundObject(oid, pose, 0.001)
             for name, (oid, pose) in self.seen.items()
             if name != self.held and oid == object_id
         ]
         if not found:
-            return ObjectFinderReply(0, message="2 clusters on the surface, none matches")
-        return ObjectFinderReply(1, found[0].object_pose, found, 0.775, "found")
+            return FindReply(0, message="2 clusters on the surface, none matches")
+        return FindReply(1, found[0].object_pose, found, 0.775, "found")
 
     def grabber(
         self,

@@ -18,7 +18,7 @@ from objectgrabber.bus.errors import BusError, GoalInterrupted, GoalRejectedErro
 from objectgrabber.bus.service import ServiceClient
 from schemas import keys
 from schemas.codes import GoalStatus, GrabberReturn, ManipReturn
-from schemas.object_finder import ObjectFinderReply, ObjectFinderRequest
+from schemas.object_finder import FindReply, FindRequest
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from services.coordinator.errors import ManipFailure, TaskCancelled
 
@@ -49,10 +49,10 @@ class CellLayers:
     """Typed, translated calls to object_finder and object_grabber of one fleet."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
-        self._finder = ServiceClient[ObjectFinderReply](
+        self._finder = ServiceClient[FindReply](
             session,
             keys.service_key(fleet, keys.OBJECT_FINDER),
-            ObjectFinderReply,
+            FindReply,
             timeout=FINDER_TIMEOUT,
         )
         self._grabber: ActionClient[ObjectGrabberGoal, ObjectGrabberResult] = ActionClient(
@@ -62,10 +62,10 @@ class CellLayers:
             ObjectGrabberFeedback,
         )
 
-    def find(self, object_id: int, surface_ht: float | None = None) -> ObjectFinderReply:
+    def find(self, object_id: int, surface_ht: float | None = None) -> FindReply:
         """Ask object_finder for ``object_id``; an error or no answer is FAILED_PERCEPTION."""
         try:
-            return self._finder.call(ObjectFinderRequest(object_id, surface_ht))
+            return self._finder.call(FindRequest(object_id, surface_ht))
         except ServiceError as exc:
             raise ManipFailure(
                 ManipReturn.FAILED_PERCEPTION, f"object_finder: {exc.code}: {exc.message}"

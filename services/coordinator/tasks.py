@@ -18,6 +18,7 @@ from objectgrabber.bus.action import GoalHandle
 from robots.catalogue import Catalogue, ObjectSpec
 from schemas.codes import (
     ActionCode,
+    FindCode,
     GrabberReturn,
     ManipFeedback,
     ManipReturn,
@@ -27,16 +28,13 @@ from schemas.codes import (
 )
 from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal, CoordinatorResult
 from schemas.geometry import PoseStamped
-from schemas.object_finder import ObjectFinderReply
+from schemas.object_finder import FindReply
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal
 from services.coordinator.errors import ManipFailure, TaskCancelled
 from services.coordinator.layers import CellLayers, GrabberOutcome
 from services.coordinator.placement import distance_xy, placement_error, stack_pose
 
 log = logging.getLogger(__name__)
-
-#: object_finder's ``found_object_code`` values.
-OBJECT_NOT_FOUND, OBJECT_FOUND, OBJECT_CODE_NOT_RECOGNIZED = 0, 1, 2
 
 #: The frame object_finder reports in, and the one placements are checked in.
 REFERENCE_FRAME = "system_ref_frame"
@@ -228,17 +226,17 @@ class Coordinator:
         return "at the gripper goal pose"
 
     # ---- perception ----------------------------------------------------------------------
-    def _find(self, run: _Run, object_id: int, stage: str = "find") -> ObjectFinderReply:
+    def _find(self, run: _Run, object_id: int, stage: str = "find") -> FindReply:
         """Ask object_finder; anything but a find is FAILED_PERCEPTION."""
         run.feedback(ManipFeedback.PERCEPTION_BUSY, stage)
         reply = self.layers.find(object_id)
         run.finder_code = reply.found_object_code
-        if reply.found_object_code == OBJECT_CODE_NOT_RECOGNIZED:
+        if reply.found_object_code == FindCode.OBJECT_CODE_NOT_RECOGNIZED:
             raise ManipFailure(
                 ManipReturn.FAILED_PERCEPTION,
                 f"object_finder does not recognise object code {object_id}: {reply.message}",
             )
-        if reply.found_object_code != OBJECT_FOUND or reply.object_pose is None:
+        if reply.found_object_code != FindCode.OBJECT_FOUND or reply.object_pose is None:
             raise ManipFailure(
                 ManipReturn.FAILED_PERCEPTION,
                 f"object {object_id} not found: {reply.message}",
@@ -251,7 +249,7 @@ class Coordinator:
         try:
             reply = self._find(run, object_id, stage)
         except ManipFailure as first:
-            if run.finder_code != OBJECT_NOT_FOUND:
+            if run.finder_code != FindCode.OBJECT_NOT_FOUND:
                 raise
             log.info("object %d not seen (%s): clearing the view", object_id, first.message)
             self._prepose(run, ManipReturn.FAILED_PERCEPTION, stage)
@@ -296,7 +294,7 @@ class Coordinator:
                 ManipReturn.FAILED_PERCEPTION,
                 f"no object {goal.stack_on} to stack on besides the one to be moved "
                 f"({len(reply.objects)} seen): {reply.message}",
-                finder_code=OBJECT_NOT_FOUND,
+                finder_code=FindCode.OBJECT_NOT_FOUND,
             )
         below = candidates[0].object_pose
         held = self._spec(goal.object_code)

@@ -157,7 +157,7 @@ def pose_error(sim: SimClient, goal: PoseStamped) -> tuple[float, float]:
     """Block position [m] and orientation [rad] error (half-turn symmetry allowed)."""
     block = tf.from_pose(sim.get_model_state("toy_block"))
     target = tf.from_pose(goal.pose)
-    angle = tf.angle_between(block, target)
+    angle = tf.rotation_error(block, target)
     return math.dist(block[:3, 3], target[:3, 3]), min(angle, abs(math.pi - angle))
 
 

@@ -19,12 +19,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from objectgrabber.transforms import Matrix, inverse, make, translation
 from robots.spec import load_robot
 from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
 from services.cart_move.errors import UnreachableError
 from services.cart_move.kinematics import ArmKinematics
 from services.cart_move.planner import CollisionQuery, MotionPlanner, Plan
-from services.cart_move.poses import Pose, inverse, make_pose, translation
 from services.cart_move.world import AttachedObject, Obstacle, obstacles_from_world
 
 BLOCK = (0.2, 0.035, 0.035)
@@ -33,8 +33,8 @@ GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
 TABLE = obstacles_from_world(exclude=("toy_block",))
 
 
-def object_pose(yaw: float) -> Pose:
-    return make_pose((0.5, -0.35, 0.7921), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+def object_pose(yaw: float) -> Matrix:
+    return make((0.5, -0.35, 0.7921), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
 
 def timings_ms(fn: Callable[[], object], runs: int) -> list[float]:
@@ -62,7 +62,7 @@ class Bench:
         self.load_checker = time.perf_counter() - start
         self.planner = MotionPlanner(self.kin, self.checker)
         self.robot = robot
-        self.T_go = make_pose((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
+        self.T_go = make((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
         back = translation(0.0, 0.0, -0.1)
         self.grasp = object_pose(2.0011) @ inverse(self.T_go)
         self.approach = self.grasp @ back

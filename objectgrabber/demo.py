@@ -108,7 +108,7 @@ def block_error(sim: SimClient) -> tuple[float, float]:
     block = tf.from_pose(sim.get_model_state("toy_block"))
     goal = tf.from_pose(PLACE.pose)
     position = float(math.dist(block[:3, 3], goal[:3, 3]))
-    angle = tf.angle_between(block, goal)
+    angle = tf.rotation_error(block, goal)
     return position, min(angle, abs(math.pi - angle))
 
 

@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
 
+from objectgrabber import transforms as tf
 from robots.catalogue import (
     BUILTIN_ROOT,
     CATALOGUE_PATH_ENV,
@@ -44,9 +45,15 @@ from services.manip_query import (
     answer,
 )
 from services.manip_query.symmetry import placement_equivalents
-from services.manip_query.transforms import gripper_target
 
 CATS = load_catalogues()
+
+
+def gripper_pose(object_pose: Pose, grip_obj: Pose) -> Pose:
+    """Where the gripper goes to hold an object held at ``grip_obj`` at ``object_pose``."""
+    return tf.to_pose(tf.gripper_target(tf.from_pose(object_pose), tf.from_pose(grip_obj)))
+
+
 TOL = 1e-9
 APPROACH_CODES = {Strategy.APPROACH_Z_TOOL, Strategy.APPROACH_LATERAL_SLIDE}
 Z_TOOL = {Strategy.APPROACH_Z_TOOL, Strategy.DEPART_Z_TOOL}
@@ -404,13 +411,13 @@ def test_placing_applies_the_same_relative_poses_to_the_desired_pose(
     approaches = ask(gripper, 1000, 11).gripper_pose_options
     departs = ask(gripper, 1000, 12).gripper_pose_options
     for held, approach, depart in zip(grasps, approaches, departs, strict=True):
-        place = to_transform(gripper_target(desired_pose, held))
+        place = to_transform(gripper_pose(desired_pose, held))
         # the object, held at T_grip_obj = held, ends exactly at the desired pose
         end = place * to_transform(held)
         assert (end.inv() * desired).as_components()[1].magnitude() < 1e-9
         assert np.allclose(end.as_components()[0], position, atol=1e-9)
         for key in (approach, depart):  # 0.1 m above the place pose, same orientation
-            above = to_transform(gripper_target(desired_pose, key))
+            above = to_transform(gripper_pose(desired_pose, key))
             shift = above.as_components()[0] - place.as_components()[0]
             assert np.allclose(shift, [0.0, 0.0, 0.1], atol=1e-9)
 

@@ -15,6 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from objectgrabber.transforms import (
+    Matrix,
+    inverse,
+    make,
+    position_error,
+    rotation_error,
+    translation,
+)
 from services.cart_move.cartesian_path import plan_line
 from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
 from services.cart_move.errors import (
@@ -26,14 +34,6 @@ from services.cart_move.errors import (
 )
 from services.cart_move.kinematics import ArmKinematics, arm_kinematics
 from services.cart_move.planner import CollisionQuery, MotionPlanner, Plan, PlanKind
-from services.cart_move.poses import (
-    Pose,
-    inverse,
-    make_pose,
-    position_error,
-    rotation_error,
-    translation,
-)
 from services.cart_move.timing import minimum_time
 from services.cart_move.world import AttachedObject, Obstacle, model_of, obstacles_from_world
 
@@ -48,8 +48,8 @@ GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
 TABLE = obstacles_from_world(exclude=("toy_block",))
 
 
-def object_pose(yaw: float) -> Pose:
-    return make_pose(BLOCK_XYZ, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+def object_pose(yaw: float) -> Matrix:
+    return make(BLOCK_XYZ, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
 
 @dataclass
@@ -60,11 +60,11 @@ class Task:
     kin: ArmKinematics
     checker: CollisionChecker
     planner: MotionPlanner
-    T_grip_obj: Pose
-    grasp: Pose
-    approach: Pose
-    place: Pose
-    drop_approach: Pose
+    T_grip_obj: Matrix
+    grasp: Matrix
+    approach: Matrix
+    place: Matrix
+    drop_approach: Matrix
 
     def block(self, yaw: float) -> Obstacle:
         return Obstacle("toy_block", "box", BLOCK_SIZE, object_pose(yaw))
@@ -79,14 +79,14 @@ def task(request: pytest.FixtureRequest) -> Task:
     kin = arm_kinematics(robot)
     checker = CollisionChecker(kin.spec)
     planner = MotionPlanner(kin, checker)
-    T_grip_obj = make_pose((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
+    T_grip_obj = make((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
     grasp = object_pose(PICK_YAW) @ inverse(T_grip_obj)
     place = object_pose(DROP_YAW) @ inverse(T_grip_obj)
     back = translation(0.0, 0.0, -0.1)
     return Task(robot, kin, checker, planner, T_grip_obj, grasp, grasp @ back, place, place @ back)
 
 
-def assert_pose_close(a: Pose, b: Pose, position: float = 1e-4, rotation: float = 0.01) -> None:
+def assert_pose_close(a: Matrix, b: Matrix, position: float = 1e-4, rotation: float = 0.01) -> None:
     assert position_error(a, b) <= position, f"{position_error(a, b) * 1e3:.4f} mm"
     assert rotation_error(a, b) <= rotation, f"{rotation_error(a, b):.5f} rad"
 
@@ -287,11 +287,11 @@ def test_speed_factor_half_doubles_every_duration(task: Task) -> None:
     task.checker.set_world(TABLE)
     pl = task.planner
     q_approach = task.kin.ik(task.approach, task.kin.waiting_pose)
-    for make in (
+    for plan in (
         lambda f: pl.plan_joint(task.kin.waiting_pose, q_approach, f),
         lambda f: pl.plan_line(q_approach, task.grasp, f),
     ):
-        full, half = make(1.0), make(0.5)
+        full, half = plan(1.0), plan(0.5)
         assert half.duration == pytest.approx(2.0 * full.duration, rel=1e-6)
         assert half.bound == pytest.approx(2.0 * full.bound, rel=1e-6)
     with pytest.raises(TimingError, match="speed_factor"):
@@ -378,7 +378,7 @@ def test_grasp_contact_is_only_allowed_when_intended() -> None:
     kin = arm_kinematics("ur10")
     checker = CollisionChecker(kin.spec)
     planner = MotionPlanner(kin, checker)
-    T_grip_obj = make_pose((0.0, 0.0, 0.0175), (0.0, 1.0, 0.0, 0.0))
+    T_grip_obj = make((0.0, 0.0, 0.0175), (0.0, 1.0, 0.0, 0.0))
     grasp = object_pose(PICK_YAW) @ inverse(T_grip_obj)
     approach = grasp @ translation(0.0, 0.0, -0.1)
     checker.set_world(

@@ -87,7 +87,7 @@ class Latest:
 def block_error(fleet: FleetHandle, goal: Pose) -> tuple[float, float]:
     block = tf.from_pose(SimClient(fleet.session, fleet.name).get_model_state("toy_block"))
     target = tf.from_pose(goal)
-    angle = tf.angle_between(block, target)
+    angle = tf.rotation_error(block, target)
     return math.dist(block[:3, 3], target[:3, 3]), min(angle, abs(math.pi - angle))
 
 

@@ -30,10 +30,10 @@ import pytest
 from PIL import Image
 
 from compose.testing import Fleet, free_port
+from objectgrabber import transforms as tf
 from objectgrabber.bus import codec
 from objectgrabber.bus.session import open_client
 from objectgrabber.transforms import yaw_pose
-from objectgrabber.viewer import poses
 from objectgrabber.viewer.drawing import Drawing
 from objectgrabber.viewer.errors import ViewerBindError
 from objectgrabber.viewer.robot_model import RobotModel
@@ -121,7 +121,7 @@ def test_drawing_shows_the_goal_key_poses_where_they_are_published() -> None:
         model_shapes(load_world_spec("cafe_table")),
         {i: objects[i] for i in objects},
     )
-    grasp = poses.from_xyz_rpy([0.5, -0.35, 0.81], [np.pi, 0.0, 0.0])
+    grasp = tf.from_rpy([0.5, -0.35, 0.81], [np.pi, 0.0, 0.0])
     goal = {"object": np.eye(4), "approach": grasp, "grasp": grasp, "depart": grasp}
     drawing.show_goal(1000, goal)
     assert np.allclose(recorder.transforms("/objectgrabber/goal/grasp")[-1], grasp)

@@ -25,7 +25,7 @@ def object_pose(
     x: float, y: float, z: float, yaw: float = 0.0, frame_id: str = "system_ref_frame"
 ) -> PoseStamped:
     """An object pose at (x, y, z) [m] with ``yaw`` [rad] about z, in ``frame_id``."""
-    from objectgrabber.transforms import yaw_pose  # scipy: imported only when needed
+    from objectgrabber.transforms import yaw_pose  # pinocchio: imported only when needed
 
     return PoseStamped(yaw_pose(x, y, z, yaw), Header(frame_id))
 

@@ -13,8 +13,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from objectgrabber.transforms import Matrix
 from objectgrabber.viewer import shapes
-from objectgrabber.viewer.poses import Matrix
 from objectgrabber.viewer.robot_model import RobotModel, Visual
 from objectgrabber.viewer.scene import Scene
 from objectgrabber.viewer.world_model import ModelShape

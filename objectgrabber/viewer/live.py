@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import msgspec
 import zenoh
 
+from objectgrabber import transforms as tf
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import BusError, ServiceError
 from objectgrabber.bus.service import ServiceClient
-from objectgrabber.viewer import poses
-from objectgrabber.viewer.poses import Matrix
+from objectgrabber.transforms import Matrix
 from schemas import keys
 from schemas.action import StatusMessage
 from schemas.codes import ErrorCode
@@ -203,7 +203,7 @@ class LiveFeed:
                 found: dict[str, Matrix] = {}
                 for name in names:
                     try:
-                        found[name] = poses.from_pose(self._model_pose(name))
+                        found[name] = tf.from_pose(self._model_pose(name))
                     except ServiceError as exc:
                         if exc.code != ErrorCode.UNKNOWN_MODEL:
                             raise
@@ -226,15 +226,13 @@ class LiveFeed:
 
     def _in_world(self, pose: PoseStamped) -> Matrix:
         frame = pose.header.frame_id
-        local = poses.from_pose(pose.pose)
+        local = tf.from_pose(pose.pose)
         if frame in WORLD_FRAMES:
             return local
         if frame not in self._frame_cache:
             reply = self._frames.call(FrameRequest("world", frame))
             t = reply.transform
-            self._frame_cache[frame] = poses.from_xyz_quat(
-                t.translation.as_list(), t.rotation.as_list()
-            )
+            self._frame_cache[frame] = tf.make(t.translation.as_list(), t.rotation.as_list())
         return self._frame_cache[frame] @ local
 
     def _convert_goal(self, raw: GoalKeyPoses) -> None:

@@ -18,9 +18,9 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from objectgrabber.viewer import poses
+from objectgrabber import transforms as tf
+from objectgrabber.transforms import Matrix
 from objectgrabber.viewer.errors import ViewerModelError
-from objectgrabber.viewer.poses import Matrix
 from robots.spec import RobotSpec
 
 #: Colour of links whose URDF visuals have no material and whose robot names none (RGBA).
@@ -101,7 +101,7 @@ def parse_visuals(urdf: Path, plain_colour: Sequence[float]) -> list[Visual]:
             origin_el = visual.find("origin")
             xyz = _floats(origin_el.get("xyz") if origin_el is not None else None, 3, 0.0, where)
             rpy = _floats(origin_el.get("rpy") if origin_el is not None else None, 3, 0.0, where)
-            origin = poses.from_xyz_rpy(xyz, rpy)
+            origin = tf.from_rpy(xyz, rpy)
             colour = _visual_colour(visual, named, fallback)
             geometry = visual.find("geometry")
             shape = geometry[0] if geometry is not None and len(geometry) else None
@@ -137,7 +137,7 @@ class RobotModel:
         except (RuntimeError, ValueError) as exc:
             raise ViewerModelError(f"URDF {urdf}: pinocchio cannot load it: {exc}") from exc
         self._data = self._model.createData()
-        self._base = poses.from_xyz_rpy(spec.base.xyz, spec.base.rpy)
+        self._base = tf.from_rpy(spec.base.xyz, spec.base.rpy)
         self._q = pin.neutral(self._model)
         self._slots: dict[str, tuple[int, int]] = {}
         for jid in range(1, self._model.njoints):

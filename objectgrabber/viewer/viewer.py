@@ -18,12 +18,12 @@ import numpy as np
 import zenoh
 
 from compose.fleet import FleetError, FleetSpec, load_fleet
+from objectgrabber.transforms import Matrix
 from objectgrabber.viewer import DEFAULT_PORT
 from objectgrabber.viewer.drawing import Drawing
 from objectgrabber.viewer.errors import ViewerModelError
 from objectgrabber.viewer.live import LiveFeed, Snapshot
 from objectgrabber.viewer.page import index_html
-from objectgrabber.viewer.poses import Matrix
 from objectgrabber.viewer.robot_model import RobotModel
 from objectgrabber.viewer.scene import Scene
 from objectgrabber.viewer.web_server import ViewerServer

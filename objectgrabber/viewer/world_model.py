@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from objectgrabber.viewer import poses
+from objectgrabber import transforms as tf
+from objectgrabber.transforms import Matrix
 from objectgrabber.viewer.errors import ViewerModelError
-from objectgrabber.viewer.poses import Matrix
 from services.executor.errors import WorldFileError
 from services.executor.world_file import WorldSpec, load_world
 
@@ -40,7 +40,7 @@ def model_shapes(world: WorldSpec) -> dict[str, list[ModelShape]]:
     for model in world.models:
         drawn = []
         for spec in model.shapes:
-            pose = poses.from_xyz_rpy(spec.xyz, spec.rpy)
+            pose = tf.from_rpy(spec.xyz, spec.rpy)
             r, g, b, a = spec.color
             if spec.shape == "box":
                 size = tuple(float(s) for s in spec.size)
@@ -53,4 +53,4 @@ def model_shapes(world: WorldSpec) -> dict[str, list[ModelShape]]:
 
 def first_poses(world: WorldSpec) -> dict[str, Matrix]:
     """Each model's first pose in ``world`` (shown until the simulator answers)."""
-    return {m.name: poses.from_xyz_rpy(m.pose.xyz, m.pose.rpy) for m in world.models}
+    return {m.name: tf.from_rpy(m.pose.xyz, m.pose.rpy) for m in world.models}

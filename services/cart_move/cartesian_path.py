@@ -16,9 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import BSpline, make_interp_spline
 
+from objectgrabber.transforms import Matrix, interpolate, position_error, rotation_error
 from services.cart_move.errors import PathNotValidError, UnreachableError
 from services.cart_move.kinematics import ArmKinematics, Joints
-from services.cart_move.poses import Pose, interpolate, position_error, rotation_error
 from services.cart_move.timing import PathDerivatives
 
 FloatArray = NDArray[np.float64]
@@ -44,8 +44,8 @@ class CartesianPath:
     """A straight tool line: IK samples ``q`` (n×dof) at path parameters ``s`` [m] (tool
     travel; [rad] for a joint-travel parameter, :meth:`by_joint_travel`)."""
 
-    start_pose: Pose
-    goal_pose: Pose
+    start_pose: Matrix
+    goal_pose: Matrix
     s: FloatArray
     q: FloatArray
     spline: BSpline
@@ -88,7 +88,7 @@ class CartesianPath:
         return CartesianPath(self.start_pose, self.goal_pose, u, self.q, spline)
 
 
-def path_length(start: Pose, goal: Pose) -> float:
+def path_length(start: Matrix, goal: Matrix) -> float:
     """Path-parameter length L [m] of the straight line from ``start`` to ``goal``."""
     return math.hypot(position_error(start, goal), ROTATION_RADIUS * rotation_error(start, goal))
 
@@ -106,7 +106,9 @@ def _limit_note(kin: ArmKinematics, q: object) -> str:
     return f" (joint limit: {', '.join(at_limit)})" if at_limit else ""
 
 
-def _solve(kin: ArmKinematics, pose: Pose, history: list[Joints], index: int, total: int) -> Joints:
+def _solve(
+    kin: ArmKinematics, pose: Matrix, history: list[Joints], index: int, total: int
+) -> Joints:
     """IK of waypoint ``index`` seeded by extrapolating the last two waypoints' joints."""
     seed = history[-1]
     if len(history) >= 2:
@@ -125,7 +127,7 @@ def _solve(kin: ArmKinematics, pose: Pose, history: list[Joints], index: int, to
 def plan_line(
     kin: ArmKinematics,
     q_start: Joints,
-    goal: Pose,
+    goal: Matrix,
     step_position: float = STEP_POSITION,
     step_rotation: float = STEP_ROTATION,
     max_joint_step: float = MAX_JOINT_STEP,

@@ -35,10 +35,10 @@ import numpy as np
 import pybullet
 from numpy.typing import NDArray
 
+from objectgrabber.transforms import Matrix, from_rpy, quaternion_xyzw
 from robots.spec import FingersHardware, RobotSpec
 from robots.urdf import derived_urdf
 from services.cart_move.errors import CollisionError, MotionError
-from services.cart_move.poses import Pose, pose_from_rpy, quaternion_xyzw
 from services.cart_move.world import AttachedObject, Obstacle, Shape, model_of
 
 FloatArray = NDArray[np.float64]
@@ -116,7 +116,7 @@ class CollisionChecker:
         pybullet.setPhysicsEngineParameter(
             contactBreakingThreshold=_BREAKING_THRESHOLD, physicsClientId=self._client
         )
-        base = pose_from_rpy(spec.base.xyz, spec.base.rpy)
+        base = from_rpy(spec.base.xyz, spec.base.rpy)
         path = urdf if urdf is not None else derived_urdf(spec.name)
         with _quiet():
             self._robot = pybullet.loadURDF(
@@ -383,13 +383,13 @@ class CollisionChecker:
             physicsClientId=self._client,
         )
 
-    def tool_pose(self, q: Sequence[float] | FloatArray) -> Pose:
+    def tool_pose(self, q: Sequence[float] | FloatArray) -> Matrix:
         """World pose of the tool link at arm joints ``q`` [rad] (PyBullet's FK)."""
         with self._lock:
             self._set_arm(np.asarray(q, dtype=float))
             return self._tool_pose()
 
-    def _tool_pose(self) -> Pose:
+    def _tool_pose(self) -> Matrix:
         state = pybullet.getLinkState(
             self._robot,
             self._tool_link,
@@ -573,7 +573,7 @@ def _densify(path: FloatArray, resolution: float) -> FloatArray:
     return np.stack(out)
 
 
-def _place(client: int, uid: int, pose: Pose) -> None:
+def _place(client: int, uid: int, pose: Matrix) -> None:
     pybullet.resetBasePositionAndOrientation(
         uid, pose[:3, 3].tolist(), quaternion_xyzw(pose).tolist(), physicsClientId=client
     )

@@ -24,16 +24,16 @@ import numpy as np
 import placo
 from numpy.typing import NDArray
 
-from robots.spec import RobotSpec, load_robot
-from robots.urdf import derived_urdf
-from services.cart_move.errors import JointLimitError, UnreachableError
-from services.cart_move.poses import (
-    Pose,
+from objectgrabber.transforms import (
+    Matrix,
+    from_rpy,
     interpolate,
-    pose_from_rpy,
     position_error,
     rotation_error,
 )
+from robots.spec import RobotSpec, load_robot
+from robots.urdf import derived_urdf
+from services.cart_move.errors import JointLimitError, UnreachableError
 
 Joints = NDArray[np.float64]
 """Arm joint positions [rad], in the spec's joint order."""
@@ -108,7 +108,7 @@ class ArmKinematics:
         self.upper: Joints = limits[:, 1].copy()
         self.weights: Joints = np.asarray(spec.arm.ik_weights, dtype=float)
         self.waiting_pose: Joints = np.asarray(spec.arm.waiting_pose, dtype=float)
-        self.T_world_base: Pose = pose_from_rpy(spec.base.xyz, spec.base.rpy)
+        self.T_world_base: Matrix = from_rpy(spec.base.xyz, spec.base.rpy)
         self.robot.set_T_world_fbase(self.T_world_base)
         self.other_joints: dict[str, float] = {
             j: 0.0 for j in self.robot.joint_names() if j not in self.joint_names
@@ -212,7 +212,7 @@ class ArmKinematics:
 
     # ------------------------------------------------------------------- FK
 
-    def fk(self, q: Sequence[float] | Joints, frame: str | None = None) -> Pose:
+    def fk(self, q: Sequence[float] | Joints, frame: str | None = None) -> Matrix:
         """World pose (4×4) of ``frame`` (default the tool frame) at arm joints ``q`` [rad]."""
         with self._lock:
             self._set_arm(np.asarray(q, dtype=float))
@@ -231,7 +231,7 @@ class ArmKinematics:
     # ------------------------------------------------------------------- IK
 
     def _converge(
-        self, target: Pose, seed: Joints, max_iterations: int
+        self, target: Matrix, seed: Joints, max_iterations: int
     ) -> tuple[Joints, float, float]:
         """Iterate placo from ``seed`` toward ``target``; return joints and residual errors."""
         self._set_arm(np.clip(seed, self.lower, self.upper))
@@ -270,7 +270,7 @@ class ArmKinematics:
         q = np.clip(self._get_arm(), self.lower, self.upper)
         return q, position_error(current, target), rotation_error(current, target)
 
-    def ik_local(self, target: Pose, seed: Joints, max_iterations: int = 50) -> Joints:
+    def ik_local(self, target: Matrix, seed: Joints, max_iterations: int = 50) -> Joints:
         """IK from ``seed`` only (no restarts); raise :class:`UnreachableError` if it fails."""
         with self._lock:
             q, perr, rerr = self._converge(target, np.asarray(seed, dtype=float), max_iterations)
@@ -285,7 +285,7 @@ class ArmKinematics:
 
     def ik_solutions(
         self,
-        target: Pose,
+        target: Matrix,
         seed: Sequence[float] | Joints,
         restarts: int = 8,
         max_iterations: int = 60,
@@ -326,7 +326,7 @@ class ArmKinematics:
 
     def ik(
         self,
-        target: Pose,
+        target: Matrix,
         seed: Sequence[float] | Joints,
         restarts: int = 8,
         rng: np.random.Generator | None = None,
@@ -335,7 +335,7 @@ class ArmKinematics:
         return self.ik_solutions(target, seed, restarts=restarts, rng=rng)[0].q
 
 
-def _clamped_target(current: Pose, target: Pose, perr: float, rerr: float) -> Pose:
+def _clamped_target(current: Matrix, target: Matrix, perr: float, rerr: float) -> Matrix:
     """``target``, or a pose on the way there at most one step from ``current``."""
     fraction = 1.0
     if perr > _MAX_STEP_POSITION:

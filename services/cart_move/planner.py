@@ -19,11 +19,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from objectgrabber.transforms import Matrix
 from services.cart_move.cartesian_path import CartesianPath, plan_line
 from services.cart_move.collision import AllowedContacts, CollisionChecker
 from services.cart_move.errors import CollisionError, MotionError
 from services.cart_move.kinematics import ArmKinematics, Joints
-from services.cart_move.poses import Pose
 from services.cart_move.timing import (
     DEFAULT_DT,
     Limits,
@@ -87,7 +87,7 @@ class Plan:
     q_end: Joints
     bound: float
     speed_factor: float = 1.0
-    goal_pose: Pose | None = None
+    goal_pose: Matrix | None = None
 
     @property
     def duration(self) -> float:
@@ -152,7 +152,7 @@ class MotionPlanner:
         """The arm's joint names, in plan order."""
         return self.kin.joint_names
 
-    def tool_pose(self, q: Sequence[float] | Joints) -> Pose:
+    def tool_pose(self, q: Sequence[float] | Joints) -> Matrix:
         """World pose of the tool (``generic_gripper_frame``) at joints ``q`` [rad]."""
         return self.kin.fk(self.kin.check_joints(q, "q"))
 
@@ -177,7 +177,7 @@ class MotionPlanner:
         q_end: Joints,
         limits: Limits,
         speed_factor: float,
-        goal_pose: Pose | None = None,
+        goal_pose: Matrix | None = None,
     ) -> Plan:
         return Plan(
             kind,
@@ -226,7 +226,7 @@ class MotionPlanner:
     def plan_joint_to_pose(
         self,
         q_start: Sequence[float] | Joints,
-        goal: Pose,
+        goal: Matrix,
         speed_factor: float = 1.0,
         collision: CollisionSource = None,
     ) -> Plan:
@@ -253,7 +253,7 @@ class MotionPlanner:
     def plan_line(
         self,
         q_start: Sequence[float] | Joints,
-        goal: Pose,
+        goal: Matrix,
         speed_factor: float = 1.0,
         collision: CollisionSource = None,
         kind: PlanKind = PlanKind.LINE,

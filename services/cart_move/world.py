@@ -14,8 +14,8 @@ from typing import Literal
 
 import numpy as np
 
+from objectgrabber.transforms import Matrix, from_rpy, translation
 from services.cart_move.errors import MotionError
-from services.cart_move.poses import Pose, pose_from_rpy, translation
 from services.executor.world_file import WorldSpec, load_world
 
 Shape = Literal["box", "cylinder"]
@@ -32,7 +32,7 @@ class Obstacle:
     name: str
     shape: Shape
     size: tuple[float, ...]
-    pose: Pose = field(default_factory=lambda: np.eye(4))
+    pose: Matrix = field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
         check_shape(self.name, self.shape, self.size)
@@ -45,7 +45,7 @@ class AttachedObject:
     name: str
     shape: Shape
     size: tuple[float, ...]
-    T_tool_object: Pose = field(default_factory=lambda: np.eye(4))
+    T_tool_object: Matrix = field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
         check_shape(self.name, self.shape, self.size)
@@ -65,7 +65,7 @@ def check_shape(name: str, shape: str, size: Sequence[float]) -> None:
 
 def obstacles_from_world(
     world: WorldSpec | str = "cafe_table",
-    poses: Mapping[str, Pose] | None = None,
+    poses: Mapping[str, Matrix] | None = None,
     exclude: Collection[str] = (),
 ) -> list[Obstacle]:
     """The obstacles of a world file (``robots/worlds/<name>.toml``, or its loaded spec).
@@ -84,10 +84,10 @@ def obstacles_from_world(
             continue
         T_world_model = live.get(model.name)
         if T_world_model is None:
-            T_world_model = pose_from_rpy(model.pose.xyz, model.pose.rpy)
+            T_world_model = from_rpy(model.pose.xyz, model.pose.rpy)
         for index, shape in enumerate(model.shapes):
             name = model.name if len(model.shapes) == 1 else f"{model.name}/{index}"
-            pose = T_world_model @ pose_from_rpy(shape.xyz, shape.rpy)
+            pose = T_world_model @ from_rpy(shape.xyz, shape.rpy)
             out.append(Obstacle(name, shape.shape, tuple(shape.size), pose))
     if spec.physics.ground and "ground" not in exclude:
         size = (GROUND_SIZE, GROUND_SIZE, GROUND_THICKNESS)

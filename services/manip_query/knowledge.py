@@ -3,7 +3,7 @@
 Replies hold key poses of the **object frame relative to the generic gripper frame**
 (``T_grip_obj``). For an object pose ``T_ref_obj`` the gripper goes to
 ``T_ref_grip = T_ref_obj · inv(T_grip_obj)``
-(:func:`services.manip_query.transforms.gripper_target`).
+(:func:`objectgrabber.transforms.gripper_target`).
 Picking applies the approach, grasp and depart poses to the object's current pose; **placing
 applies the same three relative poses to the desired object pose** (approach above the drop-off,
 place, depart), with the option index used for the grasp (or one of
@@ -32,6 +32,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 from scipy.spatial.transform import RigidTransform
 
+from objectgrabber import transforms as tf
 from robots.catalogue import (
     APPROACH_STRATEGIES,
     DEPART_STRATEGIES,
@@ -47,7 +48,6 @@ from services.manip_query.errors import (
     UnknownObjectError,
 )
 from services.manip_query.strategies import GraspFamily, grasp_families
-from services.manip_query.transforms import transform_to_pose
 
 #: The "first available" option value.
 FIRST_AVAILABLE = -1
@@ -171,5 +171,12 @@ def _reply_strategies(strategies: list[Strategy]) -> ManipQueryReply:
 
 def _reply_poses(poses: Sequence[RigidTransform]) -> ManipQueryReply:
     return ManipQueryReply(
-        valid_reply=bool(poses), gripper_pose_options=[transform_to_pose(p) for p in poses]
+        valid_reply=bool(poses),
+        gripper_pose_options=[tf.canonical_pose(*_components(p)) for p in poses],
     )
+
+
+def _components(transform: RigidTransform) -> tuple[list[float], list[float]]:
+    """Translation [m] and quaternion (x, y, z, w) of a transform."""
+    translation, rotation = transform.as_components()
+    return list(translation), list(rotation.as_quat(canonical=True))

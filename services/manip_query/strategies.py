@@ -39,6 +39,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy.spatial.transform import RigidTransform, Rotation
 
+from objectgrabber import transforms as tf
 from robots.catalogue import (
     BoxShape,
     CylinderShape,
@@ -50,7 +51,6 @@ from robots.catalogue import (
     VacuumGripper,
 )
 from schemas.codes import Strategy
-from services.manip_query.transforms import gripper_in_object, pose_to_transform
 
 #: Least gap [m] between the gripper frame at an approach or depart pose and the object.
 APPROACH_CLEARANCE = 0.02
@@ -154,7 +154,9 @@ def _from_above(height: float, yaw_deg: float) -> RigidTransform:
 
     At yaw 0 the gripper x is along the object's −x and its y along the object's y.
     """
-    base = gripper_in_object((0.0, 0.0, height), z_axis=(0.0, 0.0, -1.0), y_axis=(0.0, 1.0, 0.0))
+    base = RigidTransform.from_matrix(
+        tf.from_axes((0.0, 0.0, height), z_axis=(0.0, 0.0, -1.0), y_axis=(0.0, 1.0, 0.0))
+    )
     yaw = RigidTransform.from_rotation(Rotation.from_euler("z", yaw_deg, degrees=True))
     return yaw * base
 
@@ -166,7 +168,8 @@ def _from_side() -> list[RigidTransform]:
         angle = math.radians(polar)
         z_axis = -np.array([math.cos(angle), math.sin(angle), 0.0])
         for x_axis in (-_UP, _UP):
-            grippers.append(gripper_in_object((0.0, 0.0, 0.0), z_axis, np.cross(z_axis, x_axis)))
+            frame = tf.from_axes((0.0, 0.0, 0.0), z_axis, np.cross(z_axis, x_axis))
+            grippers.append(RigidTransform.from_matrix(frame))
     return grippers
 
 
@@ -185,7 +188,7 @@ def _apply_overrides(plans: list[_Plan], gripper: GripperSpec, obj: ObjectSpec) 
             continue
         plan = _Plan(
             override.grasp_strategy,
-            [pose_to_transform(pose).inv() for pose in override.grasp_poses],
+            [RigidTransform.from_matrix(tf.from_pose(p)).inv() for p in override.grasp_poses],
             list(override.approach_strategies),
             list(override.depart_strategies),
         )

@@ -15,9 +15,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.transform import RigidTransform, Rotation
 
+from objectgrabber import transforms as tf
 from robots.catalogue import ObjectSpec
 from schemas.geometry import Pose
-from services.manip_query.transforms import pose_to_transform
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 _SAME = 1e-9  # [rad] rotations closer than this are one
@@ -69,9 +69,9 @@ def is_symmetry(obj: ObjectSpec, transform: RigidTransform, tolerance: float = 1
 
 def placement_equivalents(obj: ObjectSpec, held: Pose, options: Sequence[Pose]) -> list[int]:
     """Indices of the ``options`` (``T_grip_obj``) placing an object held at ``held`` the same."""
-    held_transform = pose_to_transform(held)
+    held_transform = RigidTransform.from_matrix(tf.from_pose(held))
     return [
         index
         for index, option in enumerate(options)
-        if is_symmetry(obj, pose_to_transform(option).inv() * held_transform)
+        if is_symmetry(obj, RigidTransform.from_matrix(tf.from_pose(option)).inv() * held_transform)
     ]

@@ -1,7 +1,8 @@
 """Key poses of a grab or a drop-off from an object pose and manip_query's relative poses.
 
-manip_query returns ``T_grip_obj`` (the object frame relative to the generic gripper frame);
-for an object pose ``T_ref_obj`` the gripper goes to ``T_ref_grip = T_ref_obj · inv(T_grip_obj)``.
+manip_query returns ``X_grip_obj`` (the object frame relative to the generic gripper frame);
+for an object pose ``X_ref_obj`` the gripper goes to ``X_ref_grip = X_ref_obj · inv(X_grip_obj)``
+(:func:`objectgrabber.transforms.gripper_target`).
 The same three relative poses serve placing: applied to the *desired* object pose they give the
 drop-off approach, place and depart poses.
 """
@@ -25,8 +26,10 @@ class KeyPoses:
 
 def gripper_pose(object_pose: PoseStamped, grip_obj: Pose) -> PoseStamped:
     """The generic gripper frame's pose that puts the object at ``object_pose``."""
-    t = tf.from_pose(object_pose.pose) @ tf.inverse(tf.from_pose(grip_obj))
-    return PoseStamped(tf.to_pose(t), Header(object_pose.header.frame_id, object_pose.header.stamp))
+    X_ref_grip = tf.gripper_target(tf.from_pose(object_pose.pose), tf.from_pose(grip_obj))
+    return PoseStamped(
+        tf.to_pose(X_ref_grip), Header(object_pose.header.frame_id, object_pose.header.stamp)
+    )
 
 
 def key_poses(object_pose: PoseStamped, approach: Pose, grasp: Pose, depart: Pose) -> KeyPoses:

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
 from robots.urdf import derived_urdf_text
+from robots.world_file import WorldFileError, load_world
 from schemas.codes import GoalStatus, TrajectoryError
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.trajectory import FollowJointTrajectoryResult, JointTrajectory, TrajectoryPoint
@@ -32,12 +33,10 @@ from services.executor.errors import (
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
-    WorldFileError,
 )
 from services.executor.timed_trajectory import ArmLimits, validate_trajectory
 from services.executor.trajectory_follower import StopProfile, TrajectoryExecution
 from services.executor.world import SimWorld
-from services.executor.world_file import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK_REST = (0.5, -0.35, 0.7925)

@@ -1,15 +1,14 @@
-"""A service process's runtime: one Zenoh session, its services, publishers and liveliness token.
+"""A service process on the bus: one Zenoh session, its services, publishers, subscribers and
+liveliness token.
 
-Every service module's ``main`` is :func:`run_node`: it parses ``--fleet``, ``--fleet-file`` and
-``--connect``, opens a client session, lets the service declare what it serves, declares the
-liveliness token ``grabber/<fleet>/<name>`` once it is ready, and closes cleanly on SIGINT/SIGTERM.
+The bus knows nothing of fleet files or robots: a service's ``main``
+(:func:`services.runtime.run_node`) reads the fleet file and hands the :class:`Node` its name,
+fleet and the services it depends on.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -17,25 +16,13 @@ from typing import Any
 
 import zenoh
 
-from compose.fleet import FleetError, FleetSpec, load_fleet
 from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionClient, ActionServer, GoalHandle
-from objectgrabber.bus.errors import BusError, BusTimeoutError
+from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
-from objectgrabber.bus.session import default_endpoints, open_client
-from objectgrabber.bus.shutdown import install_stop_signals
-from robots.spec import RobotSpecError
 from schemas import keys
 
 log = logging.getLogger(__name__)
-
-#: How long a busy Python thread keeps the GIL while another waits for it [s] (CPython's
-#: default 5 ms). A service answers queries on Zenoh's threads while its own threads plan or
-#: step the physics; at 5 ms every answer could wait several such slices (a trajectory's
-#: acceptance took 5–14 ms). At 0.5 ms the example cycle's dead time drops 20–40 ms on the
-#: UR10, and a pick-and-place at --rate max runs faster too (UR10 0.39 → 0.36 s, Baxter
-#: 1.44 → 1.25 s of wall clock): the waiting costs more than the extra switches.
-SWITCH_INTERVAL = 0.0005
 
 
 class Publisher:
@@ -57,10 +44,14 @@ class Publisher:
 class Node:
     """One service process on the bus: session, fleet, services and liveliness."""
 
-    def __init__(self, name: str, fleet: str, session: zenoh.Session) -> None:
+    def __init__(
+        self, name: str, fleet: str, session: zenoh.Session, depends: Sequence[str] = ()
+    ) -> None:
         self.name = name
         self.fleet = keys.check_name(fleet)
         self.session = session
+        #: The fleet's services this one needs running (the fleet file's ``depends``).
+        self.depends = tuple(depends)
         self._closables: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
         self._stop = threading.Event()
@@ -151,6 +142,10 @@ class Node:
                 )
             time.sleep(0.1)
 
+    def wait_for_dependencies(self, timeout: float = 60.0) -> None:
+        """Block until every service in :attr:`depends` is alive (bounded by ``timeout`` [s])."""
+        self.wait_for(self.depends, timeout)
+
     def param(self, name: str, timeout: float = 30.0) -> Any:
         """Read parameter ``name`` from the fleet's store, waiting (bounded) for the store."""
         self.wait_for(["params"], timeout)
@@ -175,7 +170,7 @@ class Node:
         self._stop.set()
 
     def spin(self) -> None:
-        """Block until :meth:`shutdown` (or SIGINT / SIGTERM via :func:`run_node`)."""
+        """Block until :meth:`shutdown` (or SIGINT / SIGTERM)."""
         while not self._stop.wait(0.5):
             pass
 
@@ -192,59 +187,3 @@ class Node:
                 log.exception("%s: closing %r failed", self.name, obj)
         self._closables.clear()
         self.session.close()
-
-
-def service_argparser(name: str, description: str = "") -> argparse.ArgumentParser:
-    """The arguments every service takes: ``--fleet``, ``--fleet-file``, ``--connect``."""
-    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
-    parser.add_argument("--fleet", required=True, help="fleet name: keys live under grabber/FLEET/")
-    parser.add_argument(
-        "--fleet-file",
-        help="fleet file (default: compose/FLEET.toml; a renamed fleet passes its file here)",
-    )
-    parser.add_argument(
-        "--connect",
-        action="append",
-        help="router endpoint (repeatable; default $GRABBER_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
-    )
-    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
-    return parser
-
-
-def run_node(
-    name: str,
-    setup: Callable[[Node, FleetSpec, argparse.Namespace], None],
-    *,
-    description: str = "",
-    add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
-    argv: Sequence[str] | None = None,
-) -> int:
-    """Run a service process: parse args, open the session, ``setup``, declare ready, spin."""
-    parser = service_argparser(name, description)
-    if add_arguments is not None:
-        add_arguments(parser)
-    args = parser.parse_args(argv)
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    logging.basicConfig(
-        level=args.log_level.upper(),
-        stream=sys.stderr,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
-    try:
-        fleet = load_fleet(args.fleet_file or args.fleet)
-        session = open_client(args.connect or default_endpoints())
-    except (FleetError, RobotSpecError, BusError) as exc:
-        print(f"{name}: {exc}", file=sys.stderr)
-        return 2
-    node = Node(name, args.fleet, session)
-    install_stop_signals(name, node.shutdown)
-    try:
-        setup(node, fleet, args)
-        node.ready()
-        node.spin()
-    except BusError as exc:
-        print(f"{name}: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        node.close()
-    return 0

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 from objectgrabber import transforms as tf
 from objectgrabber.transforms import Matrix
 from objectgrabber.viewer.errors import ViewerModelError
-from services.executor.errors import WorldFileError
-from services.executor.world_file import WorldSpec, load_world
+from robots.world_file import WorldFileError, WorldSpec, load_world
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from compose.fleet import FleetSpec
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from robots.spec import load_robot
 from schemas.cart_move import CartMoveGoal, CartMoveResult
@@ -21,6 +21,7 @@ from services.cart_move.kinematics import arm_kinematics
 from services.cart_move.planner import MotionPlanner
 from services.cart_move.scene import Scene
 from services.cart_move.server import CartMoveServer
+from services.runtime import run_node
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
@@ -28,7 +29,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     spec = load_robot(fleet.robot)
     checker = None if args.no_collisions else CollisionChecker(spec)
     planner = MotionPlanner(arm_kinematics(fleet.robot), checker)
-    node.wait_for(["executor", "frames"], timeout=args.wait)
+    node.wait_for_dependencies(timeout=args.wait)
     scene = Scene(
         fleet.world,
         SimClient(node.session, node.fleet),
@@ -53,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--wait",
         type=float,
         default=60.0,
-        help="longest wait for the executor and frames at start-up [s]",
+        help="longest wait for the services it depends on (the fleet file's depends) [s]",
     )
     parser.add_argument(
         "--no-collisions",

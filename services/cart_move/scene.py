@@ -19,11 +19,11 @@ import numpy as np
 
 from objectgrabber import transforms as tf
 from objectgrabber.sdk.sim import HardwareClient, SimClient
+from robots.world_file import WorldSpec, load_world
 from schemas.sim import HardwareState
 from services.cart_move.collision import ATTACHED, GRIPPER, AllowedContacts, pair
 from services.cart_move.planner import CollisionQuery
 from services.cart_move.world import AttachedObject, obstacles_from_world
-from services.executor.world_file import WorldSpec, load_world
 
 #: Farthest a stalled gripper's held object may be from the tool [m].
 HOLD_RADIUS = 0.06

@@ -15,8 +15,8 @@ from typing import Literal
 import numpy as np
 
 from objectgrabber.transforms import Matrix, from_rpy, translation
+from robots.world_file import WorldSpec, load_world
 from services.cart_move.errors import MotionError
-from services.executor.world_file import WorldSpec, load_world
 
 Shape = Literal["box", "cylinder"]
 

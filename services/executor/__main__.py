@@ -18,7 +18,7 @@ from typing import Any
 from compose.fleet import FleetSpec
 from objectgrabber.bus.action import GoalHandle
 from objectgrabber.bus.errors import ServiceError
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from schemas.codes import ErrorCode, TrajectoryError
 from schemas.sim import (
     Empty,
@@ -45,6 +45,7 @@ from services.executor.errors import (
 )
 from services.executor.sim_loop import SimLoop, parse_rate
 from services.executor.world import SimWorld
+from services.runtime import run_node
 
 log = logging.getLogger("executor")
 

@@ -9,10 +9,6 @@ class ExecutorError(Exception):
     """Root of every error the executor raises."""
 
 
-class WorldFileError(ExecutorError):
-    """A world file is missing or malformed."""
-
-
 class UnknownModelError(ExecutorError, KeyError):
     """A model name that is not in the world; the message lists the known models."""
 

@@ -38,6 +38,7 @@ import numpy as np
 
 from robots.spec import FingersHardware, RobotSpec, VacuumHardware, load_robot
 from robots.urdf import derived_urdf
+from robots.world_file import ModelPose, ModelSpec, ShapeSpec, WorldFileError, WorldSpec, load_world
 from schemas.geometry import Pose
 from schemas.sim import FingersState, HardwareState, VacuumState
 from schemas.trajectory import JointState, JointTrajectory
@@ -59,13 +60,11 @@ from services.executor.errors import (
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
-    WorldFileError,
 )
 from services.executor.gripper_hw import Fingers, Vacuum
 from services.executor.robot_body import RobotBody
 from services.executor.timed_trajectory import validate_trajectory
 from services.executor.trajectory_follower import Tolerances, TrajectoryExecution
-from services.executor.world_file import ModelPose, ModelSpec, ShapeSpec, WorldSpec, load_world
 
 DEFAULT_COLOR = (0.8, 0.3, 0.2, 1.0)
 

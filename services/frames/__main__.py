@@ -12,12 +12,13 @@ import sys
 from compose.fleet import FleetSpec
 from objectgrabber import transforms as tf
 from objectgrabber.bus.errors import ServiceError
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from robots.spec import load_robot
 from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, TransformStamped
 from services.frames.tree import FrameTree, NotConnectedError, UnknownFrameError
+from services.runtime import run_node
 
 
 def handle(tree: FrameTree, request: FrameRequest) -> TransformStamped:

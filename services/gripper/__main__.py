@@ -17,13 +17,14 @@ import sys
 
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import ServiceError
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from objectgrabber.sdk.sim import HardwareClient
 from robots.catalogue import GripperSpec, load_gripper_catalogue
 from robots.spec import load_robot
 from schemas.codes import ErrorCode, GripperCommand
 from schemas.gripper import GripperReply, GripperRequest
 from services.gripper.drivers import GripperDriver, make_driver
+from services.runtime import run_node
 
 
 def handle(driver: GripperDriver, spec: GripperSpec, request: GripperRequest) -> GripperReply:
@@ -60,7 +61,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     if gripper_id not in catalogue:
         raise SystemExit(f"gripper: unknown gripper_id {gripper_id}; known: {catalogue.known()}")
     spec = catalogue[gripper_id]
-    node.wait_for(["executor"], timeout=60.0)
+    node.wait_for_dependencies(timeout=60.0)
     driver = make_driver(
         spec, load_robot(fleet.robot).gripper_hardware, HardwareClient(node.session, node.fleet)
     )

@@ -13,10 +13,11 @@ import sys
 
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import ServiceError
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
 from services.manip_query.errors import ManipQueryError
 from services.manip_query.knowledge import answer, default_catalogues
+from services.runtime import run_node
 
 #: Answers by question: the catalogues are fixed for the life of the process.
 _answers: dict[tuple[int, ...], ManipQueryReply] = {}

@@ -13,22 +13,21 @@ import logging
 import sys
 
 from compose.fleet import FleetSpec
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from schemas.codes import GrabberReturn, GripperCommand
 from schemas.object_grabber import ObjectGrabberGoal, ObjectGrabberResult
 from schemas.viewer import KEY_POSES
 from services.object_grabber.layers import Layers
 from services.object_grabber.tasks import Grabber
+from services.runtime import run_node
 
 log = logging.getLogger("object_grabber")
-
-DEPENDENCIES = ("manip_query", "gripper", "cart_move", "frames")
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Wait for the layers below, learn what the gripper holds, serve the action."""
     gripper_id = int(node.param("gripper_id", timeout=args.wait))
-    node.wait_for(DEPENDENCIES, timeout=args.wait)
+    node.wait_for_dependencies(timeout=args.wait)
     layers = Layers(node.session, node.fleet, gripper_id)
     holding = layers.gripper(int(GripperCommand.TEST_GRASP)).holding
     log.info("gripper %d is %s", gripper_id, "holding an object" if holding else "empty")

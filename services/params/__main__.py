@@ -15,9 +15,10 @@ import msgspec
 
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import ServiceError
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from schemas.codes import ErrorCode
 from schemas.params import ParamSetRequest, ParamValueReply
+from services.runtime import run_node
 
 
 class ParamStore:

@@ -29,7 +29,10 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from services.executor.errors import WorldFileError
+
+class WorldFileError(Exception):
+    """A world file is missing or malformed."""
+
 
 #: The folder of the world files (package data of ``robots.worlds``).
 WORLDS_DIR = Path(str(resources.files("robots.worlds")))

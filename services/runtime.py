@@ -1,0 +1,86 @@
+"""A service process's ``main``: arguments, fleet file, session, :class:`Node`, ready, spin.
+
+Every service module's ``main`` is :func:`run_node`: it parses ``--fleet``, ``--fleet-file`` and
+``--connect``, reads the fleet file (the services this one depends on come from its ``depends``),
+opens a client session, lets the service declare what it serves, declares the liveliness token
+``grabber/<fleet>/<name>`` once it is ready, and closes cleanly on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from compose.fleet import FleetError, FleetSpec, load_fleet
+from objectgrabber.bus.errors import BusError
+from objectgrabber.bus.node import Node
+from objectgrabber.bus.session import default_endpoints, open_client
+from objectgrabber.bus.shutdown import install_stop_signals
+from robots.spec import RobotSpecError
+
+#: How long a busy Python thread keeps the GIL while another waits for it [s] (CPython's
+#: default 5 ms). A service answers queries on Zenoh's threads while its own threads plan or
+#: step the physics; at 5 ms every answer could wait several such slices (a trajectory's
+#: acceptance took 5–14 ms). At 0.5 ms the example cycle's dead time drops 20–40 ms on the
+#: UR10, and a pick-and-place at --rate max runs faster too (UR10 0.39 → 0.36 s, Baxter
+#: 1.44 → 1.25 s of wall clock): the waiting costs more than the extra switches.
+SWITCH_INTERVAL = 0.0005
+
+
+def service_argparser(name: str, description: str = "") -> argparse.ArgumentParser:
+    """The arguments every service takes: ``--fleet``, ``--fleet-file``, ``--connect``."""
+    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
+    parser.add_argument("--fleet", required=True, help="fleet name: keys live under grabber/FLEET/")
+    parser.add_argument(
+        "--fleet-file",
+        help="fleet file (default: compose/FLEET.toml; a renamed fleet passes its file here)",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        help="router endpoint (repeatable; default $GRABBER_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    return parser
+
+
+def run_node(
+    name: str,
+    setup: Callable[[Node, FleetSpec, argparse.Namespace], None],
+    *,
+    description: str = "",
+    add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
+    argv: Sequence[str] | None = None,
+) -> int:
+    """Run a service process: parse args, open the session, ``setup``, declare ready, spin."""
+    parser = service_argparser(name, description)
+    if add_arguments is not None:
+        add_arguments(parser)
+    args = parser.parse_args(argv)
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        stream=sys.stderr,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        fleet = load_fleet(args.fleet_file or args.fleet)
+        session = open_client(args.connect or default_endpoints())
+    except (FleetError, RobotSpecError, BusError) as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    service = fleet.services.get(name)
+    node = Node(name, args.fleet, session, service.depends if service is not None else ())
+    install_stop_signals(name, node.shutdown)
+    try:
+        setup(node, fleet, args)
+        node.ready()
+        node.spin()
+    except BusError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        node.close()
+    return 0

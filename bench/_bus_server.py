@@ -11,6 +11,7 @@ import zenoh
 from objectgrabber.bus.action import ActionServer, GoalHandle
 from objectgrabber.bus.service import Service
 from objectgrabber.bus.session import open_client
+from schemas.codes import GrabberReturn
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, Point, Transform, TransformStamped
 from schemas.object_grabber import ObjectGrabberGoal, ObjectGrabberResult
@@ -32,7 +33,7 @@ def main() -> None:
     svc: Service[FrameRequest] = Service(session, "bench/svc", FrameRequest, lambda req: REPLY)
 
     def execute(handle: GoalHandle[ObjectGrabberGoal]) -> ObjectGrabberResult:
-        return ObjectGrabberResult(0, "")
+        return ObjectGrabberResult(GrabberReturn.SUCCESS, "")
 
     act = ActionServer(
         session,

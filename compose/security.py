@@ -43,30 +43,17 @@ ALL_MESSAGES = (
     "liveliness_query",
     "declare_liveliness_subscriber",
 )
-SIM_OPERATIONS = (
-    "get_model_state",
-    "set_model_state",
-    "list_models",
-    "spawn_model",
-    "delete_model",
-    "reset",
-    "snapshot",
-)
-ACTIONS = (keys.OBJECT_GRABBER, keys.CART_MOVE, keys.FOLLOW_JOINT_TRAJECTORY)
-ACTION_CALLS = ("send_goal", "get_result", "cancel_goal")
 #: Every call (query key, relative to ``grabber/<fleet>/``) the standard services answer.
 STANDARD_CALLS: tuple[str, ...] = (
     keys.MANIP_QUERY,
     keys.GRIPPER,
     keys.FRAMES,
-    "params/*",
-    "params/*/set",
-    *(keys.action_key(a, part) for a in ACTIONS for part in ACTION_CALLS),
-    *(f"sim/{op}" for op in SIM_OPERATIONS),
-    "hw/vacuum",
-    "hw/fingers",
-    "hw/state",
-    "_supervisor/**",
+    keys.param_pattern(),
+    keys.param_set_pattern(),
+    *(keys.action_key(a, part) for a in keys.ACTIONS for part in keys.ACTION_CALLS),
+    *(keys.sim(op) for op in keys.SIM_OPERATIONS),
+    *(keys.hw(op) for op in keys.HW_OPERATIONS),
+    f"{keys.SUPERVISOR}/**",
 )
 
 

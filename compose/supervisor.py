@@ -91,11 +91,6 @@ class ServiceState(enum.StrEnum):
     STOPPED = "stopped"
 
 
-def supervisor_key(fleet: str, what: str) -> str:
-    """``grabber/<fleet>/_supervisor/<what>``."""
-    return keys.service_key(fleet, f"_supervisor/{what}")
-
-
 @dataclass
 class _Service:
     name: str
@@ -212,7 +207,7 @@ class Supervisor:
     @property
     def _supervisor_token(self) -> str:
         """``_supervisor`` or, for a host's part, ``_supervisor/<host>``."""
-        return f"_supervisor/{self.host}" if self.host else "_supervisor"
+        return f"{keys.SUPERVISOR}/{self.host}" if self.host else keys.SUPERVISOR
 
     def _open_run(self) -> None:
         self.run_dir = new_run(self.name, self.root)
@@ -599,7 +594,7 @@ class Supervisor:
 
     @property
     def _state_key(self) -> str:
-        return supervisor_key(self.name, f"{self.host}/state" if self.host else "state")
+        return keys.supervisor_key(self.name, f"{self.host}/state" if self.host else "state")
 
     def _on_query(self, query: zenoh.Query) -> None:
         snap = self._snapshot()

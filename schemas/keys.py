@@ -32,27 +32,57 @@ def liveliness_key(fleet: str, service: str) -> str:
 
 def param_key(fleet: str, name: str) -> str:
     """``grabber/<fleet>/params/<name>``."""
-    return f"{fleet_prefix(fleet)}/params/{check_name(name, 'parameter')}"
+    return f"{fleet_prefix(fleet)}/{PARAMS}/{check_name(name, 'parameter')}"
 
 
 def param_set_key(fleet: str, name: str) -> str:
     """``grabber/<fleet>/params/<name>/set``."""
-    return f"{param_key(fleet, name)}/set"
+    return f"{param_key(fleet, name)}/{SET}"
+
+
+def param_pattern() -> str:
+    """``params/*``, relative to the fleet: reading any parameter."""
+    return f"{PARAMS}/*"
+
+
+def param_set_pattern() -> str:
+    """``params/*/set``, relative to the fleet: setting any parameter."""
+    return f"{PARAMS}/*/{SET}"
+
+
+def sim(operation: str) -> str:
+    """``sim/<operation>``, relative to the fleet (one of :data:`SIM_OPERATIONS`)."""
+    return f"{SIM}/{operation}"
+
+
+def hw(operation: str) -> str:
+    """``hw/<operation>``, relative to the fleet (``vacuum``, ``fingers``, ``state``)."""
+    return f"{HW}/{operation}"
 
 
 def sim_key(fleet: str, operation: str) -> str:
     """``grabber/<fleet>/sim/<operation>``."""
-    return f"{fleet_prefix(fleet)}/sim/{operation}"
+    return service_key(fleet, sim(operation))
 
 
 def hw_key(fleet: str, operation: str) -> str:
     """``grabber/<fleet>/hw/<operation>`` (``vacuum``, ``fingers``, ``state``)."""
-    return f"{fleet_prefix(fleet)}/hw/{operation}"
+    return service_key(fleet, hw(operation))
 
 
 def action_key(action: str, part: str) -> str:
     """``<action>/_action/<part>`` for an action's base key (``send_goal``, ``status``, …)."""
     return f"{action}/_action/{part}"
+
+
+def feedback_key(action: str, goal_id: str) -> str:
+    """``<action>/_action/feedback/<goal_id>``: one goal's feedback publication."""
+    return action_key(action, f"{FEEDBACK}/{goal_id}")
+
+
+def supervisor_key(fleet: str, what: str) -> str:
+    """``grabber/<fleet>/_supervisor/<what>``: the supervisor's own keys (state, control)."""
+    return service_key(fleet, f"{SUPERVISOR}/{what}")
 
 
 def resolve(key: str, fleet: str | None) -> str:
@@ -62,11 +92,59 @@ def resolve(key: str, fleet: str | None) -> str:
     return service_key(fleet, key.strip("/"))
 
 
+# Services (also the names of their processes and liveliness tokens), actions and publications,
+# relative to ``grabber/<fleet>/``.
+PARAMS = "params"
+#: The last chunk of a parameter's setter: ``params/<name>/set``.
+SET = "set"
+FRAMES = "frames"
 MANIP_QUERY = "manip_query"
 GRIPPER = "gripper"
-OBJECT_GRABBER = "object_grabber"
+EXECUTOR = "executor"
 CART_MOVE = "cart_move"
+OBJECT_GRABBER = "object_grabber"
 FOLLOW_JOINT_TRAJECTORY = "follow_joint_trajectory"
 JOINT_STATES = "joint_states"
-FRAMES = "frames"
 CLOCK = "clock"
+#: Every action of a fleet.
+ACTIONS = (OBJECT_GRABBER, CART_MOVE, FOLLOW_JOINT_TRAJECTORY)
+
+# An action's parts (``<action>/_action/<part>``): three calls and two publications.
+SEND_GOAL = "send_goal"
+GET_RESULT = "get_result"
+CANCEL_GOAL = "cancel_goal"
+ACTION_CALLS = (SEND_GOAL, GET_RESULT, CANCEL_GOAL)
+STATUS = "status"
+FEEDBACK = "feedback"
+#: The action server's liveliness token (``<action>/_action/server``).
+SERVER = "server"
+
+# The simulator's operations (``sim/<operation>``), served by the executor.
+SIM = "sim"
+GET_MODEL_STATE = "get_model_state"
+SET_MODEL_STATE = "set_model_state"
+LIST_MODELS = "list_models"
+SPAWN_MODEL = "spawn_model"
+DELETE_MODEL = "delete_model"
+RESET = "reset"
+SNAPSHOT = "snapshot"
+SIM_OPERATIONS = (
+    GET_MODEL_STATE,
+    SET_MODEL_STATE,
+    LIST_MODELS,
+    SPAWN_MODEL,
+    DELETE_MODEL,
+    RESET,
+    SNAPSHOT,
+)
+
+# The gripper hardware (``hw/<operation>``), served by the executor; ``state`` is a service and
+# a publication.
+HW = "hw"
+VACUUM = "vacuum"
+FINGERS = "fingers"
+HW_STATE = "state"
+HW_OPERATIONS = (VACUUM, FINGERS, HW_STATE)
+
+#: The supervisor's keys (``_supervisor/<what>``).
+SUPERVISOR = "_supervisor"

@@ -34,7 +34,7 @@ QUERIES = (
 def request(i: int) -> ManipQueryRequest:
     """The i-th request: the questions a grab asks, in turn."""
     return ManipQueryRequest(
-        int(ObjectId.TOY_BLOCK_ID), int(GripperId.STICKY_FINGERS), int(QUERIES[i % len(QUERIES)])
+        ObjectId.TOY_BLOCK_ID, GripperId.STICKY_FINGERS, int(QUERIES[i % len(QUERIES)])
     )
 
 

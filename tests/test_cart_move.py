@@ -71,7 +71,7 @@ class Recorder:
 
 
 def test_queries(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
-    assert arm.send(CartMoveGoal(int(CartCommand.ARM_TEST_MODE))).return_code == 0
+    assert arm.send(CartMoveGoal(CartCommand.ARM_TEST_MODE)).return_code == 0
     q = arm.get_q_data()
     assert q == pytest.approx(load_robot(fleet.name).arm.waiting_pose, abs=0.01)
     pose = arm.get_tool_pose()
@@ -193,10 +193,10 @@ def test_tool_pose_is_answered_while_moving(fleet: FleetHandle, arm: ArmMotionCo
         stamped(0.6, -0.2, 1.0), speed_factor=0.05
     )
     c = raw(fleet)
-    goal = c.send_goal(CartMoveGoal(int(CartCommand.EXECUTE_PLANNED_PATH), plan_id=slow.plan_id))
+    goal = c.send_goal(CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH, plan_id=slow.plan_id))
     time.sleep(0.05)
     with pytest.raises(GoalRejectedError, match="busy"):
-        c.send_goal(CartMoveGoal(int(CartCommand.EXECUTE_PLANNED_PATH), plan_id=slow.plan_id))
+        c.send_goal(CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH, plan_id=slow.plan_id))
     started = time.monotonic()
     pose = arm.get_tool_pose()
     assert time.monotonic() - started < 0.5
@@ -220,7 +220,7 @@ def test_bad_input(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
     with pytest.raises(MotionFailed, match="no plan 'nope'"):
         arm.execute_planned_path("nope")
     with pytest.raises(MotionFailed, match="des_pose_gripper is required"):
-        arm.send(CartMoveGoal(int(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE)))
+        arm.send(CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE))
     goal = {
         "command_code": 21,
         "des_pose_gripper": {

@@ -13,7 +13,7 @@ from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from robots.spec import load_robot
-from schemas.codes import GoalStatus
+from schemas.codes import GoalStatus, TrajectoryError
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.sim import SpawnModel
 from schemas.trajectory import (
@@ -82,7 +82,7 @@ def test_trajectory_executes_and_final_joints_match(fleet: tuple[Bus, str]) -> N
     feedback: list[FollowJointTrajectoryFeedback] = []
     outcome = client(bus, name).run(trajectory(name, start, -0.2, 1.0), feedback.append, 60)
     assert outcome.status == GoalStatus.SUCCEEDED, outcome.result
-    assert outcome.result.error_code == 0
+    assert outcome.result.error_code == TrajectoryError.SUCCESSFUL
     assert feedback and feedback[-1].progress == pytest.approx(1.0)
     time.sleep(0.2)
     end = latest_joints(bus, name).position[: len(start)]

@@ -163,7 +163,7 @@ def kill_mid_grab(cell: Cell, service: str, stage: str, min_progress: float = 0.
             reached.set()
 
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         on_feedback,
     )
     assert reached.wait(60), f"the grab never reached {stage}"
@@ -236,7 +236,7 @@ def test_kill_the_executor_while_holding_the_block(cell: Cell) -> None:
     arm: ActionClient[Any, CartMoveResult] = ActionClient(
         cell.session, f"grabber/{cell.name}/cart_move", CartMoveResult
     )
-    q = arm.run({"command_code": int(CartCommand.GET_TOOL_POSE)}, timeout=30).result
+    q = arm.run({"command_code": CartCommand.GET_TOOL_POSE}, timeout=30).result
     assert q.q_arm == pytest.approx(load_robot("ur10").arm.waiting_pose, abs=0.01)
     # cart_move follows the new executor's clock (it used to keep the old, larger time)
     now = read_clock(cell)
@@ -254,7 +254,7 @@ def test_object_grabber_killed_mid_goal(cell: Cell) -> None:
     cell.reset()
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: moving.set() if fb.stage == "approach" else None,
     )
     assert moving.wait(60)
@@ -291,7 +291,7 @@ def test_object_grabber_restarted_while_holding(cell: Cell) -> None:
     cell.reset()
     departing = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: departing.set() if fb.stage == "depart" else None,
     )
     assert departing.wait(60)
@@ -334,7 +334,7 @@ def test_router_restart_mid_grab(cell: Cell) -> None:
     cell.reset()
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: moving.set() if fb.stage == "approach" else None,
     )
     assert moving.wait(60)
@@ -362,7 +362,7 @@ def test_router_restart_mid_grab(cell: Cell) -> None:
 def _grabbing(cell: Cell) -> bool:
     """Whether the object_grabber is still busy with a goal."""
     try:
-        cell.grabber_client().run(ObjectGrabberGoal(int(ActionCode.TEST_CODE)), timeout=10)
+        cell.grabber_client().run(ObjectGrabberGoal(ActionCode.TEST_CODE), timeout=10)
     except GoalRejectedError:
         return True
     return False

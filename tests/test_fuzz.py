@@ -45,6 +45,7 @@ from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError
 from objectgrabber.bus.session import open_client
 from objectgrabber.sdk import ObjectGrabber, SimClient
+from schemas import keys
 from schemas.codes import GoalStatus
 from schemas.object_grabber import ObjectGrabberResult
 
@@ -58,17 +59,9 @@ SNAPSHOT_TIMEOUT = 30.0
 EXAMPLES = 150
 FEW = 40
 
-ACTIONS = ("object_grabber", "cart_move", "follow_joint_trajectory")
-SIM_OPS = (
-    "get_model_state",
-    "set_model_state",
-    "list_models",
-    "spawn_model",
-    "delete_model",
-    "reset",
-    "snapshot",
-)
-HW_OPS = ("vacuum", "fingers", "state")
+ACTIONS = keys.ACTIONS
+SIM_OPS = keys.SIM_OPERATIONS
+HW_OPS = keys.HW_OPERATIONS
 FRAMES = ("world", "system_ref_frame", "generic_gripper_frame", "tool0", "base_link")
 MODELS = ("ur10", "table", "toy_block")
 SPAWN_NAMES = tuple(f"fuzz_{i}" for i in range(30))
@@ -251,14 +244,16 @@ def templates(v: Values) -> dict[str, st.SearchStrategy[dict[str, Any]]]:
                 "test_lower_val": v.num(-1, 100),
             }
         ),
-        "sim/get_model_state": st.fixed_dictionaries({"model_name": v.name(*MODELS, "nope")}),
-        "sim/delete_model": st.fixed_dictionaries(
+        keys.sim(keys.GET_MODEL_STATE): st.fixed_dictionaries(
+            {"model_name": v.name(*MODELS, "nope")}
+        ),
+        keys.sim(keys.DELETE_MODEL): st.fixed_dictionaries(
             {"model_name": v.name(*SPAWN_NAMES, "toy_block", "ur10", "nope")}
         ),
-        "sim/set_model_state": st.fixed_dictionaries(
+        keys.sim(keys.SET_MODEL_STATE): st.fixed_dictionaries(
             {"model_name": v.name(*MODELS, *SPAWN_NAMES[:10]), "pose": v.pose()}
         ),
-        "sim/spawn_model": st.builds(
+        keys.sim(keys.SPAWN_MODEL): st.builds(
             lambda body, shape: {**body, **shape},
             st.fixed_dictionaries(
                 {
@@ -271,9 +266,9 @@ def templates(v: Values) -> dict[str, st.SearchStrategy[dict[str, Any]]]:
             st.fixed_dictionaries({"shape": v.name("box"), "size": v.nums(0.005, 0.1, 3)})
             | st.fixed_dictionaries({"shape": v.name("cylinder"), "size": v.nums(0.005, 0.1, 2)}),
         ),
-        "sim/list_models": st.just({}),
-        "sim/reset": st.just({}),
-        "sim/snapshot": st.fixed_dictionaries(
+        keys.sim(keys.LIST_MODELS): st.just({}),
+        keys.sim(keys.RESET): st.just({}),
+        keys.sim(keys.SNAPSHOT): st.fixed_dictionaries(
             {
                 "width": v.one(16, 64, 100, 15, 0),
                 "height": v.one(16, 48, 100, 15, 0),
@@ -281,11 +276,11 @@ def templates(v: Values) -> dict[str, st.SearchStrategy[dict[str, Any]]]:
                 "target": v.nums(-3, 3, 3),
             }
         ),
-        "hw/vacuum": st.fixed_dictionaries({"enable": st.booleans()}),
-        "hw/fingers": st.fixed_dictionaries(
+        keys.hw(keys.VACUUM): st.fixed_dictionaries({"enable": st.booleans()}),
+        keys.hw(keys.FINGERS): st.fixed_dictionaries(
             {"position": v.num(0, 0.1), "max_effort": v.num(0, 50)}
         ),
-        "hw/state": st.just({}),
+        keys.hw(keys.HW_STATE): st.just({}),
         "params": st.fixed_dictionaries({"value": v.one(0, 1, 2, 3, 4, 5, 6, True, "1", 1.0)}),
     }
 
@@ -407,7 +402,7 @@ def check(reply: RawReply, key: str) -> None:
 
 def ask(fz: FuzzFleet, relative: str, payload: bytes | None, encoding: str | None) -> RawReply:
     """One hostile query, checked."""
-    timeout = SNAPSHOT_TIMEOUT if relative == "sim/snapshot" else TIMEOUT
+    timeout = SNAPSHOT_TIMEOUT if relative == keys.sim(keys.SNAPSHOT) else TIMEOUT
     key = fz.key(relative)
     reply = raw_query(fz.session, key, payload, encoding, timeout)
     check(reply, key)
@@ -443,9 +438,9 @@ def fuzz(examples: int = EXAMPLES) -> Callable[[Callable[..., None]], Callable[.
 
 
 @pytest.mark.parametrize(
-    "relative", ["params", "frames", "manip_query", "gripper"] + [f"sim/{op}" for op in SIM_OPS]
-    + [f"hw/{op}" for op in HW_OPS] + [f"{a}/_action/{p}" for a in ACTIONS
-    for p in ("send_goal", "get_result", "cancel_goal")],
+    "relative", ["params", "frames", "manip_query", "gripper"] + [keys.sim(op) for op in SIM_OPS]
+    + [keys.hw(op) for op in HW_OPS] + [keys.action_key(a, p) for a in ACTIONS
+    for p in keys.ACTION_CALLS],
 )  # fmt: skip
 def test_raw_classics(fz: FuzzFleet, relative: str) -> None:
     """Garbage, truncated, huge and deeply nested payloads in every encoding, on every key."""
@@ -534,8 +529,8 @@ def test_params(
 @pytest.mark.parametrize(
     "relative",
     ["frames", "manip_query", "gripper"]
-    + [f"sim/{op}" for op in SIM_OPS if op != "snapshot"]
-    + [f"hw/{op}" for op in HW_OPS],
+    + [keys.sim(op) for op in SIM_OPS if op != keys.SNAPSHOT]
+    + [keys.hw(op) for op in HW_OPS],
 )
 def test_service(fz: FuzzFleet, relative: str) -> None:
     """Mutated plausible requests (any encoding) on one service key."""
@@ -552,9 +547,9 @@ def test_snapshot(fz: FuzzFleet) -> None:
     """Snapshots render for seconds at most; fewer examples."""
 
     @fuzz(FEW)
-    @given(body=mutated(TEMPLATES["sim/snapshot"]), encoding=ENCODINGS)
+    @given(body=mutated(TEMPLATES[keys.sim(keys.SNAPSHOT)]), encoding=ENCODINGS)
     def run(body: Any, encoding: str | None) -> None:
-        ask(fz, "sim/snapshot", wire(body, encoding), encoding)
+        ask(fz, keys.sim(keys.SNAPSHOT), wire(body, encoding), encoding)
 
     run()
 

@@ -147,3 +147,51 @@ def test_the_import_graph_has_no_cycle() -> None:
 def test_the_packages_import_each_other_without_a_cycle() -> None:
     assert "objectgrabber.bus" in PACKAGE_GRAPH["compose"]
     assert _cycle(PACKAGE_GRAPH) == []
+
+
+def _string_literals(path: Path) -> Iterator[tuple[int, str]]:
+    """Every string constant of a module but its docstrings."""
+    tree = ast.parse(path.read_text(), str(path))
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef)
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Constant)
+            and isinstance(node.value, str)
+            and id(node) not in docstrings
+        ):
+            yield node.lineno, node.value
+
+
+def test_wire_keys_and_operation_names_are_spelled_only_in_schemas() -> None:
+    from schemas import keys
+
+    names = {
+        *keys.SIM_OPERATIONS,
+        *keys.ACTION_CALLS,
+        *keys.ACTIONS,
+        keys.JOINT_STATES,
+        keys.MANIP_QUERY,
+        keys.CART_MOVE,
+    }
+    # The CLI's verbs are named after the operations they call (``grabber sim reset``).
+    cli_verbs = {
+        ("objectgrabber.cli.sim_commands", keys.SNAPSHOT),
+        ("objectgrabber.cli.sim_commands", keys.RESET),
+    }
+    prefixes = (f"{keys.SIM}/", f"{keys.HW}/", "_action", f"{keys.SUPERVISOR}/", f"{keys.ROOT}/")
+    spelled = [
+        f"{path.relative_to(ROOT)}:{line}: {value!r}"
+        for module, path in MODULES.items()
+        if not _in(module, "schemas")
+        for line, value in _string_literals(path)
+        if (value in names or value.startswith(prefixes) or "/_action/" in value)
+        and (module, value) not in cli_verbs
+    ]
+    assert spelled == []

@@ -128,15 +128,15 @@ def test_a_busy_grabber_rejects_a_hundred_goals(fleet: FleetHandle, report: list
     )
     moving = threading.Event()
     grab = client.send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=0.1),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=0.1),
         lambda fb: moving.set() if fb.stage == "approach" else None,
     )
     try:
         assert moving.wait(60)
         others = [
-            ObjectGrabberGoal(int(ActionCode.TEST_CODE)),
-            ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK),
-            ObjectGrabberGoal(int(ActionCode.MOVE_TO_WAITING_POSE)),
+            ObjectGrabberGoal(ActionCode.TEST_CODE),
+            ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK),
+            ObjectGrabberGoal(ActionCode.MOVE_TO_WAITING_POSE),
         ]
 
         def send(i: int) -> str:

@@ -143,19 +143,19 @@ def test_a_preferred_strategy_that_is_not_available_falls_back(fresh: FleetHandl
 
 
 def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.TEST_CODE))
     assert status == GoalStatus.SUCCEEDED and result.return_code == 0
     grabber = ObjectGrabber(fresh.session, fresh.name)
     away = object_pose(0.55, -0.2, 1.05)
     away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
     first = grabber.send(
-        ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+        ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
     )
     back = grabber.move_to_waiting_pose()
     assert grabber.set_speed_factor(0.5).return_code == 0
     try:
         slow = grabber.send(
-            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+            ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
         )
     finally:
         grabber.set_speed_factor(1.0)
@@ -173,7 +173,7 @@ def test_a_plan_right_after_a_reset_starts_from_the_reset_arm(fresh: FleetHandle
     away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
     for _ in range(3):
         grabber.send(
-            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+            ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
         )
         sim.reset()
         assert grabber.move_to_waiting_pose().return_code == 0
@@ -182,7 +182,7 @@ def test_a_plan_right_after_a_reset_starts_from_the_reset_arm(fresh: FleetHandle
 def test_straddle_object(fresh: FleetHandle) -> None:
     announced = Latest(fresh, "object_grabber/key_poses", GoalKeyPoses)
     try:
-        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PICK))
+        status, result = run(fresh, ObjectGrabberGoal(ActionCode.STRADDLE_OBJECT, 1000, PICK))
         assert status == GoalStatus.SUCCEEDED, result
         poses = announced.get()  # the chosen key poses, for viewers
     finally:
@@ -198,7 +198,7 @@ def test_straddle_object(fresh: FleetHandle) -> None:
 
 
 def test_unknown_object(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 4242, PICK))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 4242, PICK))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_UNKNOWN
     assert "4242" in result.message and "TOY_BLOCK_ID" in result.message
@@ -214,7 +214,7 @@ def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
     try:
         before = joints.get().position
         far = object_pose(2.5, 1.5, 0.7921)
-        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, far))
+        status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, far))
         assert status == GoalStatus.ABORTED
         assert result.return_code == GrabberReturn.FAILED_CANNOT_REACH, result
         time.sleep(0.2)
@@ -227,14 +227,14 @@ def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
 def test_no_block_at_the_pick_up_pose(fresh: FleetHandle) -> None:
     sim = SimClient(fresh.session, fresh.name)
     sim.set_model_state("toy_block", Pose(Point(0.75, 0.3, 0.7925), Quaternion()))
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER, result
     assert not GripperClient(fresh.session, fresh.name).holding()
 
 
 def test_dropoff_with_nothing_held(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.DROPOFF_OBJECT), 1000, PLACE))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.DROPOFF_OBJECT, 1000, PLACE))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER
 
@@ -253,10 +253,10 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
     try:
         # slowly (speed 0.1), so that the cancel surely arrives mid-motion at --rate max; the
         # stop itself uses the arm's full limits
-        slow = ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=0.1)
+        slow = ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=0.1)
         goal = c.send_goal(slow, on_feedback)
         with pytest.raises(GoalRejectedError, match="busy"):
-            c.send_goal(ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+            c.send_goal(ObjectGrabberGoal(ActionCode.TEST_CODE))
         assert moving.wait(60), [f.stage for f in stages]
         t_cancel = time.monotonic()
         goal.cancel()
@@ -272,7 +272,7 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
         time.sleep(0.1)
         assert max(abs(v) for v in joints.get().velocity) < 0.02
         # the server keeps serving
-        status, _ = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+        status, _ = run(fresh, ObjectGrabberGoal(ActionCode.TEST_CODE))
         assert status == GoalStatus.SUCCEEDED
     finally:
         joints.close()

@@ -464,8 +464,8 @@ def test_drop_off_pressing_into_the_table_counts_as_reached(world: SimWorld) -> 
     execution = move_to(world, deep, 1.0)
     assert execution.status == GoalStatus.ABORTED
     assert result_of(execution).error_code in {
-        int(TrajectoryError.PATH_TOLERANCE_VIOLATED),
-        int(TrajectoryError.GOAL_TOLERANCE_VIOLATED),
+        TrajectoryError.PATH_TOLERANCE_VIOLATED,
+        TrajectoryError.GOAL_TOLERANCE_VIOLATED,
     }
 
 

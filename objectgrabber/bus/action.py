@@ -149,28 +149,28 @@ class ActionServer(Generic[Goal, Result]):
         self._goals: dict[str, _GoalRecord] = {}
         self._lock = threading.Lock()
         self._status_pub = session.declare_publisher(
-            keys.action_key(key, "status"), encoding=codec.MSGPACK
+            keys.action_key(key, keys.STATUS), encoding=codec.MSGPACK
         )
         self._services: list[Service[Any]] = [
             Service(
                 session,
-                keys.action_key(key, "send_goal"),
+                keys.action_key(key, keys.SEND_GOAL),
                 SendGoalRequest,
                 self._send_goal,
                 name=f"{self.name}/send_goal",
             ),
             Service(
                 session,
-                keys.action_key(key, "cancel_goal"),
+                keys.action_key(key, keys.CANCEL_GOAL),
                 GoalIdRequest,
                 self._cancel,
                 name=f"{self.name}/cancel_goal",
             ),
         ]
         self._result_q = session.declare_queryable(
-            keys.action_key(key, "get_result"), self._get_result
+            keys.action_key(key, keys.GET_RESULT), self._get_result
         )
-        self._token = session.liveliness().declare_token(keys.action_key(key, "server"))
+        self._token = session.liveliness().declare_token(keys.action_key(key, keys.SERVER))
 
     # ---- queries -------------------------------------------------------------------------
     def _send_goal(self, request: SendGoalRequest) -> SendGoalReply:
@@ -222,15 +222,15 @@ class ActionServer(Generic[Goal, Result]):
             else:
                 record = self._goals.get(request.goal_id)
                 if record is None:
-                    return CancelReply(int(CancelReturn.ERROR_UNKNOWN_GOAL_ID), [])
+                    return CancelReply(CancelReturn.ERROR_UNKNOWN_GOAL_ID, [])
                 if record.status in _TERMINAL:
-                    return CancelReply(int(CancelReturn.ERROR_GOAL_TERMINATED), [])
+                    return CancelReply(CancelReturn.ERROR_GOAL_TERMINATED, [])
                 targets = [record]
             for record in targets:
                 record.cancel_event.set()
                 record.status = GoalStatus.CANCELING
         self._publish_status()
-        return CancelReply(int(CancelReturn.ERROR_NONE), [g.goal_id for g in targets])
+        return CancelReply(CancelReturn.ERROR_NONE, [g.goal_id for g in targets])
 
     # ---- execution -----------------------------------------------------------------------
     def _run(self, record: _GoalRecord) -> None:
@@ -272,7 +272,7 @@ class ActionServer(Generic[Goal, Result]):
                 record.feedback_count += 1
                 seq = record.feedback_count
         self._session.put(
-            keys.action_key(self.key, f"feedback/{goal_id}"),
+            keys.feedback_key(self.key, goal_id),
             codec.encode(FeedbackMessage(goal_id, feedback, seq), codec.WireFormat.MSGPACK),
             encoding=codec.MSGPACK,
         )
@@ -390,10 +390,10 @@ class ActionClient(Generic[Goal, Result]):
         self._fmt = fmt
         self._query_timeout = query_timeout
         self._send = ServiceClient[SendGoalReply](
-            session, keys.action_key(key, "send_goal"), SendGoalReply, fmt=fmt
+            session, keys.action_key(key, keys.SEND_GOAL), SendGoalReply, fmt=fmt
         )
         self._cancel = ServiceClient[CancelReply](
-            session, keys.action_key(key, "cancel_goal"), CancelReply, fmt=fmt
+            session, keys.action_key(key, keys.CANCEL_GOAL), CancelReply, fmt=fmt
         )
         # One feedback subscriber and one server-token subscriber per client, declared at its
         # first goal and kept: declaring them per goal cost more than the goal's round trips.
@@ -419,7 +419,7 @@ class ActionClient(Generic[Goal, Result]):
             self._feedback_callbacks[goal_id] = callback
             if self._feedback_sub is None:
                 self._feedback_sub = self._session.declare_subscriber(
-                    keys.action_key(self.key, "feedback/**"), self._on_feedback
+                    keys.feedback_key(self.key, "**"), self._on_feedback
                 )
 
     def _forget_feedback(self, goal_id: str) -> None:
@@ -440,7 +440,7 @@ class ActionClient(Generic[Goal, Result]):
                 self._feedback_arrived.wait(remaining)
 
     def _on_feedback(self, sample: zenoh.Sample) -> None:
-        goal_id = str(sample.key_expr).removeprefix(keys.action_key(self.key, "feedback/"))
+        goal_id = str(sample.key_expr).removeprefix(keys.feedback_key(self.key, ""))
         with self._lock:
             callback = self._feedback_callbacks.get(goal_id)
         if callback is None:
@@ -464,7 +464,7 @@ class ActionClient(Generic[Goal, Result]):
             self._waiting.add(gone)
             if self._token_sub is None:
                 self._token_sub = self._session.liveliness().declare_subscriber(
-                    keys.action_key(self.key, "server"), self._on_token
+                    keys.action_key(self.key, keys.SERVER), self._on_token
                 )
 
     def _unwatch(self, gone: threading.Event) -> None:
@@ -481,7 +481,7 @@ class ActionClient(Generic[Goal, Result]):
     def server_alive(self, timeout: float = 1.0) -> bool:
         """Whether the server's liveliness token is present."""
         replies = self._session.liveliness().get(
-            keys.action_key(self.key, "server"), timeout=timeout
+            keys.action_key(self.key, keys.SERVER), timeout=timeout
         )
         return any(r.ok is not None for r in replies)
 
@@ -561,7 +561,7 @@ class ActionClient(Generic[Goal, Result]):
             query.done.set()
 
         self._session.get(
-            keys.action_key(self.key, "get_result"),
+            keys.action_key(self.key, keys.GET_RESULT),
             zenoh.handlers.Callback(on_reply, query.done.set),
             payload=codec.encode(GoalIdRequest(goal_id), self._fmt),
             encoding=self._fmt.value,

@@ -148,7 +148,7 @@ class Node:
 
     def param(self, name: str, timeout: float = 30.0) -> Any:
         """Read parameter ``name`` from the fleet's store, waiting (bounded) for the store."""
-        self.wait_for(["params"], timeout)
+        self.wait_for([keys.PARAMS], timeout)
         reply = ServiceClient[Any](self.session, keys.param_key(self.fleet, name)).call(None)
         return reply["value"]
 

@@ -18,7 +18,7 @@ from objectgrabber.cli.common import (
     session,
 )
 from schemas import keys
-from schemas.codes import GoalStatus
+from schemas.codes import CancelReturn, GoalStatus
 
 
 def _line(args: argparse.Namespace, obj: dict[str, Any], human: str) -> None:
@@ -82,7 +82,7 @@ def cmd_cancel(args: argparse.Namespace) -> int:
     with session(args) as s:
         reply = ActionClient(s, key, fmt=codec.WireFormat.JSON).cancel(args.goal_id or "")
     emit(args, reply)
-    return 0 if reply.return_code == 0 else EXIT_ERROR_REPLY
+    return 0 if reply.return_code == CancelReturn.ERROR_NONE else EXIT_ERROR_REPLY
 
 
 def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:

@@ -25,7 +25,7 @@ class ManipQueryClient:
 
     def grasp_strategies(self, object_id: int, gripper_id: int) -> list[int]:
         """Grasp strategies, preferred first (empty when there is none)."""
-        req = ManipQueryRequest(object_id, gripper_id, int(QueryCode.GRASP_STRATEGY_OPTIONS_QUERY))
+        req = ManipQueryRequest(object_id, gripper_id, QueryCode.GRASP_STRATEGY_OPTIONS_QUERY)
         return self.query(req).grasp_strategy_options
 
     def poses(

@@ -70,7 +70,7 @@ class ObjectGrabber:
         """Pick up ``object_id`` lying at ``pose`` (a bare Pose is in ``system_ref_frame``)."""
         return self.send(
             ObjectGrabberGoal(
-                int(ActionCode.GRAB_OBJECT), object_id, _stamped(pose), grasp_option, speed_factor
+                ActionCode.GRAB_OBJECT, object_id, _stamped(pose), grasp_option, speed_factor
             )
         )
 
@@ -84,7 +84,7 @@ class ObjectGrabber:
         """Put the held object down so that it ends at ``pose``."""
         return self.send(
             ObjectGrabberGoal(
-                int(ActionCode.DROPOFF_OBJECT),
+                ActionCode.DROPOFF_OBJECT,
                 object_id,
                 _stamped(pose),
                 grasp_option,
@@ -95,18 +95,16 @@ class ObjectGrabber:
     def move_to_waiting_pose(self, speed_factor: float = 1.0) -> ObjectGrabberResult:
         """Move the arm to its waiting pose."""
         return self.send(
-            ObjectGrabberGoal(int(ActionCode.MOVE_TO_WAITING_POSE), speed_factor=speed_factor)
+            ObjectGrabberGoal(ActionCode.MOVE_TO_WAITING_POSE, speed_factor=speed_factor)
         )
 
     def set_speed_factor(self, speed_factor: float) -> ObjectGrabberResult:
         """Scale every later motion (velocity × f, acceleration × f², jerk × f³)."""
-        return self.send(
-            ObjectGrabberGoal(int(ActionCode.SET_SPEED_FACTOR), speed_factor=speed_factor)
-        )
+        return self.send(ObjectGrabberGoal(ActionCode.SET_SPEED_FACTOR, speed_factor=speed_factor))
 
     def test(self) -> ObjectGrabberResult:
         """TEST_CODE: is the object grabber there and ready?"""
-        return self.send(ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+        return self.send(ObjectGrabberGoal(ActionCode.TEST_CODE))
 
     def cancel(self) -> None:
         """Cancel the running goal (from another thread)."""

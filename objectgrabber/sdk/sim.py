@@ -13,6 +13,7 @@ from schemas import keys
 from schemas.codes import ErrorCode
 from schemas.geometry import Pose
 from schemas.sim import (
+    Empty,
     FingersCommand,
     FingersState,
     HardwareState,
@@ -43,7 +44,9 @@ class SimClient:
 
     def get_model_state(self, model_name: str) -> Pose:
         """The pose of a model in ``world``."""
-        reply: ModelState = self._client("get_model_state", ModelState).call(ModelName(model_name))
+        reply: ModelState = self._client(keys.GET_MODEL_STATE, ModelState).call(
+            ModelName(model_name)
+        )
         return reply.pose
 
     def get_model_states(self, model_names: Sequence[str]) -> dict[str, Pose]:
@@ -54,7 +57,7 @@ class SimClient:
     def request_model_states(self, model_names: Sequence[str]) -> Callable[[], dict[str, Pose]]:
         """Ask for :meth:`get_model_states` now and return at once; the returned function
         waits for the answers."""
-        client = self._client("get_model_state", ModelState)
+        client = self._client(keys.GET_MODEL_STATE, ModelState)
         pending = [(name, client.request(ModelName(name))) for name in model_names]
 
         def poses() -> dict[str, Pose]:
@@ -71,28 +74,30 @@ class SimClient:
 
     def set_model_state(self, model_name: str, pose: Pose) -> None:
         """Move a model to ``pose`` in ``world`` (at rest)."""
-        self._client("set_model_state", Ok).call(ModelState(model_name, pose))
+        self._client(keys.SET_MODEL_STATE, Ok).call(ModelState(model_name, pose))
 
     def list_models(self) -> list[str]:
         """The names of the models in the world."""
-        reply: ModelList = self._client("list_models", ModelList).call({})
+        reply: ModelList = self._client(keys.LIST_MODELS, ModelList).call(Empty())
         return reply.models
 
     def spawn_model(self, request: SpawnModel) -> None:
         """Add a box or cylinder to the world."""
-        self._client("spawn_model", Ok).call(request)
+        self._client(keys.SPAWN_MODEL, Ok).call(request)
 
     def delete_model(self, model_name: str) -> None:
         """Remove a model from the world."""
-        self._client("delete_model", Ok).call(ModelName(model_name))
+        self._client(keys.DELETE_MODEL, Ok).call(ModelName(model_name))
 
     def reset(self) -> None:
         """Every model back to its first pose, the arm at its waiting pose, the gripper open."""
-        self._client("reset", Ok).call({})
+        self._client(keys.RESET, Ok).call(Empty())
 
     def snapshot(self, request: Snapshot | None = None) -> bytes:
         """A PNG picture of the scene."""
-        reply: SnapshotReply = self._client("snapshot", SnapshotReply).call(request or Snapshot())
+        reply: SnapshotReply = self._client(keys.SNAPSHOT, SnapshotReply).call(
+            request or Snapshot()
+        )
         return reply.png
 
 
@@ -101,13 +106,13 @@ class HardwareClient:
 
     def __init__(self, session: zenoh.Session, fleet: str, timeout: float = 5.0) -> None:
         self._vacuum = ServiceClient[VacuumState](
-            session, keys.hw_key(fleet, "vacuum"), VacuumState, timeout=timeout
+            session, keys.hw_key(fleet, keys.VACUUM), VacuumState, timeout=timeout
         )
         self._fingers = ServiceClient[FingersState](
-            session, keys.hw_key(fleet, "fingers"), FingersState, timeout=timeout
+            session, keys.hw_key(fleet, keys.FINGERS), FingersState, timeout=timeout
         )
         self._state = ServiceClient[HardwareState](
-            session, keys.hw_key(fleet, "state"), HardwareState, timeout=timeout
+            session, keys.hw_key(fleet, keys.HW_STATE), HardwareState, timeout=timeout
         )
 
     def vacuum(self, enable: bool) -> VacuumState:

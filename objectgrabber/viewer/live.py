@@ -28,7 +28,7 @@ from schemas.action import StatusMessage
 from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Pose, PoseStamped, TransformStamped
-from schemas.sim import ModelList, ModelName, ModelState
+from schemas.sim import Empty, ModelList, ModelName, ModelState
 from schemas.trajectory import JointState
 from schemas.viewer import GoalKeyPoses, key_poses_key
 
@@ -82,10 +82,10 @@ class LiveFeed:
         self._robot_model = robot_model
         self._period = 1.0 / max(poll_rate, 0.1)
         self._list = ServiceClient[ModelList](
-            session, keys.sim_key(fleet, "list_models"), ModelList, timeout=QUERY_TIMEOUT
+            session, keys.sim_key(fleet, keys.LIST_MODELS), ModelList, timeout=QUERY_TIMEOUT
         )
         self._get = ServiceClient[ModelState](
-            session, keys.sim_key(fleet, "get_model_state"), ModelState, timeout=QUERY_TIMEOUT
+            session, keys.sim_key(fleet, keys.GET_MODEL_STATE), ModelState, timeout=QUERY_TIMEOUT
         )
         self._frames = ServiceClient[TransformStamped](
             session, keys.service_key(fleet, keys.FRAMES), TransformStamped, timeout=QUERY_TIMEOUT
@@ -109,7 +109,7 @@ class LiveFeed:
             declare(keys.service_key(self.fleet, keys.JOINT_STATES), self._on_joints),
             declare(key_poses_key(self.fleet), self._on_key_poses),
             declare(
-                keys.action_key(keys.service_key(self.fleet, keys.OBJECT_GRABBER), "status"),
+                keys.action_key(keys.service_key(self.fleet, keys.OBJECT_GRABBER), keys.STATUS),
                 self._on_status,
             ),
         ]
@@ -197,7 +197,7 @@ class LiveFeed:
             started = time.monotonic()
             try:
                 if not names or started - listed >= LIST_PERIOD:
-                    models = self._list.call({}).models
+                    models = self._list.call(Empty()).models
                     names = [n for n in models if n != self._robot_model]
                     listed = started
                 found: dict[str, Matrix] = {}

@@ -14,6 +14,7 @@ from compose.fleet import FleetSpec
 from objectgrabber.bus.node import Node
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from robots.spec import load_robot
+from schemas import keys
 from schemas.cart_move import CartMoveGoal, CartMoveResult
 from schemas.codes import CartReturn
 from services.cart_move.collision import CollisionChecker
@@ -39,10 +40,10 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     server = CartMoveServer(node, planner, scene)
     server.wait_for_joints(timeout=args.wait)
     node.action_server(
-        "cart_move",
+        keys.CART_MOVE,
         CartMoveGoal,
         server.run,
-        lambda message: CartMoveResult(int(CartReturn.PATH_NOT_VALID), message),
+        lambda message: CartMoveResult(CartReturn.PATH_NOT_VALID, message),
         one_at_a_time=False,
         accept=server.accept,
     )
@@ -65,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node("cart_move", setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(keys.CART_MOVE, setup, description=__doc__ or "", add_arguments=add_arguments)
 
 
 if __name__ == "__main__":

@@ -29,11 +29,13 @@ from objectgrabber.bus.node import Node
 from objectgrabber.bus.service import ServiceClient
 from schemas import keys
 from schemas.cart_move import PLAN_CHAIN, CartMoveFeedback, CartMoveGoal, CartMoveResult
-from schemas.codes import CartCommand, CartReturn, GoalStatus
+from schemas.codes import CartCommand, CartReturn, GoalStatus, TrajectoryError
+from schemas.frames import FrameRequest
 from schemas.geometry import Header, PoseStamped, TransformStamped
 from schemas.trajectory import (
     Clock,
     FollowJointTrajectoryFeedback,
+    FollowJointTrajectoryGoal,
     FollowJointTrajectoryResult,
     JointState,
     JointTrajectory,
@@ -152,7 +154,7 @@ class CartMoveServer:
             return np.eye(4)
         if frame not in self._frames:
             try:
-                reply = self._frames_client.call({"target_frame": "world", "source_frame": frame})
+                reply = self._frames_client.call(FrameRequest("world", frame))
             except ServiceError as exc:
                 raise CommandFailed(
                     CartReturn.PATH_NOT_VALID, f"frame {frame!r}: {exc.message}"
@@ -187,7 +189,7 @@ class CartMoveServer:
         except ValueError:
             known = ", ".join(f"{c.value} {c.name}" for c in CartCommand)
             return CartMoveResult(
-                int(CartReturn.COMMAND_CODE_NOT_RECOGNIZED),
+                CartReturn.COMMAND_CODE_NOT_RECOGNIZED,
                 f"unknown command_code {goal.command_code}; known: {known}",
             )
         try:
@@ -200,7 +202,7 @@ class CartMoveServer:
         except CommandFailed as exc:
             return CartMoveResult(int(exc.code), exc.message, goal.plan_id)
         except MotionError as exc:
-            return CartMoveResult(int(CartReturn.PATH_NOT_VALID), str(exc), goal.plan_id)
+            return CartMoveResult(CartReturn.PATH_NOT_VALID, str(exc), goal.plan_id)
 
     def _q_start(self, goal: CartMoveGoal) -> np.ndarray:
         if goal.q_start:
@@ -222,7 +224,9 @@ class CartMoveServer:
         """Every command but execution."""
         if code == CartCommand.ARM_TEST_MODE:
             q, _ = self.current()
-            return CartMoveResult(0, f"cart_move ready ({len(q)} joints)", q_arm=q.tolist())
+            return CartMoveResult(
+                CartReturn.SUCCESS, f"cart_move ready ({len(q)} joints)", q_arm=q.tolist()
+            )
         if code in (CartCommand.GET_TOOL_POSE, CartCommand.GET_Q_DATA):
             q, _ = self.current()
             frame = (
@@ -382,7 +386,7 @@ class CartMoveServer:
             handle.publish_feedback(CartMoveFeedback(fb.progress, fb.time, "executing"))
 
         try:
-            goal = self._follow.send_goal({"trajectory": trajectory}, on_feedback)
+            goal = self._follow.send_goal(FollowJointTrajectoryGoal(trajectory), on_feedback)
         except BusError as exc:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
         started = self.sim_time
@@ -410,7 +414,7 @@ class CartMoveServer:
         pose = self._tool_stamped(q_end, "system_ref_frame")
         if timed_out:
             return CartMoveResult(
-                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                CartReturn.NOT_FINISHED_BEFORE_TIMEOUT,
                 f"not finished within {bound:.2f} s of simulated time; stopped",
                 plan_id,
                 duration,
@@ -419,16 +423,16 @@ class CartMoveServer:
             )
         if outcome.status == GoalStatus.CANCELED or handle.cancel_requested:
             return CartMoveResult(
-                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                CartReturn.NOT_FINISHED_BEFORE_TIMEOUT,
                 f"cancelled: {outcome.result.message}",
                 plan_id,
                 duration,
                 q_end.tolist(),
                 pose,
             )
-        if outcome.result.error_code != 0:
+        if outcome.result.error_code != TrajectoryError.SUCCESSFUL:
             return CartMoveResult(
-                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT),
+                CartReturn.NOT_FINISHED_BEFORE_TIMEOUT,
                 f"executor: {outcome.result.message}",
                 plan_id,
                 duration,

@@ -19,6 +19,7 @@ from compose.fleet import FleetSpec
 from objectgrabber.bus.action import GoalHandle
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
+from schemas import keys
 from schemas.codes import ErrorCode, TrajectoryError
 from schemas.sim import (
     Empty,
@@ -86,7 +87,7 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
     except InvalidTrajectoryError as exc:
         return FollowJointTrajectoryResult(exc.error_code, str(exc))
     except ArmBusyError as exc:
-        return FollowJointTrajectoryResult(int(TrajectoryError.INVALID_GOAL), str(exc))
+        return FollowJointTrajectoryResult(TrajectoryError.INVALID_GOAL, str(exc))
     cancelled = False
     last_feedback = 0.0
     while not execution.wait(CANCEL_POLL):
@@ -107,9 +108,9 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the world, serve everything, start the simulation thread."""
     world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui)
     node.add_closable(world)
-    joint_states = node.publisher("joint_states")
-    clock = node.publisher("clock")
-    hw_state = node.publisher("hw/state")
+    joint_states = node.publisher(keys.JOINT_STATES)
+    clock = node.publisher(keys.CLOCK)
+    hw_state = node.publisher(keys.hw(keys.HW_STATE))
 
     def publish_state() -> None:
         with world.lock:  # a state published after a reset is never the older one
@@ -128,24 +129,26 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     )
 
     node.action_server(
-        "follow_joint_trajectory",
+        keys.FOLLOW_JOINT_TRAJECTORY,
         FollowJointTrajectoryGoal,
         lambda handle: follow(world, handle),
-        lambda message: FollowJointTrajectoryResult(int(TrajectoryError.INVALID_GOAL), message),
+        lambda message: FollowJointTrajectoryResult(TrajectoryError.INVALID_GOAL, message),
     )
     node.service(
-        "sim/get_model_state",
+        keys.sim(keys.GET_MODEL_STATE),
         ModelName,
         guarded(lambda r: ModelState(r.model_name, world.get_model_state(r.model_name))),
     )
     node.service(
-        "sim/set_model_state",
+        keys.sim(keys.SET_MODEL_STATE),
         ModelState,
         guarded(acknowledged(lambda r: world.set_model_state(r.model_name, r.pose))),
     )
-    node.service("sim/list_models", Empty, guarded(lambda r: ModelList(world.list_models())))
     node.service(
-        "sim/spawn_model",
+        keys.sim(keys.LIST_MODELS), Empty, guarded(lambda r: ModelList(world.list_models()))
+    )
+    node.service(
+        keys.sim(keys.SPAWN_MODEL),
         SpawnModel,
         guarded(
             acknowledged(
@@ -156,22 +159,24 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         ),
     )
     node.service(
-        "sim/delete_model",
+        keys.sim(keys.DELETE_MODEL),
         ModelName,
         guarded(acknowledged(lambda r: world.delete_model(r.model_name))),
     )
-    node.service("sim/reset", Empty, guarded(acknowledged(lambda r: reset())))
+    node.service(keys.sim(keys.RESET), Empty, guarded(acknowledged(lambda r: reset())))
     node.service(
-        "sim/snapshot",
+        keys.sim(keys.SNAPSHOT),
         Snapshot,
         guarded(lambda r: SnapshotReply(world.snapshot(r.width, r.height, r.eye, r.target))),
         workers=1,
     )
-    node.service("hw/vacuum", VacuumCommand, guarded(lambda r: world.set_vacuum(r.enable)))
+    node.service(keys.hw(keys.VACUUM), VacuumCommand, guarded(lambda r: world.set_vacuum(r.enable)))
     node.service(
-        "hw/fingers", FingersCommand, guarded(lambda r: world.set_fingers(r.position, r.max_effort))
+        keys.hw(keys.FINGERS),
+        FingersCommand,
+        guarded(lambda r: world.set_fingers(r.position, r.max_effort)),
     )
-    node.service("hw/state", Empty, guarded(lambda r: world.hardware_state()))
+    node.service(keys.hw(keys.HW_STATE), Empty, guarded(lambda r: world.hardware_state()))
     loop.start()
     node.add_closable(loop)
     log.info("%s world loaded; rate %s", fleet.robot, args.rate)
@@ -192,7 +197,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node("executor", setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(keys.EXECUTOR, setup, description=__doc__ or "", add_arguments=add_arguments)
 
 
 if __name__ == "__main__":

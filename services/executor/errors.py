@@ -50,10 +50,10 @@ class ArmBusyError(ExecutorError):
 class InvalidTrajectoryError(ExecutorError, ValueError):
     """A trajectory that cannot be executed; ``error_code`` is control_msgs' code for it."""
 
-    error_code: int = int(TrajectoryError.INVALID_GOAL)
+    error_code: int = TrajectoryError.INVALID_GOAL
 
 
 class InvalidJointsError(InvalidTrajectoryError):
     """A trajectory naming joints the arm does not have (or naming one twice)."""
 
-    error_code: int = int(TrajectoryError.INVALID_JOINTS)
+    error_code: int = TrajectoryError.INVALID_JOINTS

@@ -159,7 +159,7 @@ class TrajectoryExecution:
         self,
         message: str,
         hold: FloatArray,
-        code: int = int(TrajectoryError.PATH_TOLERANCE_VIOLATED),
+        code: int = TrajectoryError.PATH_TOLERANCE_VIOLATED,
     ) -> None:
         """End now with ABORTED and ``code``; the arm holds ``hold`` [rad]."""
         self._setpoint = (hold.copy(), np.zeros_like(hold))
@@ -194,7 +194,7 @@ class TrajectoryExecution:
             self._setpoint = desired
             self._finish(
                 GoalStatus.SUCCEEDED,
-                int(TrajectoryError.SUCCESSFUL),
+                TrajectoryError.SUCCESSFUL,
                 f"reached the goal in {self._elapsed:.3f} s (largest error "
                 f"{abs(self._error[worst]):.2g} rad on {self.trajectory.names[worst]!r})",
             )
@@ -206,7 +206,7 @@ class TrajectoryExecution:
                 self.tolerances.goal_tolerance,
                 f" {self.tolerances.goal_time} s after the last point",
             )
-            self.abort(message, q, int(TrajectoryError.GOAL_TOLERANCE_VIOLATED))
+            self.abort(message, q, TrajectoryError.GOAL_TOLERANCE_VIOLATED)
             return self._setpoint
         self._setpoint = desired
         self._elapsed += self._dt
@@ -220,7 +220,7 @@ class TrajectoryExecution:
         if self._stop_elapsed >= self._stop.duration:
             self._finish(
                 GoalStatus.CANCELED,
-                int(TrajectoryError.SUCCESSFUL),
+                TrajectoryError.SUCCESSFUL,
                 f"canceled at {self._elapsed:.3f} s; stopped in {self._stop.duration:.3f} s",
             )
             return self._setpoint

@@ -14,6 +14,7 @@ from objectgrabber import transforms as tf
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
 from robots.spec import load_robot
+from schemas import keys
 from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, TransformStamped
@@ -39,12 +40,12 @@ def handle(tree: FrameTree, request: FrameRequest) -> TransformStamped:
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the robot's static frames."""
     tree = FrameTree(load_robot(fleet.robot).frames)
-    node.service("frames", FrameRequest, lambda req: handle(tree, req))
+    node.service(keys.FRAMES, FrameRequest, lambda req: handle(tree, req))
 
 
 def main() -> int:
     """Entry point."""
-    return run_node("frames", setup, description=__doc__ or "")
+    return run_node(keys.FRAMES, setup, description=__doc__ or "")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from objectgrabber.bus.node import Node
 from objectgrabber.sdk.sim import HardwareClient
 from robots.catalogue import GripperSpec, load_gripper_catalogue
 from robots.spec import load_robot
+from schemas import keys
 from schemas.codes import ErrorCode, GripperCommand
 from schemas.gripper import GripperReply, GripperRequest
 from services.gripper.drivers import GripperDriver, make_driver
@@ -65,12 +66,12 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     driver = make_driver(
         spec, load_robot(fleet.robot).gripper_hardware, HardwareClient(node.session, node.fleet)
     )
-    node.service("gripper", GripperRequest, lambda req: handle(driver, spec, req), workers=1)
+    node.service(keys.GRIPPER, GripperRequest, lambda req: handle(driver, spec, req), workers=1)
 
 
 def main() -> int:
     """Entry point."""
-    return run_node("gripper", setup, description=__doc__ or "")
+    return run_node(keys.GRIPPER, setup, description=__doc__ or "")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ import sys
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
+from schemas import keys
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
 from services.manip_query.errors import ManipQueryError
 from services.manip_query.knowledge import answer, default_catalogues
@@ -47,12 +48,12 @@ def handle(request: ManipQueryRequest) -> ManipQueryReply:
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the catalogues once and serve queries (cheap: answered inline)."""
     default_catalogues()
-    node.service("manip_query", ManipQueryRequest, handle)
+    node.service(keys.MANIP_QUERY, ManipQueryRequest, handle)
 
 
 def main() -> int:
     """Entry point."""
-    return run_node("manip_query", setup, description=__doc__ or "")
+    return run_node(keys.MANIP_QUERY, setup, description=__doc__ or "")
 
 
 if __name__ == "__main__":

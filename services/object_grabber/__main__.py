@@ -14,6 +14,7 @@ import sys
 
 from compose.fleet import FleetSpec
 from objectgrabber.bus.node import Node
+from schemas import keys
 from schemas.codes import GrabberReturn, GripperCommand
 from schemas.object_grabber import ObjectGrabberGoal, ObjectGrabberResult
 from schemas.viewer import KEY_POSES
@@ -21,7 +22,7 @@ from services.object_grabber.layers import Layers
 from services.object_grabber.tasks import Grabber
 from services.runtime import run_node
 
-log = logging.getLogger("object_grabber")
+log = logging.getLogger(keys.OBJECT_GRABBER)
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
@@ -29,15 +30,15 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     gripper_id = int(node.param("gripper_id", timeout=args.wait))
     node.wait_for_dependencies(timeout=args.wait)
     layers = Layers(node.session, node.fleet, gripper_id)
-    holding = layers.gripper(int(GripperCommand.TEST_GRASP)).holding
+    holding = layers.gripper(GripperCommand.TEST_GRASP).holding
     log.info("gripper %d is %s", gripper_id, "holding an object" if holding else "empty")
     key_poses = node.publisher(KEY_POSES)
     grabber = Grabber(layers, key_poses.put)
     node.action_server(
-        "object_grabber",
+        keys.OBJECT_GRABBER,
         ObjectGrabberGoal,
         grabber.run,
-        lambda message: ObjectGrabberResult(int(GrabberReturn.LOWER_LAYER_UNAVAILABLE), message),
+        lambda message: ObjectGrabberResult(GrabberReturn.LOWER_LAYER_UNAVAILABLE, message),
     )
 
 
@@ -50,7 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node("object_grabber", setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(
+        keys.OBJECT_GRABBER, setup, description=__doc__ or "", add_arguments=add_arguments
+    )
 
 
 if __name__ == "__main__":

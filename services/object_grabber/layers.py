@@ -123,7 +123,7 @@ class Layers:
         on_feedback: Callable[[CartMoveFeedback], None] | None = None,
     ) -> CartMoveResult:
         """Execute a plan; on ``cancel`` stop the arm (bounded) and raise :class:`Cancelled`."""
-        goal = CartMoveGoal(int(CartCommand.EXECUTE_PLANNED_PATH), plan_id=plan_id)
+        goal = CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH, plan_id=plan_id)
         try:
             handle = self._cart.send_goal(goal, on_feedback)
         except GoalRejectedError as exc:

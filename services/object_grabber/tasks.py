@@ -38,9 +38,9 @@ _PLAN_FAILURES = (
 
 #: The manip_query questions of one strategy's poses, in the order of a task's motions.
 _POSE_QUERIES = (
-    int(QueryCode.GET_APPROACH_POSE_TRANSFORMS),
-    int(QueryCode.GET_GRASP_POSE_TRANSFORMS),
-    int(QueryCode.GET_DEPART_POSE_TRANSFORMS),
+    QueryCode.GET_APPROACH_POSE_TRANSFORMS,
+    QueryCode.GET_GRASP_POSE_TRANSFORMS,
+    QueryCode.GET_DEPART_POSE_TRANSFORMS,
 )
 
 
@@ -110,7 +110,9 @@ class Grabber:
             )
         if code == ActionCode.SET_SPEED_FACTOR:
             self.speed_factor = goal.speed_factor
-            return ObjectGrabberResult(0, f"speed factor set to {goal.speed_factor}")
+            return ObjectGrabberResult(
+                GrabberReturn.SUCCESS, f"speed factor set to {goal.speed_factor}"
+            )
         if code == ActionCode.MOVE_TO_WAITING_POSE:
             return self._waiting_pose(handle, goal)
         if code == ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL:
@@ -134,7 +136,7 @@ class Grabber:
 
     def _gripper_state(self) -> str:
         try:
-            reply = self.layers.gripper(int(GripperCommand.TEST_GRASP))
+            reply = self.layers.gripper(GripperCommand.TEST_GRASP)
         except GrabberFailure as exc:
             return f"gripper state unknown ({exc.message})"
         return "gripper holding an object" if reply.holding else "gripper holding nothing"
@@ -250,7 +252,7 @@ class Grabber:
 
         The preferred strategy's poses are asked together with the list of strategies (one
         round trip when it is available, as it most often is)."""
-        listed = self.layers.manip_soon(object_id, [int(QueryCode.GRASP_STRATEGY_OPTIONS_QUERY)])
+        listed = self.layers.manip_soon(object_id, [QueryCode.GRASP_STRATEGY_OPTIONS_QUERY])
         preferred_poses = self.layers.manip_soon(object_id, _POSE_QUERIES, preferred)
         reply = listed()[0]
         strategies = list(reply.grasp_strategy_options)
@@ -322,7 +324,7 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "plan", 0.0)
-        held = self.layers.gripper_soon(int(GripperCommand.TEST_GRASP))
+        held = self.layers.gripper_soon(GripperCommand.TEST_GRASP)
         options = self._options(goal.object_id, goal.grasp_option)
         if held().holding:
             raise GrabberFailure(
@@ -372,7 +374,7 @@ class Grabber:
         moved += self._execute(
             handle, depart, "depart", 0.75, 0.25, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
-        if not self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+        if not self.layers.gripper(GripperCommand.TEST_GRASP).holding:
             raise GrabberFailure(
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER, "the object was lost during the depart"
             )
@@ -388,7 +390,7 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "verify", 0.0)
-        held = self.layers.gripper_soon(int(GripperCommand.TEST_GRASP))
+        held = self.layers.gripper_soon(GripperCommand.TEST_GRASP)
         options = self._options(goal.object_id, goal.grasp_option, self.last_choice)
         if not held().holding:
             raise GrabberFailure(
@@ -415,11 +417,13 @@ class Grabber:
         moved += self._execute(
             handle, depart, "depart", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
-        if self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding:
+        if self.layers.gripper(GripperCommand.TEST_GRASP).holding:
             raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "still holding after the release")
         self.last_choice = None
         self._feedback(handle, "done", 1.0)
-        return ObjectGrabberResult(0, f"dropped off object {goal.object_id}", moved)
+        return ObjectGrabberResult(
+            GrabberReturn.SUCCESS, f"dropped off object {goal.object_id}", moved
+        )
 
     def _straddle(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
@@ -444,7 +448,9 @@ class Grabber:
                 Motion(descend, "descend", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
             ],
         )
-        return ObjectGrabberResult(0, f"straddling object {goal.object_id}", moved)
+        return ObjectGrabberResult(
+            GrabberReturn.SUCCESS, f"straddling object {goal.object_id}", moved
+        )
 
     def _waiting_pose(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
@@ -452,7 +458,7 @@ class Grabber:
         self._feedback(handle, "plan", 0.0)
         plan = self.layers.cart(
             CartMoveGoal(
-                int(CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE), speed_factor=self._speed(goal)
+                CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE, speed_factor=self._speed(goal)
             )
         )
         if not self.layers.cart_ok(plan):
@@ -460,7 +466,7 @@ class Grabber:
         moved = self._execute(
             handle, plan, "waiting_pose", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH
         )
-        return ObjectGrabberResult(0, "at the waiting pose", moved)
+        return ObjectGrabberResult(GrabberReturn.SUCCESS, "at the waiting pose", moved)
 
     def _cart_goal(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
@@ -469,7 +475,7 @@ class Grabber:
         self._feedback(handle, "plan", 0.0)
         plan = self.layers.cart(
             CartMoveGoal(
-                int(CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE),
+                CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE,
                 des_pose_gripper=pose,
                 speed_factor=self._speed(goal),
             )
@@ -479,4 +485,4 @@ class Grabber:
         moved = self._execute(
             handle, plan, "move", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE
         )
-        return ObjectGrabberResult(0, "at the desired gripper pose", moved)
+        return ObjectGrabberResult(GrabberReturn.SUCCESS, "at the desired gripper pose", moved)

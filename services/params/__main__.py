@@ -16,6 +16,7 @@ import msgspec
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
+from schemas import keys
 from schemas.codes import ErrorCode
 from schemas.params import ParamSetRequest, ParamValueReply
 from services.runtime import run_node
@@ -68,7 +69,7 @@ def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValue
     parts = rest.split("/")
     if len(parts) == 1 and parts[0]:
         return ParamValueReply(parts[0], store.get(parts[0]))
-    if len(parts) == 2 and parts[1] == "set":
+    if len(parts) == 2 and parts[1] == keys.SET:
         req = msgspec.convert(request, ParamSetRequest)
         return ParamValueReply(parts[0], store.set(parts[0], req.value))
     raise ServiceError(
@@ -81,13 +82,15 @@ def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValue
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the fleet's parameters."""
     store = ParamStore(fleet.params)
-    prefix = node.key("params")
-    node.service("params/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True)
+    prefix = node.key(keys.PARAMS)
+    node.service(
+        f"{keys.PARAMS}/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True
+    )
 
 
 def main() -> int:
     """Entry point."""
-    return run_node("params", setup, description=__doc__ or "")
+    return run_node(keys.PARAMS, setup, description=__doc__ or "")
 
 
 if __name__ == "__main__":

@@ -11,13 +11,11 @@ import json
 import math
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import msgspec
 import zenoh
 
 from compose.fleet import load_fleet
@@ -25,7 +23,9 @@ from compose.runfolder import run_root
 from compose.testing import Fleet
 from examples.object_grabber_client import PLACE
 from objectgrabber import transforms as tf
+from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.session import default_endpoints, open_client
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.recording import RunRecorder, RunRecording
 from objectgrabber.sdk.sim import SimClient
 from schemas import keys
@@ -84,23 +84,26 @@ class SimClock:
     """The latest simulated time from ``grabber/<fleet>/clock``."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
-        self.time = math.nan
-        self._event = threading.Event()
-        self._sub = session.declare_subscriber(keys.service_key(fleet, keys.CLOCK), self._on)
+        self._sub = Subscriber(session, keys.service_key(fleet, keys.CLOCK), Clock)
 
-    def _on(self, sample: Any) -> None:
-        self.time = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock).time
-        self._event.set()
+    @property
+    def time(self) -> float:
+        """The latest simulated time [s] (NaN before the first clock message)."""
+        latest = self._sub.latest
+        return math.nan if latest is None else latest.time
 
     def now(self, timeout: float = 5.0) -> float:
         """The simulated time [s]; raises DemoError if the clock is silent."""
-        if not self._event.wait(timeout):
-            raise DemoError("no clock messages from the executor")
-        return self.time
+        if not math.isnan(self.time):
+            return self.time
+        try:
+            return self._sub.wait(timeout).time
+        except BusTimeoutError:
+            raise DemoError("no clock messages from the executor") from None
 
     def close(self) -> None:
         """Stop listening."""
-        self._sub.undeclare()
+        self._sub.close()
 
 
 def block_error(sim: SimClient) -> tuple[float, float]:

@@ -18,6 +18,7 @@ from typing import Any
 import msgspec
 import zenoh
 
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.sdk.sim import SimClient
 from robots.spec import load_robot
 from schemas import keys
@@ -62,23 +63,23 @@ class RunRecorder:
         self._last_stage = ""
         self._worker = threading.Thread(target=self._snap_loop, name="recorder", daemon=True)
         self._worker.start()
-        self._subs = [
-            session.declare_subscriber(
-                keys.action_key(keys.service_key(fleet, keys.OBJECT_GRABBER), "feedback/*"),
-                self._on_feedback,
+        grabber = keys.service_key(fleet, keys.OBJECT_GRABBER)
+        self._subs: list[Subscriber[Any]] = [
+            Subscriber(
+                session, keys.feedback_key(grabber, "*"), FeedbackMessage, self._on_feedback
             ),
-            session.declare_subscriber(keys.service_key(fleet, keys.JOINT_STATES), self._on_js),
+            Subscriber(
+                session, keys.service_key(fleet, keys.JOINT_STATES), JointState, self._on_js
+            ),
         ]
 
-    def _on_feedback(self, sample: Any) -> None:
-        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=FeedbackMessage)
+    def _on_feedback(self, msg: FeedbackMessage) -> None:
         feedback = msgspec.convert(msg.feedback, ObjectGrabberFeedback)
         if feedback.stage != self._last_stage and feedback.stage in PICTURES:
             self._jobs.put(PICTURES[feedback.stage])
         self._last_stage = feedback.stage
 
-    def _on_js(self, sample: Any) -> None:
-        state = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
+    def _on_js(self, state: JointState) -> None:
         with self._lock:
             self._states.append(state)
 
@@ -96,7 +97,7 @@ class RunRecorder:
     def finish(self) -> RunRecording:
         """Stop recording, wait for pending pictures, draw the joint plot."""
         for sub in self._subs:
-            sub.undeclare()
+            sub.close()
         self._jobs.put(None)
         self._worker.join(60.0)
         with self._lock:

@@ -7,17 +7,17 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
-import msgspec
 import pytest
 import zenoh
 
 from objectgrabber.bus.session import open_client
+from objectgrabber.bus.subscriber import Subscriber
+from schemas import keys
 from schemas.trajectory import JointState
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -177,6 +177,22 @@ class FleetHandle:
         self.session.close()
         self.fleet.stop()
 
+    def reset_world(self, timeout: float = 10.0) -> None:
+        """Reset the simulated world and wait until cart_move (and so every layer above it)
+        sees the arm back at its waiting pose."""
+        from objectgrabber.sdk import SimClient
+        from objectgrabber.sdk.arm import ArmMotionCommander
+        from robots.spec import load_robot
+
+        SimClient(self.session, self.name).reset()
+        arm = ArmMotionCommander(self.session, self.name)
+        waiting = load_robot(self.name).arm.waiting_pose
+
+        def at_waiting_pose() -> bool:
+            return all(abs(q - w) < 1e-3 for q, w in zip(arm.get_q_data(), waiting, strict=True))
+
+        assert wait_until(at_waiting_pose, timeout, interval=0.01), "cart_move missed the reset"
+
 
 _FLEETS: dict[str, FleetHandle] = {}
 
@@ -200,17 +216,24 @@ def _stop_shared_fleets() -> Iterator[None]:
     _FLEETS.clear()
 
 
+def joint_states(
+    session: zenoh.Session, fleet: str, callback: Callable[[JointState], None] | None = None
+) -> Subscriber[JointState]:
+    """The tests' one joint_states subscriber (typed; close it): ``.wait(timeout, until)`` for
+    the next message, ``.latest`` for the last one, ``callback`` for every one."""
+    return Subscriber(session, keys.service_key(fleet, keys.JOINT_STATES), JointState, callback)
+
+
+def joints_after(sub: Subscriber[JointState], seconds: float, timeout: float = 10.0) -> JointState:
+    """The first joint_states message ``seconds`` of simulated time after the next one."""
+    start = sub.wait(timeout).stamp
+    return sub.wait(timeout, until=lambda m: m.stamp >= start + seconds)
+
+
 def latest_joints(bus: Bus, fleet: str, timeout: float = 5.0) -> JointState:
     """The next joint_states message of ``fleet`` (bounded wait)."""
-    box: list[JointState] = []
-    got = threading.Event()
-
-    def on_sample(sample: Any) -> None:
-        if not got.is_set():
-            box.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
-            got.set()
-
-    sub = bus.session.declare_subscriber(f"grabber/{fleet}/joint_states", on_sample)
-    assert got.wait(timeout), "no joint_states"
-    sub.undeclare()
-    return box[0]
+    sub = joint_states(bus.session, fleet)
+    try:
+        return sub.wait(timeout)
+    finally:
+        sub.close()

@@ -17,6 +17,9 @@ from fixtures.countdown import CountdownFeedback, CountdownResult
 from objectgrabber.bus.action import ActionClient, new_goal_id
 from objectgrabber.bus.errors import GoalRejectedError, ServerGoneError, ServiceError
 from objectgrabber.bus.service import ServiceClient
+from objectgrabber.bus.subscriber import Subscriber
+from schemas import keys
+from schemas.action import StatusMessage
 from schemas.codes import CancelReturn, GoalStatus
 
 KEY = "grabber/t/countdown"
@@ -58,10 +61,17 @@ def test_nonzero_code_ends_aborted(server: Bus) -> None:
     assert outcome.status == GoalStatus.ABORTED and outcome.result.return_code == 3
 
 
+def running_goal(c: ActionClient[Any, CountdownResult], steps: int) -> Any:
+    """A goal of ``steps`` 10 ms steps, returned once its first feedback arrived (it runs)."""
+    started = threading.Event()
+    goal = c.send_goal({"steps": steps, "period": 0.01}, lambda fb: started.set())
+    assert started.wait(5), "no feedback"
+    return goal
+
+
 def test_cancel_mid_goal(server: Bus) -> None:
     c = client(server)
-    goal = c.send_goal({"steps": 1000, "period": 0.01})
-    time.sleep(0.1)
+    goal = running_goal(c, 1000)
     reply = goal.cancel()
     assert reply.return_code == CancelReturn.ERROR_NONE and reply.goals_canceling == [goal.goal_id]
     outcome = goal.result(timeout=5)
@@ -103,33 +113,30 @@ def test_result_kept_after_the_goal_ends(server: Bus) -> None:
 
 
 def test_status_publication(server: Bus) -> None:
-    statuses: list[Any] = []
-    lock = threading.Lock()
-
-    def on_sample(sample: Any) -> None:
-        import msgspec
-
-        with lock:
-            statuses.append(msgspec.msgpack.decode(sample.payload.to_bytes()))
-
-    sub = server.session.declare_subscriber(KEY + "/_action/status", on_sample)
-    time.sleep(0.2)
-    outcome = client(server).run({"steps": 2, "period": 0.02}, timeout=5)
-    assert wait_until(
-        lambda: any(
-            e["goal_id"] == outcome.goal_id and e["status"] == 4
-            for s in statuses
-            for e in s["status_list"]
-        ),
-        2.0,
+    statuses: list[StatusMessage] = []
+    sub = Subscriber(
+        server.session, keys.action_key(KEY, keys.STATUS), StatusMessage, statuses.append
     )
-    sub.undeclare()
+    try:
+        # the subscription reaches the server's publisher after a while: warm up until the
+        # first status arrives, then watch one goal from start to end
+        assert wait_until(
+            lambda: client(server).run({"steps": 1, "period": 0.0}, timeout=5) and statuses, 5.0
+        )
+        outcome = client(server).run({"steps": 2, "period": 0.02}, timeout=5)
+        ended = (outcome.goal_id, GoalStatus.SUCCEEDED)
+        assert wait_until(lambda: any(ended in _entries(m) for m in list(statuses)), 2.0)
+    finally:
+        sub.close()
+
+
+def _entries(message: StatusMessage) -> set[tuple[str, int]]:
+    return {(e.goal_id, e.status) for e in message.status_list}
 
 
 def test_server_killed_mid_goal_is_reported_within_a_second(server: Bus) -> None:
     c = client(server)
-    goal = c.send_goal({"steps": 10_000, "period": 0.01})
-    time.sleep(0.2)
+    goal = running_goal(c, 10_000)
     errors: list[BaseException] = []
     done = threading.Event()
     t_kill = 0.0

@@ -3,18 +3,15 @@ timing, collisions, bad input) and the ArmMotionCommander SDK."""
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
 
-import msgspec
 import numpy as np
 import pytest
-from conftest import FleetHandle, run_cli, shared_fleet
+from conftest import FleetHandle, joint_states, joints_after, run_cli, shared_fleet
 
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
-from objectgrabber.sdk import SimClient
 from objectgrabber.sdk.arm import ArmMotionCommander
 from objectgrabber.sdk.errors import MotionFailed
 from robots.spec import load_robot
@@ -36,8 +33,7 @@ def fleet(request: pytest.FixtureRequest) -> FleetHandle:
 
 @pytest.fixture
 def arm(fleet: FleetHandle) -> ArmMotionCommander:
-    SimClient(fleet.session, fleet.name).reset()
-    time.sleep(0.1)
+    fleet.reset_world()
     return ArmMotionCommander(fleet.session, fleet.name)
 
 
@@ -51,23 +47,6 @@ def raw(fleet: FleetHandle) -> ActionClient[Any, CartMoveResult]:
     return ActionClient(
         fleet.session, f"grabber/{fleet.name}/cart_move", CartMoveResult, CartMoveFeedback
     )
-
-
-class Recorder:
-    """joint_states messages while it is open."""
-
-    def __init__(self, fleet: FleetHandle) -> None:
-        self.messages: list[JointState] = []
-        self._lock = threading.Lock()
-        self._sub = fleet.session.declare_subscriber(f"grabber/{fleet.name}/joint_states", self._on)
-
-    def _on(self, sample: Any) -> None:
-        with self._lock:
-            self.messages.append(msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState))
-
-    def close(self) -> list[JointState]:
-        self._sub.undeclare()
-        return self.messages
 
 
 def test_queries(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
@@ -95,12 +74,13 @@ def test_joint_move_then_straight_descent_stays_on_the_line(
     # a quarter speed: at --rate max the executor publishes at most 250 states per wall second,
     # and a full-speed 0.6 s descent lasts only ~40 ms of wall time
     descent = arm.plan_path_current_to_goal_dp_xyz([0.0, 0.0, -0.1], speed_factor=0.25)
-    recorder = Recorder(fleet)
+    messages: list[JointState] = []
+    recorder = joint_states(fleet.session, fleet.name, messages.append)
     try:
         arm.execute_planned_path(descent.plan_id)
-        time.sleep(0.05)
+        recorder.wait(5.0)  # one published after the motion ended
     finally:
-        messages = recorder.close()
+        recorder.close()
     kin = arm_kinematics(fleet.name)
     n = len(kin.joint_names)
     points = np.array([kin.fk(np.array(m.position[:n]))[:3, 3] for m in messages])
@@ -184,8 +164,12 @@ def test_unreachable_and_colliding_goals_move_nothing(
     with pytest.raises(MotionFailed) as err:  # a straight line through the table
         arm.plan_path_current_to_goal_dp_xyz([0.0, 0.0, -0.3], q_start=above.q_arm)
     assert "table" in err.value.message
-    time.sleep(0.1)
-    assert arm.get_q_data() == pytest.approx(before, abs=1e-4)
+    joints = joint_states(fleet.session, fleet.name)
+    try:
+        later = joints_after(joints, 0.1).position[: len(before)]
+    finally:
+        joints.close()
+    assert later == pytest.approx(before, abs=1e-4)
 
 
 def test_tool_pose_is_answered_while_moving(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
@@ -194,7 +178,6 @@ def test_tool_pose_is_answered_while_moving(fleet: FleetHandle, arm: ArmMotionCo
     )
     c = raw(fleet)
     goal = c.send_goal(CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH, plan_id=slow.plan_id))
-    time.sleep(0.05)
     with pytest.raises(GoalRejectedError, match="busy"):
         c.send_goal(CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH, plan_id=slow.plan_id))
     started = time.monotonic()

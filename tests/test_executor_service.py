@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from conftest import Bus, latest_joints, run_cli, wait_until
+from conftest import Bus, joint_states, joints_after, latest_joints, run_cli, wait_until
 
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
@@ -84,8 +83,11 @@ def test_trajectory_executes_and_final_joints_match(fleet: tuple[Bus, str]) -> N
     assert outcome.status == GoalStatus.SUCCEEDED, outcome.result
     assert outcome.result.error_code == TrajectoryError.SUCCESSFUL
     assert feedback and feedback[-1].progress == pytest.approx(1.0)
-    time.sleep(0.2)
-    end = latest_joints(bus, name).position[: len(start)]
+    joints = joint_states(bus.session, name)
+    try:
+        end = joints_after(joints, 0.2).position[: len(start)]  # settled
+    finally:
+        joints.close()
     assert end == pytest.approx([q - 0.2 for q in start], abs=0.01)
 
 
@@ -94,14 +96,17 @@ def test_cancel_stops_the_arm(fleet: tuple[Bus, str]) -> None:
     SimClient(bus.session, name).reset()
     start = latest_joints(bus, name).position[: len(load_robot(name).arm.joints)]
     c = client(bus, name)
-    goal = c.send_goal(trajectory(name, start, -0.6, 20.0))
-    time.sleep(0.3)
-    goal.cancel()
-    outcome = goal.result(timeout=30)
-    assert outcome.status == GoalStatus.CANCELED
-    first = latest_joints(bus, name)
-    time.sleep(0.3)
-    second = latest_joints(bus, name)
+    joints = joint_states(bus.session, name)
+    try:
+        goal = c.send_goal(trajectory(name, start, -0.6, 20.0))
+        joints_after(joints, 0.3)  # moving
+        goal.cancel()
+        outcome = goal.result(timeout=30)
+        assert outcome.status == GoalStatus.CANCELED
+        first = joints.wait(5.0)
+        second = joints_after(joints, 0.3)
+    finally:
+        joints.close()
     assert max(abs(v) for v in second.velocity[: len(start)]) < 0.01
     assert second.position[: len(start)] == pytest.approx(first.position[: len(start)], abs=2e-3)
 

@@ -27,7 +27,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import msgspec
 import pytest
 from reliability_helpers import (
     BLOCK_START,
@@ -42,10 +41,12 @@ from compose.testing import Fleet
 from objectgrabber.bus.action import ActionClient, GoalOutcome
 from objectgrabber.bus.errors import BusError, GoalRejectedError, ServerGoneError
 from objectgrabber.bus.session import open_client
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed
 from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.sim import HardwareClient
 from robots.spec import load_robot
+from schemas import keys
 from schemas.cart_move import CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GoalStatus, GrabberReturn
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
@@ -131,16 +132,11 @@ def grab_ok(cell: Cell) -> None:
 
 def read_clock(cell: Cell, timeout: float = 5.0) -> float:
     """The executor's simulated time now [s] (one ``clock`` message)."""
-    box: list[float] = []
-    sub = cell.session.declare_subscriber(
-        f"grabber/{cell.name}/clock",
-        lambda s: box.append(msgspec.msgpack.decode(s.payload.to_bytes(), type=Clock).time),
-    )
+    sub = Subscriber(cell.session, keys.service_key(cell.name, keys.CLOCK), Clock)
     try:
-        wait_for(lambda: bool(box), timeout, "a clock message")
+        return sub.wait(timeout).time
     finally:
-        sub.undeclare()
-    return box[-1]
+        sub.close()
 
 
 @dataclass

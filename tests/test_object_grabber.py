@@ -14,20 +14,19 @@ import threading
 import time
 from typing import Any
 
-import msgspec
 import pytest
-from conftest import ROOT, FleetHandle, shared_fleet
+from conftest import ROOT, FleetHandle, joint_states, joints_after, shared_fleet
 
 from objectgrabber import transforms as tf
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose
 from objectgrabber.sdk.gripper import GripperClient
 from schemas.codes import ActionCode, GoalStatus, GrabberReturn
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
-from schemas.trajectory import JointState
-from schemas.viewer import GoalKeyPoses
+from schemas.viewer import GoalKeyPoses, key_poses_key
 
 pytestmark = pytest.mark.slow
 
@@ -43,8 +42,7 @@ def fleet(request: pytest.FixtureRequest) -> FleetHandle:
 @pytest.fixture
 def fresh(fleet: FleetHandle) -> FleetHandle:
     """The fleet with its world reset and the arm at its waiting pose."""
-    SimClient(fleet.session, fleet.name).reset()
-    time.sleep(0.1)
+    fleet.reset_world()
     return fleet
 
 
@@ -60,28 +58,6 @@ def client(fleet: FleetHandle) -> ActionClient[Any, ObjectGrabberResult]:
 def run(fleet: FleetHandle, goal: ObjectGrabberGoal) -> tuple[GoalStatus, ObjectGrabberResult]:
     outcome = client(fleet).run(goal, timeout=120)
     return outcome.status, outcome.result
-
-
-class Latest:
-    """The latest message of a msgpack publication."""
-
-    def __init__(self, fleet: FleetHandle, topic: str, tp: type) -> None:
-        self.value: Any = None
-        self._tp = tp
-        self._sub = fleet.session.declare_subscriber(f"grabber/{fleet.name}/{topic}", self._on)
-
-    def _on(self, sample: Any) -> None:
-        self.value = msgspec.msgpack.decode(sample.payload.to_bytes(), type=self._tp)
-
-    def get(self, timeout: float = 5.0) -> Any:
-        deadline = time.monotonic() + timeout
-        while self.value is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert self.value is not None
-        return self.value
-
-    def close(self) -> None:
-        self._sub.undeclare()
 
 
 def block_error(fleet: FleetHandle, goal: Pose) -> tuple[float, float]:
@@ -180,11 +156,11 @@ def test_a_plan_right_after_a_reset_starts_from_the_reset_arm(fresh: FleetHandle
 
 
 def test_straddle_object(fresh: FleetHandle) -> None:
-    announced = Latest(fresh, "object_grabber/key_poses", GoalKeyPoses)
+    announced = Subscriber(fresh.session, key_poses_key(fresh.name), GoalKeyPoses)
     try:
         status, result = run(fresh, ObjectGrabberGoal(ActionCode.STRADDLE_OBJECT, 1000, PICK))
         assert status == GoalStatus.SUCCEEDED, result
-        poses = announced.get()  # the chosen key poses, for viewers
+        poses = announced.latest or announced.wait(5.0)  # the chosen key poses, for viewers
     finally:
         announced.close()
     assert poses.action_code == ActionCode.STRADDLE_OBJECT and poses.object_id == 1000
@@ -210,15 +186,14 @@ def test_unknown_action_code(fresh: FleetHandle) -> None:
 
 
 def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
-    joints = Latest(fresh, "joint_states", JointState)
+    joints = joint_states(fresh.session, fresh.name)
     try:
-        before = joints.get().position
+        before = joints.wait(5.0).position
         far = object_pose(2.5, 1.5, 0.7921)
         status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, far))
         assert status == GoalStatus.ABORTED
         assert result.return_code == GrabberReturn.FAILED_CANNOT_REACH, result
-        time.sleep(0.2)
-        after = joints.get().position
+        after = joints_after(joints, 0.2).position
         assert after == pytest.approx(before, abs=1e-3)
     finally:
         joints.close()
@@ -249,7 +224,7 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
         if fb.stage == "approach" and fb.progress > 0.2:
             moving.set()
 
-    joints = Latest(fresh, "joint_states", JointState)
+    joints = joint_states(fresh.session, fresh.name)
     try:
         # slowly (speed 0.1), so that the cancel surely arrives mid-motion at --rate max; the
         # stop itself uses the arm's full limits
@@ -269,8 +244,7 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
         stopped = re.search(r"stopped in ([0-9.]+) s", outcome.result.message)
         assert stopped is not None, outcome.result.message
         assert float(stopped.group(1)) < 1.0
-        time.sleep(0.1)
-        assert max(abs(v) for v in joints.get().velocity) < 0.02
+        assert max(abs(v) for v in joints_after(joints, 0.1).velocity) < 0.02
         # the server keeps serving
         status, _ = run(fresh, ObjectGrabberGoal(ActionCode.TEST_CODE))
         assert status == GoalStatus.SUCCEEDED

@@ -12,7 +12,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -20,9 +20,12 @@ from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionClient, ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
+from objectgrabber.bus.subscriber import Subscriber
 from schemas import keys
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 
 class Publisher:
@@ -79,6 +82,17 @@ class Node:
         pub = Publisher(self.session, self.key(relative))
         self._closables.append(pub)
         return pub
+
+    def subscriber(
+        self,
+        relative: str,
+        message_type: type[T],
+        callback: Callable[[T], None] | None = None,
+    ) -> Subscriber[T]:
+        """A typed subscriber of ``grabber/<fleet>/<relative>`` (see :class:`Subscriber`)."""
+        sub = Subscriber(self.session, self.key(relative), message_type, callback)
+        self._closables.append(sub)
+        return sub
 
     def client(
         self, relative: str, reply_type: Any = Any, timeout: float = 10.0

@@ -14,14 +14,14 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
-import msgspec
 import zenoh
 
 from objectgrabber import transforms as tf
-from objectgrabber.bus import codec
 from objectgrabber.bus.errors import BusError, ServiceError
 from objectgrabber.bus.service import ServiceClient
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.transforms import Matrix
 from schemas import keys
 from schemas.action import StatusMessage
@@ -97,21 +97,21 @@ class LiveFeed:
         self._raw_goal_seq = 0
         self._frame_cache: dict[str, Matrix] = {}
         self._stop = threading.Event()
-        self._subs: list[zenoh.Subscriber[None]] = []
+        self._subs: list[Subscriber[Any]] = []
         self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> None:
         """Subscribe and start polling."""
-        declare = self._session.declare_subscriber
+        s, fleet, problem = self._session, self.fleet, self._undecodable
+        status_key = keys.action_key(keys.service_key(fleet, keys.OBJECT_GRABBER), keys.STATUS)
         self._subs = [
-            declare(keys.service_key(self.fleet, keys.JOINT_STATES), self._on_joints),
-            declare(key_poses_key(self.fleet), self._on_key_poses),
-            declare(
-                keys.action_key(keys.service_key(self.fleet, keys.OBJECT_GRABBER), keys.STATUS),
-                self._on_status,
+            Subscriber(
+                s, keys.service_key(fleet, keys.JOINT_STATES), JointState, self._on_joints, problem
             ),
+            Subscriber(s, key_poses_key(fleet), GoalKeyPoses, self._on_key_poses, problem),
+            Subscriber(s, status_key, StatusMessage, self._on_status, problem),
         ]
         self._thread = threading.Thread(target=self._poll, name="viewer-poll", daemon=True)
         self._thread.start()
@@ -122,7 +122,7 @@ class LiveFeed:
         if self._thread is not None:
             self._thread.join(QUERY_TIMEOUT * 2 + 1.0)
         for sub in self._subs:
-            sub.undeclare()
+            sub.close()
         self._subs = []
 
     def snapshot(self) -> Snapshot:
@@ -145,34 +145,24 @@ class LiveFeed:
 
     # ------------------------------------------------------------ subscriptions
 
-    def _decode(self, sample: zenoh.Sample, tp: type) -> object | None:
-        try:
-            return codec.decode(sample.payload.to_bytes(), tp, codec.format_of(sample.encoding))
-        except (msgspec.MsgspecError, ValueError) as exc:
-            self._problem(str(sample.key_expr), f"undecodable message: {exc}")
-            return None
+    def _undecodable(self, key: str, exc: Exception) -> None:
+        self._problem(key, f"undecodable message: {exc}")
 
-    def _on_joints(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, JointState)
-        if isinstance(msg, JointState):
-            with self._lock:
-                self._state.joints = msg
-                self._state.joints_seq += 1
-                self._stamps.append(time.monotonic())
+    def _on_joints(self, msg: JointState) -> None:
+        with self._lock:
+            self._state.joints = msg
+            self._state.joints_seq += 1
+            self._stamps.append(time.monotonic())
 
-    def _on_key_poses(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, GoalKeyPoses)
-        if isinstance(msg, GoalKeyPoses):
-            with self._lock:
-                self._raw_goal = msg
-                self._raw_goal_seq += 1
+    def _on_key_poses(self, msg: GoalKeyPoses) -> None:
+        with self._lock:
+            self._raw_goal = msg
+            self._raw_goal_seq += 1
 
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, StatusMessage)
-        if isinstance(msg, StatusMessage):
-            with self._lock:
-                for entry in msg.status_list:
-                    self._state.goal_status[entry.goal_id] = entry.status
+    def _on_status(self, msg: StatusMessage) -> None:
+        with self._lock:
+            for entry in msg.status_list:
+                self._state.goal_status[entry.goal_id] = entry.status
 
     # ------------------------------------------------------------ polling
 

@@ -18,7 +18,6 @@ from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
 
-import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
@@ -97,20 +96,16 @@ class CartMoveServer:
             FollowJointTrajectoryResult,
             FollowJointTrajectoryFeedback,
         )
-        node.add_closable(
-            node.session.declare_subscriber(node.key(keys.JOINT_STATES), self._on_joint_states)
-        )
-        node.add_closable(node.session.declare_subscriber(node.key(keys.CLOCK), self._on_clock))
+        node.subscriber(keys.JOINT_STATES, JointState, self._on_joint_states)
+        node.subscriber(keys.CLOCK, Clock, self._on_clock)
 
     # ---- live state ----------------------------------------------------------------------
-    def _on_joint_states(self, sample: Any) -> None:
-        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
+    def _on_joint_states(self, msg: JointState) -> None:
         with self._state_lock:
             self._joints = msg
             self._advance_clock(msg.stamp)
 
-    def _on_clock(self, sample: Any) -> None:
-        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock)
+    def _on_clock(self, msg: Clock) -> None:
         with self._state_lock:
             self._advance_clock(msg.time)
 

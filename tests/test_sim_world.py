@@ -10,17 +10,12 @@ import math
 import subprocess
 import sys
 import threading
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import msgspec
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
-from robots.urdf import derived_urdf_text
-from robots.world_file import WorldFileError, load_world
 from schemas.codes import GoalStatus, TrajectoryError
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.trajectory import FollowJointTrajectoryResult, JointTrajectory, TrajectoryPoint
@@ -34,8 +29,7 @@ from services.executor.errors import (
     ProtectedModelError,
     UnknownModelError,
 )
-from services.executor.timed_trajectory import ArmLimits, validate_trajectory
-from services.executor.trajectory_follower import StopProfile, TrajectoryExecution
+from services.executor.trajectory_follower import TrajectoryExecution
 from services.executor.world import SimWorld
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -583,99 +577,3 @@ def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     fingers = world.fingers_state()
     assert not fingers.stalled
     assert fingers.position == pytest.approx(world.fingers.hardware.min_gap, abs=1e-3)
-
-
-# ---------------------------------------------------------------------------- pure parts
-LIMITS = ArmLimits(joints=("a", "b"), lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
-
-
-def _points(*rows: tuple) -> JointTrajectory:
-    """Points from (time, positions, velocities, accelerations) rows for joints a, b."""
-    return JointTrajectory(
-        joint_names=["a", "b"],
-        points=[
-            TrajectoryPoint(
-                positions=list(q), time_from_start=t, velocities=list(v), accelerations=list(a)
-            )
-            for t, q, v, a in rows
-        ],
-    )
-
-
-@pytest.mark.parametrize("order", ["linear", "cubic", "quintic"])
-def test_interpolation_passes_through_the_points(order: str) -> None:
-    none: tuple[list[float], ...] = ([], [], [])
-    v = none if order == "linear" else ([0.0, 0.0], [0.5, -0.2], [0.0, 0.0])
-    a = ([0.0, 0.0], [1.0, 0.3], [0.0, 0.0]) if order == "quintic" else none
-    trajectory = _points(
-        (0.0, (0.0, 0.0), v[0], a[0]), (1.0, (0.3, 0.1), v[1], a[1]), (2.0, (0.5, 0.5), v[2], a[2])
-    )
-    timed = validate_trajectory(trajectory, LIMITS, np.zeros(2))
-    for t, q in ((0.0, [0.0, 0.0]), (1.0, [0.3, 0.1]), (2.0, [0.5, 0.5])):
-        assert timed.sample(t)[0] == pytest.approx(q, abs=1e-12)
-    if order == "linear":
-        assert timed.sample(0.5)[1] == pytest.approx([0.3, 0.1])
-    else:
-        assert timed.sample(1.0)[1] == pytest.approx([0.5, -0.2], abs=1e-9)
-    if order == "quintic":  # acceleration by finite differences
-        h = 1e-5
-        acc = (timed.sample(1.0 + h)[1] - timed.sample(1.0 - h)[1]) / (2 * h)
-        assert acc == pytest.approx([1.0, 0.3], abs=1e-3)
-    assert timed.sample(5.0)[0] == pytest.approx([0.5, 0.5]) and not timed.sample(5.0)[1].any()
-
-
-def test_late_first_point_starts_from_the_current_joints() -> None:
-    timed = validate_trajectory(
-        _points((1.0, (0.02, 0.0), [], []), (2.0, (0.5, 0.0), [], [])), LIMITS, np.zeros(2)
-    )
-    assert timed.times.tolist() == [0.0, 1.0, 2.0]
-    assert timed.sample(0.0)[0] == pytest.approx([0.0, 0.0])
-
-
-def test_stop_profile_respects_the_acceleration_and_jerk_limits() -> None:
-    v0 = np.array([1.2, -0.4])
-    a_max = np.array([2.0, 4.0])
-    j_max = np.array([20.0, 40.0])
-    stop = StopProfile(np.zeros(2), v0, a_max, j_max)
-    ts = np.linspace(0.0, stop.duration, 2001)
-    v = np.array([stop.sample(t)[1] for t in ts])
-    acc = np.diff(v, axis=0) / (ts[1] - ts[0])
-    assert np.all(np.abs(acc) <= a_max * 1.001)
-    jerk = np.abs(np.diff(acc, axis=0)) / (ts[1] - ts[0])
-    assert np.all(jerk <= j_max * 1.01)
-    assert np.all(np.abs(v) <= np.abs(v0) + 1e-9)
-    assert not stop.sample(stop.duration)[1].any()
-    # time-optimal: barely longer than a constant deceleration at the limit plus the jerk ramp
-    assert stop.duration <= float(np.max(np.abs(v0) / a_max)) + float(np.max(a_max / j_max)) + 1e-6
-
-
-def test_world_file_errors_say_what_is_known(tmp_path: Path) -> None:
-    with pytest.raises(WorldFileError, match="cafe_table"):
-        load_world("moon_base")
-    bad = tmp_path / "bad.toml"
-    bad.write_text(
-        'name = "bad"\n[[models]]\nname = "can"\npose = { xyz = [0, 0, 1] }\n'
-        'shapes = [{ shape = "cylinder", size = [0.1, 0.2, 0.3] }]\n'
-    )
-    with pytest.raises(WorldFileError, match="diameter, height"):
-        load_world(bad)
-    assert [m.name for m in load_world("cafe_table").models] == ["table", "toy_block"]
-
-
-def test_collision_overrides_replace_the_link_shapes() -> None:
-    spec = load_robot("baxter")
-    root = ET.fromstring(derived_urdf_text(spec))
-    tips = {link.get("name"): link for link in root.iter("link")}
-    for name in ("r_gripper_l_finger_tip", "r_gripper_r_finger_tip"):
-        collisions = tips[name].findall("collision")
-        assert len(collisions) == 1
-        assert collisions[0].find("geometry/box") is not None
-        assert tips[name].find("visual/geometry/mesh") is not None  # the visual is kept
-    broken = msgspec.structs.replace(
-        spec,
-        collision_overrides=[
-            CollisionOverride("r_gripper_thumb", BoxGeometry([0.01, 0.01, 0.01]), [0.0, 0.0, 0.0])
-        ],
-    )
-    with pytest.raises(RobotSpecError, match="unknown link 'r_gripper_thumb'"):
-        derived_urdf_text(broken)

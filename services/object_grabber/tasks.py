@@ -26,6 +26,7 @@ from schemas.viewer import GoalKeyPoses
 from services.object_grabber.errors import Cancelled, GrabberFailure
 from services.object_grabber.keyposes import KeyPoses, key_poses
 from services.object_grabber.layers import Layers
+from services.object_grabber.progress import STAGES, Stage
 
 log = logging.getLogger(__name__)
 
@@ -46,12 +47,10 @@ _POSE_QUERIES = (
 
 @dataclass(frozen=True)
 class Motion:
-    """A planned motion to execute, its feedback stage, progress span and failure code."""
+    """A planned motion to execute, its feedback stage and its failure code."""
 
     plan: CartMoveResult
-    stage: str
-    start: float
-    span: float
+    stage: Stage
     failure: GrabberReturn
 
 
@@ -88,10 +87,10 @@ class Grabber:
         try:
             return self._dispatch(handle, goal)
         except Cancelled as exc:
-            return ObjectGrabberResult(int(exc.code), f"{exc.message}; {self._gripper_state()}")
+            return ObjectGrabberResult(exc.code, f"{exc.message}; {self._gripper_state()}")
         except GrabberFailure as exc:
             log.info("goal %s failed: %s", handle.goal_id, exc)
-            return ObjectGrabberResult(int(exc.code), exc.message)
+            return ObjectGrabberResult(exc.code, exc.message)
 
     def _dispatch(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
@@ -106,7 +105,7 @@ class Grabber:
             ) from None
         if code == ActionCode.TEST_CODE:
             return ObjectGrabberResult(
-                0, f"object grabber ready (gripper {self.layers.gripper_id})"
+                GrabberReturn.SUCCESS, f"object grabber ready (gripper {self.layers.gripper_id})"
             )
         if code == ActionCode.SET_SPEED_FACTOR:
             self.speed_factor = goal.speed_factor
@@ -128,11 +127,12 @@ class Grabber:
         return self.speed_factor * goal.speed_factor
 
     def _feedback(
-        self, handle: GoalHandle[ObjectGrabberGoal], stage: str, progress: float, message: str = ""
+        self, handle: GoalHandle[ObjectGrabberGoal], stage: Stage, message: str = ""
     ) -> None:
+        """Enter ``stage`` (its start progress), unless the goal was cancelled."""
         if handle.cancel_requested:
-            raise Cancelled(f"cancelled before {stage}")
-        handle.publish_feedback(ObjectGrabberFeedback(stage, round(progress, 4), message))
+            raise Cancelled(f"cancelled before {stage.name}")
+        handle.publish_feedback(ObjectGrabberFeedback(stage.name, stage.at(0.0), message))
 
     def _gripper_state(self) -> str:
         try:
@@ -152,13 +152,11 @@ class Grabber:
         self,
         handle: GoalHandle[ObjectGrabberGoal],
         plan: CartMoveResult,
-        stage: str,
-        start: float,
-        span: float,
+        stage: Stage,
         failure: GrabberReturn,
     ) -> float:
-        """Execute one planned motion, reporting progress from ``start`` over ``span``."""
-        return self._execute_chain(handle, [Motion(plan, stage, start, span, failure)])
+        """Execute one planned motion, reporting its progress through ``stage``."""
+        return self._execute_chain(handle, [Motion(plan, stage, failure)])
 
     def _execute_chain(self, handle: GoalHandle[ObjectGrabberGoal], motions: list[Motion]) -> float:
         """Execute planned motions back to back as one trajectory (cart_move runs the chain
@@ -171,7 +169,7 @@ class Grabber:
 
         def announce(k: int) -> None:
             m = motions[k]
-            self._feedback(handle, m.stage, m.start, f"{durations[k]:.2f} s planned")
+            self._feedback(handle, m.stage, f"{durations[k]:.2f} s planned")
 
         def on_feedback(fb: object) -> None:
             elapsed = float(getattr(fb, "progress", 0.0)) * total
@@ -182,16 +180,14 @@ class Grabber:
             m = motions[k]
             begin = ends[k] - durations[k]
             local = (elapsed - begin) / durations[k] if durations[k] > 0 else 1.0
-            handle.publish_feedback(
-                ObjectGrabberFeedback(m.stage, round(m.start + m.span * min(local, 1.0), 4))
-            )
+            handle.publish_feedback(ObjectGrabberFeedback(m.stage.name, m.stage.at(local)))
 
         announce(0)
         plan_id = PLAN_CHAIN.join(m.plan.plan_id for m in motions)
         result = self.layers.execute(plan_id, handle.cancel_event, on_feedback)
         if not self.layers.cart_ok(result):
             failed = motions[running[0]]
-            raise GrabberFailure(failed.failure, f"{failed.stage}: {result.message}")
+            raise GrabberFailure(failed.failure, f"{failed.stage.name}: {result.message}")
         return total
 
     def _gripper(self, cmd: GripperCommand) -> GripperReply:
@@ -199,7 +195,7 @@ class Grabber:
 
     def _gripper_soon(self, cmd: GripperCommand) -> Callable[[], GripperReply]:
         """Send a gripper command now; the returned function waits for and logs its reply."""
-        pending = self.layers.gripper_soon(int(cmd))
+        pending = self.layers.gripper_soon(cmd)
 
         def reply() -> GripperReply:
             answer = pending()
@@ -294,7 +290,7 @@ class Grabber:
             for depth, (command, pose) in enumerate(steps):
                 result = self.layers.cart(
                     CartMoveGoal(
-                        int(command), des_pose_gripper=pose, q_start=q_start, speed_factor=speed
+                        command, des_pose_gripper=pose, q_start=q_start, speed_factor=speed
                     )
                 )
                 if not self.layers.cart_ok(result):
@@ -322,8 +318,9 @@ class Grabber:
     def _grab(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
+        stage = STAGES[ActionCode.GRAB_OBJECT]
         object_pose = self._object_pose(goal)
-        self._feedback(handle, "plan", 0.0)
+        self._feedback(handle, stage["plan"])
         held = self.layers.gripper_soon(GripperCommand.TEST_GRASP)
         options = self._options(goal.object_id, goal.grasp_option)
         if held().holding:
@@ -339,7 +336,7 @@ class Grabber:
             raise
         self._announce(handle, goal, task)
         approach, grasp, depart = task.plans
-        self._feedback(handle, "open", 0.05)
+        self._feedback(handle, stage["open"])
         opened = opening()
         if not opened.success:
             raise GrabberFailure(
@@ -348,22 +345,17 @@ class Grabber:
         moved = self._execute_chain(
             handle,
             [
-                Motion(approach, "approach", 0.1, 0.4, GrabberReturn.FAILED_CANNOT_APPROACH),
-                Motion(grasp, "descend", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
+                Motion(approach, stage["approach"], GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(grasp, stage["descend"], GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
             ],
         )
-        self._feedback(handle, "grasp", 0.65)
+        self._feedback(handle, stage["grasp"])
         grasped = self._gripper(GripperCommand.GRASP)  # its reply says whether it holds
-        self._feedback(handle, "verify", 0.7)
+        self._feedback(handle, stage["verify"])
         if not grasped.holding:
             self._gripper(GripperCommand.RELEASE)
             self._execute(
-                handle,
-                depart,
-                "back off",
-                0.75,
-                0.25,
-                GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE,
+                handle, depart, stage["back off"], GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
             )
             raise GrabberFailure(
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER,
@@ -372,15 +364,15 @@ class Grabber:
             )
         self.last_choice = (task.strategy, task.option)
         moved += self._execute(
-            handle, depart, "depart", 0.75, 0.25, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
+            handle, depart, stage["depart"], GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
         if not self.layers.gripper(GripperCommand.TEST_GRASP).holding:
             raise GrabberFailure(
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER, "the object was lost during the depart"
             )
-        self._feedback(handle, "done", 1.0)
+        self._feedback(handle, stage["done"])
         return ObjectGrabberResult(
-            0,
+            GrabberReturn.SUCCESS,
             f"grabbed object {goal.object_id} (strategy {task.strategy}, option {task.option})",
             moved,
         )
@@ -388,8 +380,9 @@ class Grabber:
     def _dropoff(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
+        stage = STAGES[ActionCode.DROPOFF_OBJECT]
         object_pose = self._object_pose(goal)
-        self._feedback(handle, "verify", 0.0)
+        self._feedback(handle, stage["verify"])
         held = self.layers.gripper_soon(GripperCommand.TEST_GRASP)
         options = self._options(goal.object_id, goal.grasp_option, self.last_choice)
         if not held().holding:
@@ -397,30 +390,30 @@ class Grabber:
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER,
                 "nothing is held: there is nothing to drop off",
             )
-        self._feedback(handle, "plan", 0.02)
+        self._feedback(handle, stage["plan"])
         task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         approach, place, depart = task.plans
         moved = self._execute_chain(
             handle,
             [
-                Motion(approach, "approach", 0.05, 0.45, GrabberReturn.FAILED_CANNOT_APPROACH),
-                Motion(place, "place", 0.5, 0.15, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE),
+                Motion(approach, stage["approach"], GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(place, stage["place"], GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE),
             ],
         )
-        self._feedback(handle, "release", 0.65)
+        self._feedback(handle, stage["release"])
         released = self._gripper(GripperCommand.RELEASE)
         if not released.success:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE, f"the gripper did not let go: {released.message}"
             )
         moved += self._execute(
-            handle, depart, "depart", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
+            handle, depart, stage["depart"], GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
         if self.layers.gripper(GripperCommand.TEST_GRASP).holding:
             raise GrabberFailure(GrabberReturn.GRIPPER_FAILURE, "still holding after the release")
         self.last_choice = None
-        self._feedback(handle, "done", 1.0)
+        self._feedback(handle, stage["done"])
         return ObjectGrabberResult(
             GrabberReturn.SUCCESS, f"dropped off object {goal.object_id}", moved
         )
@@ -428,13 +421,14 @@ class Grabber:
     def _straddle(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
+        stage = STAGES[ActionCode.STRADDLE_OBJECT]
         object_pose = self._object_pose(goal)
-        self._feedback(handle, "plan", 0.0)
+        self._feedback(handle, stage["plan"])
         task = self._plan(
             object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
         )
         self._announce(handle, goal, task)
-        self._feedback(handle, "open", 0.05)
+        self._feedback(handle, stage["open"])
         opened = self._gripper(GripperCommand.RELEASE)
         if not opened.success:
             raise GrabberFailure(
@@ -444,8 +438,8 @@ class Grabber:
         moved = self._execute_chain(
             handle,
             [
-                Motion(approach, "approach", 0.1, 0.6, GrabberReturn.FAILED_CANNOT_APPROACH),
-                Motion(descend, "descend", 0.7, 0.3, GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
+                Motion(approach, stage["approach"], GrabberReturn.FAILED_CANNOT_APPROACH),
+                Motion(descend, stage["descend"], GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE),
             ],
         )
         return ObjectGrabberResult(
@@ -455,7 +449,8 @@ class Grabber:
     def _waiting_pose(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
-        self._feedback(handle, "plan", 0.0)
+        stage = STAGES[ActionCode.MOVE_TO_WAITING_POSE]
+        self._feedback(handle, stage["plan"])
         plan = self.layers.cart(
             CartMoveGoal(
                 CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE, speed_factor=self._speed(goal)
@@ -464,15 +459,16 @@ class Grabber:
         if not self.layers.cart_ok(plan):
             raise GrabberFailure(GrabberReturn.FAILED_CANNOT_REACH, plan.message)
         moved = self._execute(
-            handle, plan, "waiting_pose", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH
+            handle, plan, stage["waiting_pose"], GrabberReturn.FAILED_CANNOT_REACH
         )
         return ObjectGrabberResult(GrabberReturn.SUCCESS, "at the waiting pose", moved)
 
     def _cart_goal(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
+        stage = STAGES[ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL]
         pose = self._object_pose(goal)
-        self._feedback(handle, "plan", 0.0)
+        self._feedback(handle, stage["plan"])
         plan = self.layers.cart(
             CartMoveGoal(
                 CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE,
@@ -483,6 +479,6 @@ class Grabber:
         if not self.layers.cart_ok(plan):
             raise GrabberFailure(GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE, plan.message)
         moved = self._execute(
-            handle, plan, "move", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE
+            handle, plan, stage["move"], GrabberReturn.FAILED_CANNOT_REACH_DESIRED_POSE
         )
         return ObjectGrabberResult(GrabberReturn.SUCCESS, "at the desired gripper pose", moved)

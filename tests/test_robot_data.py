@@ -1,0 +1,45 @@
+"""Robot and world data without a simulator: world-file errors and derived URDFs."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
+from robots.urdf import derived_urdf_text
+from robots.world_file import WorldFileError, load_world
+
+
+def test_world_file_errors_say_what_is_known(tmp_path: Path) -> None:
+    with pytest.raises(WorldFileError, match="cafe_table"):
+        load_world("moon_base")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'name = "bad"\n[[models]]\nname = "can"\npose = { xyz = [0, 0, 1] }\n'
+        'shapes = [{ shape = "cylinder", size = [0.1, 0.2, 0.3] }]\n'
+    )
+    with pytest.raises(WorldFileError, match="diameter, height"):
+        load_world(bad)
+    assert [m.name for m in load_world("cafe_table").models] == ["table", "toy_block"]
+
+
+def test_collision_overrides_replace_the_link_shapes() -> None:
+    spec = load_robot("baxter")
+    root = ET.fromstring(derived_urdf_text(spec))
+    tips = {link.get("name"): link for link in root.iter("link")}
+    for name in ("r_gripper_l_finger_tip", "r_gripper_r_finger_tip"):
+        collisions = tips[name].findall("collision")
+        assert len(collisions) == 1
+        assert collisions[0].find("geometry/box") is not None
+        assert tips[name].find("visual/geometry/mesh") is not None  # the visual is kept
+    broken = msgspec.structs.replace(
+        spec,
+        collision_overrides=[
+            CollisionOverride("r_gripper_thumb", BoxGeometry([0.01, 0.01, 0.01]), [0.0, 0.0, 0.0])
+        ],
+    )
+    with pytest.raises(RobotSpecError, match="unknown link 'r_gripper_thumb'"):
+        derived_urdf_text(broken)

@@ -1,0 +1,72 @@
+"""The executor's trajectory maths without a simulator: interpolation and the stop profile."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.trajectory import JointTrajectory, TrajectoryPoint
+from services.executor.timed_trajectory import ArmLimits, validate_trajectory
+from services.executor.trajectory_follower import StopProfile
+
+LIMITS = ArmLimits(joints=("a", "b"), lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
+
+
+def _points(*rows: tuple) -> JointTrajectory:
+    """Points from (time, positions, velocities, accelerations) rows for joints a, b."""
+    return JointTrajectory(
+        joint_names=["a", "b"],
+        points=[
+            TrajectoryPoint(
+                positions=list(q), time_from_start=t, velocities=list(v), accelerations=list(a)
+            )
+            for t, q, v, a in rows
+        ],
+    )
+
+
+@pytest.mark.parametrize("order", ["linear", "cubic", "quintic"])
+def test_interpolation_passes_through_the_points(order: str) -> None:
+    none: tuple[list[float], ...] = ([], [], [])
+    v = none if order == "linear" else ([0.0, 0.0], [0.5, -0.2], [0.0, 0.0])
+    a = ([0.0, 0.0], [1.0, 0.3], [0.0, 0.0]) if order == "quintic" else none
+    trajectory = _points(
+        (0.0, (0.0, 0.0), v[0], a[0]), (1.0, (0.3, 0.1), v[1], a[1]), (2.0, (0.5, 0.5), v[2], a[2])
+    )
+    timed = validate_trajectory(trajectory, LIMITS, np.zeros(2))
+    for t, q in ((0.0, [0.0, 0.0]), (1.0, [0.3, 0.1]), (2.0, [0.5, 0.5])):
+        assert timed.sample(t)[0] == pytest.approx(q, abs=1e-12)
+    if order == "linear":
+        assert timed.sample(0.5)[1] == pytest.approx([0.3, 0.1])
+    else:
+        assert timed.sample(1.0)[1] == pytest.approx([0.5, -0.2], abs=1e-9)
+    if order == "quintic":  # acceleration by finite differences
+        h = 1e-5
+        acc = (timed.sample(1.0 + h)[1] - timed.sample(1.0 - h)[1]) / (2 * h)
+        assert acc == pytest.approx([1.0, 0.3], abs=1e-3)
+    assert timed.sample(5.0)[0] == pytest.approx([0.5, 0.5]) and not timed.sample(5.0)[1].any()
+
+
+def test_late_first_point_starts_from_the_current_joints() -> None:
+    timed = validate_trajectory(
+        _points((1.0, (0.02, 0.0), [], []), (2.0, (0.5, 0.0), [], [])), LIMITS, np.zeros(2)
+    )
+    assert timed.times.tolist() == [0.0, 1.0, 2.0]
+    assert timed.sample(0.0)[0] == pytest.approx([0.0, 0.0])
+
+
+def test_stop_profile_respects_the_acceleration_and_jerk_limits() -> None:
+    v0 = np.array([1.2, -0.4])
+    a_max = np.array([2.0, 4.0])
+    j_max = np.array([20.0, 40.0])
+    stop = StopProfile(np.zeros(2), v0, a_max, j_max)
+    ts = np.linspace(0.0, stop.duration, 2001)
+    v = np.array([stop.sample(t)[1] for t in ts])
+    acc = np.diff(v, axis=0) / (ts[1] - ts[0])
+    assert np.all(np.abs(acc) <= a_max * 1.001)
+    jerk = np.abs(np.diff(acc, axis=0)) / (ts[1] - ts[0])
+    assert np.all(jerk <= j_max * 1.01)
+    assert np.all(np.abs(v) <= np.abs(v0) + 1e-9)
+    assert not stop.sample(stop.duration)[1].any()
+    # time-optimal: barely longer than a constant deceleration at the limit plus the jerk ramp
+    assert stop.duration <= float(np.max(np.abs(v0) / a_max)) + float(np.max(a_max / j_max)) + 1e-6

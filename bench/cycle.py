@@ -29,10 +29,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from compose.testing import Fleet  # noqa: E402
-from examples.object_grabber_client import PICK, PLACE  # noqa: E402
+from objectgrabber import example_task  # noqa: E402
 from objectgrabber import transforms as tf  # noqa: E402
 from objectgrabber.bus.session import open_client  # noqa: E402
 from objectgrabber.demo import SimClock  # noqa: E402
+from objectgrabber.example_task import PICK, PLACE  # noqa: E402
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose  # noqa: E402
 from objectgrabber.sdk.arm import ArmMotionCommander  # noqa: E402
 from objectgrabber.sdk.manip_query import ManipQueryClient  # noqa: E402
@@ -167,7 +168,7 @@ def random_pose(rng: np.random.Generator) -> PoseStamped:
     return object_pose(
         float(rng.uniform(0.50, 0.72)),
         float(rng.uniform(-0.35, -0.05)),
-        0.7921,
+        example_task.BLOCK_Z,
         yaw=float(rng.uniform(-math.pi, math.pi)),
     )
 

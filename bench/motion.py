@@ -19,6 +19,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from objectgrabber import example_task
+from objectgrabber import transforms as tf
 from objectgrabber.transforms import Matrix, inverse, make, translation
 from robots.spec import load_robot
 from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
@@ -34,7 +36,7 @@ TABLE = obstacles_from_world(exclude=("toy_block",))
 
 
 def object_pose(yaw: float) -> Matrix:
-    return make((0.5, -0.35, 0.7921), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+    return tf.rotation_z(yaw, (*example_task.BLOCK_XY, example_task.BLOCK_Z))
 
 
 def timings_ms(fn: Callable[[], object], runs: int) -> list[float]:
@@ -64,7 +66,7 @@ class Bench:
         self.robot = robot
         self.T_go = make((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
         back = translation(0.0, 0.0, -0.1)
-        self.grasp = object_pose(2.0011) @ inverse(self.T_go)
+        self.grasp = object_pose(example_task.PICK_YAW) @ inverse(self.T_go)
         self.approach = self.grasp @ back
         self.place = object_pose(math.pi) @ inverse(self.T_go)
         self.drop_approach = self.place @ back
@@ -77,7 +79,7 @@ class Bench:
 
     def grab(self) -> list[Plan]:
         pl = self.planner
-        self.world(2.0011)
+        self.world(example_task.PICK_YAW)
         approach = pl.plan_joint_to_pose(self.kin.waiting_pose, self.approach)
         grasp = pl.plan_line(
             approach.q_end, self.grasp, 1.0, CollisionQuery(None, self.touch_block)
@@ -149,7 +151,7 @@ def measure(robot: str, b: Bench, runs: int) -> tuple[Row, Row, Row, Row]:
     b.world(None)
     joint = median_ms(lambda: b.planner.plan_joint_to_pose(kin.waiting_pose, b.approach), runs)
     joint_q = median_ms(lambda: b.planner.plan_joint(kin.waiting_pose, q_approach), runs)
-    b.world(2.0011)
+    b.world(example_task.PICK_YAW)
     touch = CollisionQuery(None, b.touch_block)
     line = median_ms(lambda: b.planner.plan_line(q_approach, b.grasp, 1.0, touch), runs)
     plain = MotionPlanner(kin)

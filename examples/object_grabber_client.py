@@ -2,8 +2,9 @@
 """The example client: the original's sequence and numbers, on any fleet.
 
 Move to the waiting pose; grab the toy block (TOY_BLOCK_ID) at (0.5, -0.35, 0.7921) in
-system_ref_frame with yaw 2.0011 rad; drop it off at the same position with yaw pi. Nothing here
-names a robot or a gripper: the fleet decides.
+system_ref_frame with yaw 2.0011 rad; drop it off at the same position with yaw pi (the numbers
+live in :mod:`objectgrabber.example_task`, which says why 0.7921). Nothing here names a robot or
+a gripper: the fleet decides.
 
     python examples/object_grabber_client.py --fleet ur10
     python -m examples.object_grabber_client --fleet baxter --json   # one JSON line per step
@@ -13,18 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from collections.abc import Callable
 
 from objectgrabber.bus.errors import BusError
-from objectgrabber.sdk import ObjectGrabber, TaskFailed, connect, object_pose
+from objectgrabber.example_task import PICK, PLACE
+from objectgrabber.sdk import ObjectGrabber, TaskFailed, connect
 from schemas.codes import ObjectId
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberResult
-
-PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
-PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
 
 
 class Progress:

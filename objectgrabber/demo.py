@@ -21,11 +21,11 @@ import zenoh
 from compose.fleet import load_fleet
 from compose.runfolder import run_root
 from compose.testing import Fleet
-from examples.object_grabber_client import PLACE
 from objectgrabber import transforms as tf
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.session import default_endpoints, open_client
 from objectgrabber.bus.subscriber import Subscriber
+from objectgrabber.example_task import PLACE
 from objectgrabber.recording import RunRecorder, RunRecording
 from objectgrabber.sdk.sim import SimClient
 from schemas import keys

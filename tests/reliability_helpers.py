@@ -6,7 +6,6 @@ Every wait here is bounded; nothing sleeps for a fixed time where a condition ca
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -15,11 +14,10 @@ import msgspec
 import zenoh
 
 from compose.testing import Fleet
-from objectgrabber.sdk import object_pose
+from objectgrabber import example_task
 
 #: The example client's pick-up and drop-off poses (system_ref_frame).
-PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
-PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
+PICK, PLACE = example_task.PICK, example_task.PLACE
 #: Where the toy block rests when the world is fresh (world frame) [m].
 BLOCK_START = (0.5, -0.35, 0.7925)
 

@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import RigidTransform, Rotation
 
+from objectgrabber import example_task
 from objectgrabber import transforms as tf
 from robots.catalogue import (
     BUILTIN_ROOT,
@@ -269,7 +270,7 @@ def check_pair(
 PAIRS = [(g, o) for g in CATS.grippers.values() for o in CATS.objects.values()]
 PAIR_IDS = [f"{g.name}-{o.name}" for g, o in PAIRS]
 SOME_POSE = RigidTransform.from_components(
-    [0.5, -0.35, 0.7921], Rotation.from_euler("z", 114.65, degrees=True)
+    [*example_task.BLOCK_XY, example_task.BLOCK_Z], Rotation.from_euler("z", example_task.PICK_YAW)
 )
 
 

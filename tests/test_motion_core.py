@@ -1,9 +1,9 @@
 """cart_move's motion core: IK, straight lines, ruckig timing, collision checks, plans.
 
-Both robots, no processes: the planner is driven directly. Example task from DESIGN §5: the toy
-block at (0.5, −0.35, 0.7921) m in system_ref_frame (= world), picked at yaw 2.0011 rad and
-dropped at yaw π; gripper = T_world_obj · inv(T_grip_obj), approach/depart 0.1 m back along
-the gripper z.
+Both robots, no processes: the planner is driven directly. The example task
+(:mod:`objectgrabber.example_task`): the toy block at (0.5, −0.35, 0.7921) m in system_ref_frame
+(= world), picked at yaw 2.0011 rad and dropped at yaw π; gripper = X_world_obj · inv(X_grip_obj),
+approach/depart 0.1 m back along the gripper z.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from objectgrabber import example_task
 from objectgrabber.transforms import (
     Matrix,
     inverse,
@@ -39,9 +40,9 @@ from services.cart_move.world import AttachedObject, Obstacle, model_of, obstacl
 
 ROBOTS = ["ur10", "baxter"]
 BLOCK_SIZE = (0.2, 0.035, 0.035)
-BLOCK_XYZ = (0.5, -0.35, 0.7921)
-PICK_YAW = 2.0011
-DROP_YAW = math.pi
+BLOCK_XYZ = (*example_task.BLOCK_XY, example_task.BLOCK_Z)
+PICK_YAW = example_task.PICK_YAW
+DROP_YAW = example_task.PLACE_YAW
 #: Object frame relative to the gripper frame (vacuum on the top face, jaws at the centre).
 GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
 #: The simulator's world file without its toy block: the table and the floor.

@@ -21,6 +21,7 @@ from objectgrabber import transforms as tf
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError
 from objectgrabber.bus.subscriber import Subscriber
+from objectgrabber.example_task import BLOCK_Z, PICK, PLACE
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose
 from objectgrabber.sdk.gripper import GripperClient
 from schemas.codes import ActionCode, GoalStatus, GrabberReturn
@@ -29,9 +30,6 @@ from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, Obj
 from schemas.viewer import GoalKeyPoses, key_poses_key
 
 pytestmark = pytest.mark.slow
-
-PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
-PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
 
 
 @pytest.fixture(scope="module", params=["ur10", "baxter"])
@@ -165,7 +163,7 @@ def test_straddle_object(fresh: FleetHandle) -> None:
         announced.close()
     assert poses.action_code == ActionCode.STRADDLE_OBJECT and poses.object_id == 1000
     assert poses.grasp.pose.position.z == pytest.approx(
-        {"ur10": 0.7921 + 0.0175, "baxter": 0.7921}[fresh.name], abs=1e-6
+        {"ur10": BLOCK_Z + 0.0175, "baxter": BLOCK_Z}[fresh.name], abs=1e-6
     )
     assert poses.approach.pose.position.z == pytest.approx(poses.grasp.pose.position.z + 0.1)
     assert not GripperClient(fresh.session, fresh.name).holding()
@@ -189,7 +187,7 @@ def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
     joints = joint_states(fresh.session, fresh.name)
     try:
         before = joints.wait(5.0).position
-        far = object_pose(2.5, 1.5, 0.7921)
+        far = object_pose(2.5, 1.5, BLOCK_Z)
         status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, far))
         assert status == GoalStatus.ABORTED
         assert result.return_code == GrabberReturn.FAILED_CANNOT_REACH, result

@@ -8,6 +8,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from objectgrabber import example_task
 from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
 from robots.urdf import derived_urdf_text
 from robots.world_file import WorldFileError, load_world
@@ -43,3 +44,15 @@ def test_collision_overrides_replace_the_link_shapes() -> None:
     )
     with pytest.raises(RobotSpecError, match="unknown link 'r_gripper_thumb'"):
         derived_urdf_text(broken)
+
+
+def test_the_example_task_picks_the_block_where_the_world_file_puts_it() -> None:
+    block = {m.name: m for m in load_world("cafe_table").models}["toy_block"]
+    table = {m.name: m for m in load_world("cafe_table").models}["table"]
+    top = table.pose.xyz[2] + table.shapes[0].xyz[2] + table.shapes[0].size[2] / 2
+    resting = top + block.shapes[0].size[2] / 2
+    assert block.pose.xyz[2] == pytest.approx(resting) == pytest.approx(0.7925)
+    assert block.pose.xyz[:2] == pytest.approx(list(example_task.BLOCK_XY))
+    assert block.pose.rpy[2] == pytest.approx(example_task.PICK_YAW)
+    # the client's height is 0.4 mm below the resting centre (the original's number)
+    assert resting - example_task.BLOCK_Z == pytest.approx(0.0004, abs=1e-9)

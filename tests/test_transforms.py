@@ -7,16 +7,18 @@ import math
 import numpy as np
 import pytest
 
+from objectgrabber import example_task
 from objectgrabber import transforms as tf
 from schemas.geometry import Point, Pose, Quaternion
 
-YAW = 2.0011  # [rad] the toy block's spawn yaw
+YAW = example_task.PICK_YAW
+Z = example_task.BLOCK_Z
 
 
 def test_a_pose_survives_the_round_trip_through_a_matrix() -> None:
-    pose = tf.yaw_pose(0.5, -0.35, 0.7921, YAW)
+    pose = tf.yaw_pose(0.5, -0.35, Z, YAW)
     back = tf.to_pose(tf.from_pose(pose))
-    assert back.position.as_list() == pytest.approx([0.5, -0.35, 0.7921], abs=1e-12)
+    assert back.position.as_list() == pytest.approx([0.5, -0.35, Z], abs=1e-12)
     assert back.orientation.as_list() == pytest.approx(
         [0.0, 0.0, math.sin(YAW / 2), math.cos(YAW / 2)], abs=1e-12
     )
@@ -37,11 +39,11 @@ def test_inverse_undoes_a_transform() -> None:
 
 
 def test_gripper_target_puts_the_held_object_at_its_pose() -> None:
-    X_ref_obj = tf.from_pose(tf.yaw_pose(0.5, -0.35, 0.7921, YAW))
+    X_ref_obj = tf.from_pose(tf.yaw_pose(0.5, -0.35, Z, YAW))
     X_grip_obj = tf.make((0.0, 0.0, 0.0175), (0.0, 1.0, 0.0, 0.0))  # vacuum on the top face
     X_ref_grip = tf.gripper_target(X_ref_obj, X_grip_obj)
     assert np.allclose(X_ref_grip @ X_grip_obj, X_ref_obj, atol=1e-12)
-    assert X_ref_grip[2, 3] == pytest.approx(0.7921 + 0.0175)
+    assert X_ref_grip[2, 3] == pytest.approx(Z + 0.0175)
 
 
 def test_errors_measure_distance_and_angle() -> None:

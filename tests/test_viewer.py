@@ -30,6 +30,7 @@ import pytest
 from PIL import Image
 
 from compose.testing import Fleet, free_port
+from objectgrabber import example_task
 from objectgrabber import transforms as tf
 from objectgrabber.bus import codec
 from objectgrabber.bus.session import open_client
@@ -344,8 +345,11 @@ class ViewerProcess:
 
 def _publish_key_poses(endpoint: str, fleet: str) -> str:
     goal_id = "6f1c2d3e-0000-4000-8000-00000000a11c"
-    obj = PoseStamped(yaw_pose(0.5, -0.35, 0.7921, 2.0011), Header("world"))
-    grip = PoseStamped(yaw_pose(0.5, -0.35, 0.8096, 2.0011), Header("world"))
+    obj = example_task.block_pose(example_task.PICK_YAW, "world")
+    grip = PoseStamped(
+        yaw_pose(*example_task.BLOCK_XY, example_task.BLOCK_Z + 0.0175, example_task.PICK_YAW),
+        Header("world"),
+    )
     message = GoalKeyPoses(goal_id, 101, 1000, obj, grip, grip, grip)
     session = open_client([endpoint])
     try:

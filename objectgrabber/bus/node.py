@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from objectgrabber.bus import codec
-from objectgrabber.bus.action import ActionClient, ActionServer, GoalHandle
+from objectgrabber.bus.action import ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
 from objectgrabber.bus.subscriber import Subscriber
@@ -123,12 +123,6 @@ class Node:
         )
         self._closables.append(server)
         return server
-
-    def action_client(
-        self, relative: str, result_type: Any = Any, feedback_type: Any = Any
-    ) -> ActionClient[Any, Any]:
-        """A client of the fleet's action ``relative``."""
-        return ActionClient(self.session, self.key(relative), result_type, feedback_type)
 
     def add_closable(self, obj: Any) -> None:
         """Close ``obj`` (anything with ``close()``) when the node closes."""

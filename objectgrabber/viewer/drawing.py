@@ -157,10 +157,6 @@ class Drawing:
                 self.scene.set_transform(f"{ROOT}/goal/{name}", poses[name])
         self.scene.set_visible(f"{ROOT}/goal", True)
 
-    def hide_goal(self) -> None:
-        """Hide the goal's key poses."""
-        self.scene.set_visible(f"{ROOT}/goal", False)
-
 
 def _model_object(shape: ModelShape) -> shapes.SceneObject:
     if shape.shape == "box":

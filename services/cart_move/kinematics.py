@@ -219,15 +219,6 @@ class ArmKinematics:
             self.robot.update_kinematics()
             return np.array(self.robot.get_T_world_frame(frame or self.tool_frame), dtype=float)
 
-    def jacobian(self, q: Sequence[float] | Joints) -> NDArray[np.float64]:
-        """Tool Jacobian (6×dof, world-aligned: linear [m/rad] then angular [rad/rad])."""
-        with self._lock:
-            self._set_arm(np.asarray(q, dtype=float))
-            self.robot.update_kinematics()
-            full = np.asarray(self.robot.frame_jacobian(self.tool_frame, "local_world_aligned"))
-            cols = [self.robot.get_joint_v_offset(j) for j in self.joint_names]
-            return np.array(full[:, cols], dtype=float)
-
     # ------------------------------------------------------------------- IK
 
     def _converge(

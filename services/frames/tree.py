@@ -67,7 +67,3 @@ class FrameTree:
                 "(ask cart_move for the tool pose)"
             )
         return tf.inverse(t_top_target) @ t_top_source
-
-    def connected_to_root(self, name: str) -> bool:
-        """Whether ``name`` is connected to the root (``world``)."""
-        return self._chain(name)[0] == self.root

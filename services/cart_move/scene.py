@@ -1,5 +1,5 @@
 """The live scene a plan is checked against: obstacles from the simulator, the held object and
-the intended contacts (DESIGN §6).
+the intended contacts (docs/robots.md, "Collision checks").
 
 * Obstacles are the world file's models at their live poses (``sim/get_model_state``) and the
   floor. Models spawned at run time are not known by shape here and are not checked.

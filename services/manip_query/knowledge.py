@@ -1,15 +1,15 @@
 """manip_query's knowledge: answer a :class:`ManipQueryRequest` from the catalogues.
 
 Replies hold key poses of the **object frame relative to the generic gripper frame**
-(``T_grip_obj``). For an object pose ``T_ref_obj`` the gripper goes to
-``T_ref_grip = T_ref_obj · inv(T_grip_obj)``
+(``X_grip_obj``). For an object pose ``X_ref_obj`` the gripper goes to
+``X_ref_grip = X_ref_obj · inv(X_grip_obj)``
 (:func:`objectgrabber.transforms.gripper_target`).
 Picking applies the approach, grasp and depart poses to the object's current pose; **placing
 applies the same three relative poses to the desired object pose** (approach above the drop-off,
 place, depart), with the option index used for the grasp (or one of
 :func:`services.manip_query.symmetry.placement_equivalents`).
 
-Query codes (DESIGN §4), options default first and distinct:
+Query codes (docs/interfaces.md, "Codes"), options default first and distinct:
 
 - ``TEST_PING``: ``valid_reply`` true, empty lists; IDs are not checked.
 - ``GRASP_STRATEGY_OPTIONS_QUERY``: the grasp strategies.

@@ -15,6 +15,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, cast
 
 import pytest
@@ -299,3 +300,17 @@ def test_speed_factors_multiply() -> None:
     goal = ObjectGrabberGoal(ActionCode.MOVE_TO_WAITING_POSE, speed_factor=0.5)
     result, _ = run(layers, goal, grabber)
     assert result.return_code == GrabberReturn.SUCCESS and asked == [0.25]
+
+
+def test_the_documented_stages_are_the_table() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "interfaces.md").read_text()
+    rows = {line.split("|")[1].strip(): line for line in text.splitlines() if line.count("|") == 3}
+
+    def number(x: float) -> str:
+        return f"{x:g}"
+
+    for task, stages in STAGES.items():
+        row = rows[task.name]
+        for stage in stages.values():
+            end = f"–{number(stage.start + stage.span)}" if stage.span else ""
+            assert f"{stage.name} {number(stage.start)}{end}" in row, (task.name, stage)

@@ -63,6 +63,21 @@ def translation(dx: float, dy: float, dz: float) -> Matrix:
     return x
 
 
+def from_rotation_vector(
+    rotvec: Sequence[float] | NDArray[np.float64], xyz: Sequence[float] = (0.0, 0.0, 0.0)
+) -> Matrix:
+    """A turn about the unit axis of ``rotvec`` by its length [rad], at ``xyz`` [m]."""
+    x = np.eye(4)
+    x[:3, :3] = pin.exp3(np.asarray(rotvec, dtype=float))
+    x[:3, 3] = np.asarray(xyz, dtype=float)
+    return x
+
+
+def rotation_vector(x: Matrix) -> NDArray[np.float64]:
+    """The rotation of ``x`` as axis × angle [rad] (the inverse of :func:`from_rotation_vector`)."""
+    return np.asarray(pin.log3(np.asarray(x[:3, :3])), dtype=float)
+
+
 def from_axes(origin: ArrayLike, z_axis: ArrayLike, y_axis: ArrayLike) -> Matrix:
     """A frame from its origin [m] and its z and y axes (in the parent frame).
 

@@ -74,3 +74,11 @@ def test_canonical_pose_fixes_the_sign_and_the_rounding_noise() -> None:
     assert pose == Pose(Point(0.0, 0.0, 0.0175), Quaternion(0.0, 1.0, 0.0, 0.0))
     flipped = tf.to_pose(tf.make((0.0, 0.0, 0.0), (0.0, 0.0, -0.6, -0.8)), canonical=True)
     assert flipped.orientation.as_list() == pytest.approx([0.0, 0.0, 0.6, 0.8])
+
+
+def test_a_rotation_vector_survives_the_round_trip() -> None:
+    rotvec = np.array([0.1, -0.2, 0.3])
+    X = tf.from_rotation_vector(rotvec, (1.0, 2.0, 3.0))
+    assert tf.rotation_vector(X) == pytest.approx(rotvec)
+    assert tf.rotation_error(np.eye(4), X) == pytest.approx(float(np.linalg.norm(rotvec)))
+    assert X[:3, 3] == pytest.approx([1.0, 2.0, 3.0])

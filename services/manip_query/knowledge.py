@@ -30,9 +30,8 @@ from __future__ import annotations
 import functools
 from collections.abc import Iterable, Mapping, Sequence
 
-from scipy.spatial.transform import RigidTransform
-
 from objectgrabber import transforms as tf
+from objectgrabber.transforms import Matrix
 from robots.catalogue import (
     APPROACH_STRATEGIES,
     DEPART_STRATEGIES,
@@ -144,11 +143,11 @@ def _choose_family(families: Sequence[GraspFamily], option: Strategy | None) -> 
 
 
 def _choose(
-    options: Mapping[Strategy, tuple[RigidTransform, ...]],
+    options: Mapping[Strategy, tuple[Matrix, ...]],
     option: Strategy | None,
     kind: str,
     family: GraspFamily,
-) -> tuple[RigidTransform, ...]:
+) -> tuple[Matrix, ...]:
     if option is None:
         return next(iter(options.values()))
     if option not in options:
@@ -169,14 +168,8 @@ def _reply_strategies(strategies: list[Strategy]) -> ManipQueryReply:
     )
 
 
-def _reply_poses(poses: Sequence[RigidTransform]) -> ManipQueryReply:
+def _reply_poses(poses: Sequence[Matrix]) -> ManipQueryReply:
     return ManipQueryReply(
         valid_reply=bool(poses),
-        gripper_pose_options=[tf.canonical_pose(*_components(p)) for p in poses],
+        gripper_pose_options=[tf.to_pose(p, canonical=True) for p in poses],
     )
-
-
-def _components(transform: RigidTransform) -> tuple[list[float], list[float]]:
-    """Translation [m] and quaternion (x, y, z, w) of a transform."""
-    translation, rotation = transform.as_components()
-    return list(translation), list(rotation.as_quat(canonical=True))

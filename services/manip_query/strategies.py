@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
-from scipy.spatial.transform import RigidTransform, Rotation
 
 from objectgrabber import transforms as tf
+from objectgrabber.transforms import Matrix
 from robots.catalogue import (
     BoxShape,
     CylinderShape,
@@ -74,9 +74,9 @@ class GraspFamily:
     """
 
     strategy: Strategy
-    grasps: tuple[RigidTransform, ...]
-    approaches: Mapping[Strategy, tuple[RigidTransform, ...]] = field(default_factory=dict)
-    departs: Mapping[Strategy, tuple[RigidTransform, ...]] = field(default_factory=dict)
+    grasps: tuple[Matrix, ...]
+    approaches: Mapping[Strategy, tuple[Matrix, ...]] = field(default_factory=dict)
+    departs: Mapping[Strategy, tuple[Matrix, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ class _Plan:
     """One strategy as gripper-in-object transforms (``T_obj_grip``), before the key poses."""
 
     strategy: Strategy
-    grippers: list[RigidTransform]
+    grippers: list[Matrix]
     approaches: list[Strategy]
     departs: list[Strategy]
 
@@ -107,7 +107,7 @@ def _parallel_jaw_plans(gripper: ParallelJawGripper, obj: ObjectSpec) -> list[_P
 
     grasp_height = max(0.0, obj.top - gripper.finger_depth)
     plans: list[_Plan] = []
-    above: list[RigidTransform] = []
+    above: list[Matrix] = []
     shape = obj.shape
     if isinstance(shape, BoxShape):
         sides = sorted(
@@ -149,19 +149,16 @@ def _vacuum_plans(gripper: VacuumGripper, obj: ObjectSpec) -> list[_Plan]:
     return [_Plan(Strategy.GRASP_FROM_ABOVE, top, [_Z_TOOL[0]], [_Z_TOOL[1]])]
 
 
-def _from_above(height: float, yaw_deg: float) -> RigidTransform:
+def _from_above(height: float, yaw_deg: float) -> Matrix:
     """Gripper on the object's z axis at ``height`` [m], z down, turned by ``yaw_deg`` about z.
 
     At yaw 0 the gripper x is along the object's −x and its y along the object's y.
     """
-    base = RigidTransform.from_matrix(
-        tf.from_axes((0.0, 0.0, height), z_axis=(0.0, 0.0, -1.0), y_axis=(0.0, 1.0, 0.0))
-    )
-    yaw = RigidTransform.from_rotation(Rotation.from_euler("z", yaw_deg, degrees=True))
-    return yaw * base
+    base = tf.from_axes((0.0, 0.0, height), z_axis=(0.0, 0.0, -1.0), y_axis=(0.0, 1.0, 0.0))
+    return tf.rotation_z(math.radians(yaw_deg)) @ base
 
 
-def _from_side() -> list[RigidTransform]:
+def _from_side() -> list[Matrix]:
     """Gripper origin on the cylinder's axis at mid-height, z radial inward, fingers horizontal."""
     grippers = []
     for polar in SIDE_POLAR_ANGLES_DEG:
@@ -169,7 +166,7 @@ def _from_side() -> list[RigidTransform]:
         z_axis = -np.array([math.cos(angle), math.sin(angle), 0.0])
         for x_axis in (-_UP, _UP):
             frame = tf.from_axes((0.0, 0.0, 0.0), z_axis, np.cross(z_axis, x_axis))
-            grippers.append(RigidTransform.from_matrix(frame))
+            grippers.append(frame)
     return grippers
 
 
@@ -188,7 +185,7 @@ def _apply_overrides(plans: list[_Plan], gripper: GripperSpec, obj: ObjectSpec) 
             continue
         plan = _Plan(
             override.grasp_strategy,
-            [RigidTransform.from_matrix(tf.from_pose(p)).inv() for p in override.grasp_poses],
+            [tf.inverse(tf.from_pose(p)) for p in override.grasp_poses],
             list(override.approach_strategies),
             list(override.depart_strategies),
         )
@@ -202,24 +199,22 @@ def _apply_overrides(plans: list[_Plan], gripper: GripperSpec, obj: ObjectSpec) 
 def _family(plan: _Plan, obj: ObjectSpec) -> GraspFamily:
     return GraspFamily(
         strategy=plan.strategy,
-        grasps=tuple(g.inv() for g in plan.grippers),
+        grasps=tuple(tf.inverse(g) for g in plan.grippers),
         approaches=MappingProxyType({s: _moved(plan.grippers, s, obj) for s in plan.approaches}),
         departs=MappingProxyType({s: _moved(plan.grippers, s, obj) for s in plan.departs}),
     )
 
 
-def _moved(
-    grippers: Sequence[RigidTransform], strategy: Strategy, obj: ObjectSpec
-) -> tuple[RigidTransform, ...]:
+def _moved(grippers: Sequence[Matrix], strategy: Strategy, obj: ObjectSpec) -> tuple[Matrix, ...]:
     """The approach or depart ``T_grip_obj`` of each grasp for ``strategy``."""
     moved = []
     for grip in grippers:
-        origin, rotation = grip.as_components()
-        direction = -rotation.as_matrix()[:, 2] if strategy in _Z_TOOL else _UP
+        origin = grip[:3, 3]
+        direction = -grip[:3, 2] if strategy in _Z_TOOL else _UP
         distance = max(
             obj.approach_distance, _reach(obj.shape, origin, direction) + APPROACH_CLEARANCE
         )
-        moved.append((RigidTransform.from_translation(distance * direction) * grip).inv())
+        moved.append(tf.inverse(tf.translation(*(distance * direction)) @ grip))
     return tuple(moved)
 
 

@@ -27,7 +27,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import msgspec
 import pytest
 from reliability_helpers import (
     BLOCK_START,
@@ -42,10 +41,12 @@ from compose.testing import Fleet
 from objectgrabber.bus.action import ActionClient, GoalOutcome
 from objectgrabber.bus.errors import BusError, GoalRejectedError, ServerGoneError
 from objectgrabber.bus.session import open_client
+from objectgrabber.bus.subscriber import Subscriber
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed
 from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.sim import HardwareClient
 from robots.spec import load_robot
+from schemas import keys
 from schemas.cart_move import CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GoalStatus, GrabberReturn
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
@@ -131,16 +132,11 @@ def grab_ok(cell: Cell) -> None:
 
 def read_clock(cell: Cell, timeout: float = 5.0) -> float:
     """The executor's simulated time now [s] (one ``clock`` message)."""
-    box: list[float] = []
-    sub = cell.session.declare_subscriber(
-        f"grabber/{cell.name}/clock",
-        lambda s: box.append(msgspec.msgpack.decode(s.payload.to_bytes(), type=Clock).time),
-    )
+    sub = Subscriber(cell.session, keys.service_key(cell.name, keys.CLOCK), Clock)
     try:
-        wait_for(lambda: bool(box), timeout, "a clock message")
+        return sub.wait(timeout).time
     finally:
-        sub.undeclare()
-    return box[-1]
+        sub.close()
 
 
 @dataclass
@@ -163,7 +159,7 @@ def kill_mid_grab(cell: Cell, service: str, stage: str, min_progress: float = 0.
             reached.set()
 
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         on_feedback,
     )
     assert reached.wait(60), f"the grab never reached {stage}"
@@ -236,7 +232,7 @@ def test_kill_the_executor_while_holding_the_block(cell: Cell) -> None:
     arm: ActionClient[Any, CartMoveResult] = ActionClient(
         cell.session, f"grabber/{cell.name}/cart_move", CartMoveResult
     )
-    q = arm.run({"command_code": int(CartCommand.GET_TOOL_POSE)}, timeout=30).result
+    q = arm.run({"command_code": CartCommand.GET_TOOL_POSE}, timeout=30).result
     assert q.q_arm == pytest.approx(load_robot("ur10").arm.waiting_pose, abs=0.01)
     # cart_move follows the new executor's clock (it used to keep the old, larger time)
     now = read_clock(cell)
@@ -254,7 +250,7 @@ def test_object_grabber_killed_mid_goal(cell: Cell) -> None:
     cell.reset()
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: moving.set() if fb.stage == "approach" else None,
     )
     assert moving.wait(60)
@@ -291,7 +287,7 @@ def test_object_grabber_restarted_while_holding(cell: Cell) -> None:
     cell.reset()
     departing = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: departing.set() if fb.stage == "depart" else None,
     )
     assert departing.wait(60)
@@ -334,7 +330,7 @@ def test_router_restart_mid_grab(cell: Cell) -> None:
     cell.reset()
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
-        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
         lambda fb: moving.set() if fb.stage == "approach" else None,
     )
     assert moving.wait(60)
@@ -362,7 +358,7 @@ def test_router_restart_mid_grab(cell: Cell) -> None:
 def _grabbing(cell: Cell) -> bool:
     """Whether the object_grabber is still busy with a goal."""
     try:
-        cell.grabber_client().run(ObjectGrabberGoal(int(ActionCode.TEST_CODE)), timeout=10)
+        cell.grabber_client().run(ObjectGrabberGoal(ActionCode.TEST_CODE), timeout=10)
     except GoalRejectedError:
         return True
     return False

@@ -14,25 +14,22 @@ import threading
 import time
 from typing import Any
 
-import msgspec
 import pytest
-from conftest import ROOT, FleetHandle, shared_fleet
+from conftest import ROOT, FleetHandle, joint_states, joints_after, shared_fleet
 
 from objectgrabber import transforms as tf
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError
+from objectgrabber.bus.subscriber import Subscriber
+from objectgrabber.example_task import BLOCK_Z, PICK, PLACE
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose
 from objectgrabber.sdk.gripper import GripperClient
 from schemas.codes import ActionCode, GoalStatus, GrabberReturn
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
-from schemas.trajectory import JointState
-from schemas.viewer import GoalKeyPoses
+from schemas.viewer import GoalKeyPoses, key_poses_key
 
 pytestmark = pytest.mark.slow
-
-PICK = object_pose(0.5, -0.35, 0.7921, yaw=2.0011)
-PLACE = object_pose(0.5, -0.35, 0.7921, yaw=math.pi)
 
 
 @pytest.fixture(scope="module", params=["ur10", "baxter"])
@@ -43,8 +40,7 @@ def fleet(request: pytest.FixtureRequest) -> FleetHandle:
 @pytest.fixture
 def fresh(fleet: FleetHandle) -> FleetHandle:
     """The fleet with its world reset and the arm at its waiting pose."""
-    SimClient(fleet.session, fleet.name).reset()
-    time.sleep(0.1)
+    fleet.reset_world()
     return fleet
 
 
@@ -62,32 +58,10 @@ def run(fleet: FleetHandle, goal: ObjectGrabberGoal) -> tuple[GoalStatus, Object
     return outcome.status, outcome.result
 
 
-class Latest:
-    """The latest message of a msgpack publication."""
-
-    def __init__(self, fleet: FleetHandle, topic: str, tp: type) -> None:
-        self.value: Any = None
-        self._tp = tp
-        self._sub = fleet.session.declare_subscriber(f"grabber/{fleet.name}/{topic}", self._on)
-
-    def _on(self, sample: Any) -> None:
-        self.value = msgspec.msgpack.decode(sample.payload.to_bytes(), type=self._tp)
-
-    def get(self, timeout: float = 5.0) -> Any:
-        deadline = time.monotonic() + timeout
-        while self.value is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert self.value is not None
-        return self.value
-
-    def close(self) -> None:
-        self._sub.undeclare()
-
-
 def block_error(fleet: FleetHandle, goal: Pose) -> tuple[float, float]:
     block = tf.from_pose(SimClient(fleet.session, fleet.name).get_model_state("toy_block"))
     target = tf.from_pose(goal)
-    angle = tf.angle_between(block, target)
+    angle = tf.rotation_error(block, target)
     return math.dist(block[:3, 3], target[:3, 3]), min(angle, abs(math.pi - angle))
 
 
@@ -143,19 +117,19 @@ def test_a_preferred_strategy_that_is_not_available_falls_back(fresh: FleetHandl
 
 
 def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.TEST_CODE))
     assert status == GoalStatus.SUCCEEDED and result.return_code == 0
     grabber = ObjectGrabber(fresh.session, fresh.name)
     away = object_pose(0.55, -0.2, 1.05)
     away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
     first = grabber.send(
-        ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+        ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
     )
     back = grabber.move_to_waiting_pose()
     assert grabber.set_speed_factor(0.5).return_code == 0
     try:
         slow = grabber.send(
-            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+            ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
         )
     finally:
         grabber.set_speed_factor(1.0)
@@ -173,23 +147,23 @@ def test_a_plan_right_after_a_reset_starts_from_the_reset_arm(fresh: FleetHandle
     away.pose.orientation = Quaternion(0.0, 1.0, 0.0, 0.0)
     for _ in range(3):
         grabber.send(
-            ObjectGrabberGoal(int(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL), object_frame=away)
+            ObjectGrabberGoal(ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL, object_frame=away)
         )
         sim.reset()
         assert grabber.move_to_waiting_pose().return_code == 0
 
 
 def test_straddle_object(fresh: FleetHandle) -> None:
-    announced = Latest(fresh, "object_grabber/key_poses", GoalKeyPoses)
+    announced = Subscriber(fresh.session, key_poses_key(fresh.name), GoalKeyPoses)
     try:
-        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PICK))
+        status, result = run(fresh, ObjectGrabberGoal(ActionCode.STRADDLE_OBJECT, 1000, PICK))
         assert status == GoalStatus.SUCCEEDED, result
-        poses = announced.get()  # the chosen key poses, for viewers
+        poses = announced.latest or announced.wait(5.0)  # the chosen key poses, for viewers
     finally:
         announced.close()
     assert poses.action_code == ActionCode.STRADDLE_OBJECT and poses.object_id == 1000
     assert poses.grasp.pose.position.z == pytest.approx(
-        {"ur10": 0.7921 + 0.0175, "baxter": 0.7921}[fresh.name], abs=1e-6
+        {"ur10": BLOCK_Z + 0.0175, "baxter": BLOCK_Z}[fresh.name], abs=1e-6
     )
     assert poses.approach.pose.position.z == pytest.approx(poses.grasp.pose.position.z + 0.1)
     assert not GripperClient(fresh.session, fresh.name).holding()
@@ -198,7 +172,7 @@ def test_straddle_object(fresh: FleetHandle) -> None:
 
 
 def test_unknown_object(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 4242, PICK))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 4242, PICK))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_UNKNOWN
     assert "4242" in result.message and "TOY_BLOCK_ID" in result.message
@@ -210,15 +184,14 @@ def test_unknown_action_code(fresh: FleetHandle) -> None:
 
 
 def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
-    joints = Latest(fresh, "joint_states", JointState)
+    joints = joint_states(fresh.session, fresh.name)
     try:
-        before = joints.get().position
-        far = object_pose(2.5, 1.5, 0.7921)
-        status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, far))
+        before = joints.wait(5.0).position
+        far = object_pose(2.5, 1.5, BLOCK_Z)
+        status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, far))
         assert status == GoalStatus.ABORTED
         assert result.return_code == GrabberReturn.FAILED_CANNOT_REACH, result
-        time.sleep(0.2)
-        after = joints.get().position
+        after = joints_after(joints, 0.2).position
         assert after == pytest.approx(before, abs=1e-3)
     finally:
         joints.close()
@@ -227,14 +200,14 @@ def test_out_of_reach_moves_nothing(fresh: FleetHandle) -> None:
 def test_no_block_at_the_pick_up_pose(fresh: FleetHandle) -> None:
     sim = SimClient(fresh.session, fresh.name)
     sim.set_model_state("toy_block", Pose(Point(0.75, 0.3, 0.7925), Quaternion()))
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER, result
     assert not GripperClient(fresh.session, fresh.name).holding()
 
 
 def test_dropoff_with_nothing_held(fresh: FleetHandle) -> None:
-    status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.DROPOFF_OBJECT), 1000, PLACE))
+    status, result = run(fresh, ObjectGrabberGoal(ActionCode.DROPOFF_OBJECT, 1000, PLACE))
     assert status == GoalStatus.ABORTED
     assert result.return_code == GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER
 
@@ -249,14 +222,14 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
         if fb.stage == "approach" and fb.progress > 0.2:
             moving.set()
 
-    joints = Latest(fresh, "joint_states", JointState)
+    joints = joint_states(fresh.session, fresh.name)
     try:
         # slowly (speed 0.1), so that the cancel surely arrives mid-motion at --rate max; the
         # stop itself uses the arm's full limits
-        slow = ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=0.1)
+        slow = ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=0.1)
         goal = c.send_goal(slow, on_feedback)
         with pytest.raises(GoalRejectedError, match="busy"):
-            c.send_goal(ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+            c.send_goal(ObjectGrabberGoal(ActionCode.TEST_CODE))
         assert moving.wait(60), [f.stage for f in stages]
         t_cancel = time.monotonic()
         goal.cancel()
@@ -269,10 +242,9 @@ def test_second_goal_is_rejected_busy_and_cancel_stops_the_arm(fresh: FleetHandl
         stopped = re.search(r"stopped in ([0-9.]+) s", outcome.result.message)
         assert stopped is not None, outcome.result.message
         assert float(stopped.group(1)) < 1.0
-        time.sleep(0.1)
-        assert max(abs(v) for v in joints.get().velocity) < 0.02
+        assert max(abs(v) for v in joints_after(joints, 0.1).velocity) < 0.02
         # the server keeps serving
-        status, _ = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
+        status, _ = run(fresh, ObjectGrabberGoal(ActionCode.TEST_CODE))
         assert status == GoalStatus.SUCCEEDED
     finally:
         joints.close()

@@ -13,8 +13,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from objectgrabber.transforms import Matrix
 from objectgrabber.viewer import shapes
-from objectgrabber.viewer.poses import Matrix
 from objectgrabber.viewer.robot_model import RobotModel, Visual
 from objectgrabber.viewer.scene import Scene
 from objectgrabber.viewer.world_model import ModelShape
@@ -156,10 +156,6 @@ class Drawing:
             if name in poses:
                 self.scene.set_transform(f"{ROOT}/goal/{name}", poses[name])
         self.scene.set_visible(f"{ROOT}/goal", True)
-
-    def hide_goal(self) -> None:
-        """Hide the goal's key poses."""
-        self.scene.set_visible(f"{ROOT}/goal", False)
 
 
 def _model_object(shape: ModelShape) -> shapes.SceneObject:

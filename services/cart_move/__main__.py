@@ -11,9 +11,10 @@ import argparse
 import sys
 
 from compose.fleet import FleetSpec
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from robots.spec import load_robot
+from schemas import keys
 from schemas.cart_move import CartMoveGoal, CartMoveResult
 from schemas.codes import CartReturn
 from services.cart_move.collision import CollisionChecker
@@ -21,6 +22,7 @@ from services.cart_move.kinematics import arm_kinematics
 from services.cart_move.planner import MotionPlanner
 from services.cart_move.scene import Scene
 from services.cart_move.server import CartMoveServer
+from services.runtime import run_node
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
@@ -28,7 +30,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     spec = load_robot(fleet.robot)
     checker = None if args.no_collisions else CollisionChecker(spec)
     planner = MotionPlanner(arm_kinematics(fleet.robot), checker)
-    node.wait_for(["executor", "frames"], timeout=args.wait)
+    node.wait_for_dependencies(timeout=args.wait)
     scene = Scene(
         fleet.world,
         SimClient(node.session, node.fleet),
@@ -38,10 +40,10 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     server = CartMoveServer(node, planner, scene)
     server.wait_for_joints(timeout=args.wait)
     node.action_server(
-        "cart_move",
+        keys.CART_MOVE,
         CartMoveGoal,
         server.run,
-        lambda message: CartMoveResult(int(CartReturn.PATH_NOT_VALID), message),
+        lambda message: CartMoveResult(CartReturn.PATH_NOT_VALID, message),
         one_at_a_time=False,
         accept=server.accept,
     )
@@ -53,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--wait",
         type=float,
         default=60.0,
-        help="longest wait for the executor and frames at start-up [s]",
+        help="longest wait for the services it depends on (the fleet file's depends) [s]",
     )
     parser.add_argument(
         "--no-collisions",
@@ -64,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node("cart_move", setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(keys.CART_MOVE, setup, description=__doc__ or "", add_arguments=add_arguments)
 
 
 if __name__ == "__main__":

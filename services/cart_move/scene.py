@@ -1,5 +1,5 @@
 """The live scene a plan is checked against: obstacles from the simulator, the held object and
-the intended contacts (DESIGN §6).
+the intended contacts (docs/robots.md, "Collision checks").
 
 * Obstacles are the world file's models at their live poses (``sim/get_model_state``) and the
   floor. Models spawned at run time are not known by shape here and are not checked.
@@ -19,11 +19,11 @@ import numpy as np
 
 from objectgrabber import transforms as tf
 from objectgrabber.sdk.sim import HardwareClient, SimClient
+from robots.world_file import WorldSpec, load_world
 from schemas.sim import HardwareState
 from services.cart_move.collision import ATTACHED, GRIPPER, AllowedContacts, pair
 from services.cart_move.planner import CollisionQuery
 from services.cart_move.world import AttachedObject, obstacles_from_world
-from services.executor.world_file import WorldSpec, load_world
 
 #: Farthest a stalled gripper's held object may be from the tool [m].
 HOLD_RADIUS = 0.06

@@ -13,19 +13,20 @@ import math
 import sys
 
 from compose.fleet import FleetSpec
-from objectgrabber.bus.node import Node, run_node
+from objectgrabber.bus.node import Node
 from robots.catalogue import CatalogueError, load_object_catalogue
 from schemas import keys
 from schemas.codes import ManipReturn
 from schemas.coordinator import CoordinatorGoal, CoordinatorResult
 from services.coordinator.layers import CellLayers
 from services.coordinator.tasks import Coordinator, Tolerances
+from services.runtime import run_node
 
-log = logging.getLogger("coordinator")
+log = logging.getLogger(keys.COORDINATOR)
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
-    """Load the object catalogue, serve the action."""
+    """Load the object catalogue, wait for the layers below, serve the action."""
     try:
         objects = load_object_catalogue()
     except CatalogueError as exc:
@@ -35,6 +36,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         height=args.height_tolerance,
         yaw=math.radians(args.yaw_tolerance),
     )
+    node.wait_for_dependencies(timeout=args.wait)
     coordinator = Coordinator(CellLayers(node.session, node.fleet), objects, tolerances)
     node.action_server(
         keys.COORDINATOR,
@@ -48,6 +50,9 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Service-specific options."""
     defaults = Tolerances()
+    parser.add_argument(
+        "--wait", type=float, default=60.0, help="longest wait for dependencies at start-up [s]"
+    )
     parser.add_argument(
         "--position-tolerance",
         type=float,
@@ -70,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node("coordinator", setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(keys.COORDINATOR, setup, description=__doc__ or "", add_arguments=add_arguments)
 
 
 if __name__ == "__main__":

@@ -1,15 +1,15 @@
 """manip_query's knowledge: answer a :class:`ManipQueryRequest` from the catalogues.
 
 Replies hold key poses of the **object frame relative to the generic gripper frame**
-(``T_grip_obj``). For an object pose ``T_ref_obj`` the gripper goes to
-``T_ref_grip = T_ref_obj · inv(T_grip_obj)``
-(:func:`services.manip_query.transforms.gripper_target`).
+(``X_grip_obj``). For an object pose ``X_ref_obj`` the gripper goes to
+``X_ref_grip = X_ref_obj · inv(X_grip_obj)``
+(:func:`objectgrabber.transforms.gripper_target`).
 Picking applies the approach, grasp and depart poses to the object's current pose; **placing
 applies the same three relative poses to the desired object pose** (approach above the drop-off,
 place, depart), with the option index used for the grasp (or one of
 :func:`services.manip_query.symmetry.placement_equivalents`).
 
-Query codes (DESIGN §4), options default first and distinct:
+Query codes (docs/interfaces.md, "Codes"), options default first and distinct:
 
 - ``TEST_PING``: ``valid_reply`` true, empty lists; IDs are not checked.
 - ``GRASP_STRATEGY_OPTIONS_QUERY``: the grasp strategies.
@@ -30,8 +30,8 @@ from __future__ import annotations
 import functools
 from collections.abc import Iterable, Mapping, Sequence
 
-from scipy.spatial.transform import RigidTransform
-
+from objectgrabber import transforms as tf
+from objectgrabber.transforms import Matrix
 from robots.catalogue import (
     APPROACH_STRATEGIES,
     DEPART_STRATEGIES,
@@ -47,7 +47,6 @@ from services.manip_query.errors import (
     UnknownObjectError,
 )
 from services.manip_query.strategies import GraspFamily, grasp_families
-from services.manip_query.transforms import transform_to_pose
 
 #: The "first available" option value.
 FIRST_AVAILABLE = -1
@@ -144,11 +143,11 @@ def _choose_family(families: Sequence[GraspFamily], option: Strategy | None) -> 
 
 
 def _choose(
-    options: Mapping[Strategy, tuple[RigidTransform, ...]],
+    options: Mapping[Strategy, tuple[Matrix, ...]],
     option: Strategy | None,
     kind: str,
     family: GraspFamily,
-) -> tuple[RigidTransform, ...]:
+) -> tuple[Matrix, ...]:
     if option is None:
         return next(iter(options.values()))
     if option not in options:
@@ -169,7 +168,8 @@ def _reply_strategies(strategies: list[Strategy]) -> ManipQueryReply:
     )
 
 
-def _reply_poses(poses: Sequence[RigidTransform]) -> ManipQueryReply:
+def _reply_poses(poses: Sequence[Matrix]) -> ManipQueryReply:
     return ManipQueryReply(
-        valid_reply=bool(poses), gripper_pose_options=[transform_to_pose(p) for p in poses]
+        valid_reply=bool(poses),
+        gripper_pose_options=[tf.to_pose(p, canonical=True) for p in poses],
     )

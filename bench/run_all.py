@@ -48,6 +48,17 @@ def main() -> int:
     run("manip_query latency", ["manip_query.py", *n], results)
     run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
     run(
+        "executor: query latency at --rate max, idle CPU",
+        [
+            "executor.py",
+            "--n",
+            "200" if args.quick else "500",
+            "--idle",
+            "10" if args.quick else "30",
+        ],
+        results,
+    )
+    run(
         "pick-and-place cycle, simulation speed, random poses",
         ["cycle.py", "--n", "10" if args.quick else "50"],
         results,

@@ -17,16 +17,18 @@ or spawn names. Policies:
   trajectory ends ABORTED, the arm is put at its waiting pose, the vacuum is off and the fingers
   open. Simulated time keeps running (it is the fleet's clock and never goes back).
 
-Threading: every public method takes one re-entrant lock, so a service may call queries from its
-query threads while one simulation thread calls :meth:`SimWorld.step` in a loop; keep ``n`` small
-(a few steps) so queries wait at most that long. Rate control (real time or faster) is the
+Threading: every public method takes one re-entrant lock (:attr:`SimWorld.lock`, a
+:class:`~services.executor.fair_lock.FairLock`), so a service may call queries from its query
+threads while one simulation thread calls :meth:`SimWorld.step` in a loop. :meth:`SimWorld.step`
+takes the lock for each physics step and the lock goes to the threads in the order they asked for
+it, so a query waits for at most the step under way (and the queries queued before it), whatever
+``n`` is. Rate control (real time or faster) is the
 caller's: :attr:`SimWorld.dt` is the step [s], :attr:`SimWorld.sim_time` the simulated clock [s].
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +63,7 @@ from services.executor.errors import (
     UnknownModelError,
     WorldFileError,
 )
+from services.executor.fair_lock import FairLock
 from services.executor.gripper_hw import Fingers, Vacuum
 from services.executor.robot_body import RobotBody
 from services.executor.timed_trajectory import validate_trajectory
@@ -90,7 +93,7 @@ class SimWorld:
         gui: bool = False,
         tolerances: Tolerances | None = None,
     ) -> None:
-        self.lock = threading.RLock()
+        self.lock = FairLock()
         self.spec: RobotSpec = load_robot(robot)
         self.world: WorldSpec = load_world(world)
         self.tolerances = tolerances or Tolerances()
@@ -174,11 +177,13 @@ class SimWorld:
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> float:
-        """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s]."""
-        with self.lock:
-            for _ in range(n):
+        """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s].
+
+        The lock is taken per step, so a waiting query gets in between two steps."""
+        for _ in range(n):
+            with self.lock:
                 self._step_once()
-            return self.sim_time
+        return self.sim_time
 
     def step_until(self, done: Callable[[], bool], max_time: float) -> bool:
         """Step until ``done()`` or ``max_time`` [s, simulated] has passed; True when done."""

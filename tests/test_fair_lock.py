@@ -5,19 +5,11 @@ from __future__ import annotations
 import statistics
 import threading
 import time
-from collections.abc import Callable
 
 import pytest
+from conftest import wait_until
 
 from services.executor.fair_lock import FairLock
-
-
-def wait_for(condition: Callable[[], bool], timeout: float = 10.0) -> None:
-    """Poll ``condition`` until true; fail after ``timeout`` [s]."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, "condition not met in time"
-        time.sleep(0.001)
 
 
 def test_reentrant_in_one_thread() -> None:
@@ -58,10 +50,10 @@ def test_a_thread_that_asks_again_queues_behind_the_waiters() -> None:
 
     first = threading.Thread(target=take, args=("first",))
     first.start()
-    wait_for(lambda: lock.waiting == 1)
+    assert wait_until(lambda: lock.waiting == 1, 10.0, 0.001)
     second = threading.Thread(target=take, args=("second",))
     second.start()
-    wait_for(lambda: lock.waiting == 2)
+    assert wait_until(lambda: lock.waiting == 2, 10.0, 0.001)
     lock.release()
     take("holder again")
     for thread in (first, second):
@@ -91,7 +83,7 @@ def test_a_waiter_gets_in_between_two_sections_of_a_busy_loop(holders: int) -> N
     for thread in threads:
         thread.start()
     try:
-        wait_for(lambda: sections[0] > 10)
+        assert wait_until(lambda: sections[0] > 10, 10.0, 0.001)
         between: list[int] = []
         for _ in range(50):
             with lock:  # the count is read under the lock: no section runs while we hold it

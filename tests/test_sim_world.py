@@ -10,12 +10,14 @@ import math
 import subprocess
 import sys
 import threading
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import msgspec
 import numpy as np
 import pytest
+from conftest import wait_until
 from scipy.spatial.transform import Rotation
 
 from robots.spec import BoxGeometry, CollisionOverride, RobotSpecError, load_robot
@@ -34,6 +36,7 @@ from services.executor.errors import (
     UnknownModelError,
     WorldFileError,
 )
+from services.executor.sim_loop import SimLoop
 from services.executor.timed_trajectory import ArmLimits, validate_trajectory
 from services.executor.trajectory_follower import StopProfile, TrajectoryExecution
 from services.executor.world import SimWorld
@@ -294,6 +297,47 @@ def test_queries_from_other_threads_while_stepping(world: SimWorld) -> None:
         thread.join(timeout=10.0)
     assert not thread.is_alive() and not errors
     assert stamps == sorted(stamps) and world.sim_time > t0
+
+
+def test_coasting_advances_the_clock_only_until_the_world_is_changed(world: SimWorld) -> None:
+    revision, t0 = world.revision, world.sim_time
+    before = block_position(world)
+    assert world.coast(240, revision)
+    assert world.sim_time == pytest.approx(t0 + 1.0)
+    assert np.array_equal(block_position(world), before)
+    lifted = Pose(Point(*BLOCK_REST[:2], BLOCK_REST[2] + 0.1), Quaternion(0.0, 0.0, 0.0, 1.0))
+    world.set_model_state("toy_block", lifted)
+    assert world.revision != revision
+    assert not world.coast(240, revision)  # refused: the world changed
+    assert world.sim_time == pytest.approx(t0 + 1.0)
+
+
+def test_a_loop_at_rest_coasts_and_a_change_wakes_it(world: SimWorld) -> None:
+    """A resting world stops taking physics steps while its clock runs on; a block put in the
+    air is then stepped again, falls and lands."""
+    loop = SimLoop(world, math.inf, lambda: None, lambda: None)
+    started = world.sim_time
+    loop.start()
+    try:
+        assert wait_until(
+            lambda: world.sim_time > started + 0.5 and not loop_steps_grow(loop), 30.0, 0.005
+        )
+        t0, steps = world.sim_time, loop.steps
+        assert wait_until(lambda: world.sim_time > t0 + 0.1, 10.0, 0.005)
+        assert loop.steps == steps  # coasting: no physics steps
+        lifted = Pose(Point(*BLOCK_REST[:2], BLOCK_REST[2] + 0.1), Quaternion(0.0, 0.0, 0.0, 1.0))
+        world.set_model_state("toy_block", lifted)
+        assert wait_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 10.0, 0.005)
+        assert loop.steps > steps
+    finally:
+        loop.stop()
+
+
+def loop_steps_grow(loop: SimLoop, wait: float = 0.1) -> bool:
+    """Whether the loop takes physics steps over ``wait`` [s, wall clock]."""
+    steps = loop.steps
+    time.sleep(wait)
+    return loop.steps != steps
 
 
 def test_snapshot_is_a_png(world: SimWorld) -> None:

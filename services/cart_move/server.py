@@ -32,7 +32,6 @@ from schemas.cart_move import PLAN_CHAIN, CartMoveFeedback, CartMoveGoal, CartMo
 from schemas.codes import CartCommand, CartReturn, GoalStatus
 from schemas.geometry import Header, PoseStamped, TransformStamped
 from schemas.trajectory import (
-    Clock,
     FollowJointTrajectoryFeedback,
     FollowJointTrajectoryResult,
     JointState,
@@ -98,7 +97,6 @@ class CartMoveServer:
         node.add_closable(
             node.session.declare_subscriber(node.key(keys.JOINT_STATES), self._on_joint_states)
         )
-        node.add_closable(node.session.declare_subscriber(node.key(keys.CLOCK), self._on_clock))
 
     # ---- live state ----------------------------------------------------------------------
     def _on_joint_states(self, sample: Any) -> None:
@@ -107,13 +105,9 @@ class CartMoveServer:
             self._joints = msg
             self._advance_clock(msg.stamp)
 
-    def _on_clock(self, sample: Any) -> None:
-        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=Clock)
-        with self._state_lock:
-            self._advance_clock(msg.time)
-
     def _advance_clock(self, t: float) -> None:
-        """Keep the latest simulated time (joint_states and clock may interleave), but follow
+        """Keep the latest simulated time (the stamp of joint_states, which the executor
+        publishes with every clock message, so the clock itself is not subscribed), but follow
         a restarted executor's clock back to 0 (caller holds the state lock)."""
         if t > self._sim_time or t < self._sim_time - CLOCK_RESTART:
             self._sim_time = t

@@ -2,10 +2,13 @@
 
 ``rate`` is the simulated-time speed: 1.0 real time, ``inf`` as fast as the machine can, or any
 factor. At ``inf`` ("max") the loop runs flat out only while something moves (a trajectory, the
-fingers, a model settling) and for :data:`IDLE_AFTER` of simulated time after; a world at rest
-advances at real time, so an idle fleet costs little CPU. ``joint_states`` and ``clock`` go out
-every :data:`STATE_PERIOD` of simulated time, but
-never more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at ``--rate max`` the
+fingers, an arm joint, a model settling) and for :data:`IDLE_AFTER` of simulated time after; a
+world at rest advances at real time. At any rate a world at rest *coasts*
+(:meth:`SimWorld.coast`): its clock advances a state period at a time without physics steps,
+which would change nothing, until something is changed from outside (a trajectory, a gripper
+command, a model moved or spawned, a reset); so an idle fleet costs little CPU.
+``joint_states`` and ``clock`` go out every :data:`STATE_PERIOD` of simulated time, but never
+more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at ``--rate max`` the
 simulated-time rate of the messages drops while the wall-clock rate stays bounded).
 """
 
@@ -29,7 +32,8 @@ MAX_STATE_RATE = 250.0
 #: and ends within a step of being asked), a few when running flat out (less overhead).
 CHUNK_PACED = 1
 CHUNK_MAX = 4
-#: Simulated time a "max" loop keeps running flat out after the world came to rest [s].
+#: Simulated time a "max" loop keeps running flat out after the world came to rest, and any
+#: loop keeps stepping the physics before it coasts [s].
 IDLE_AFTER = 0.25
 #: How far a paced loop may fall behind its rate before it gives the lag up [s, wall clock].
 #: A loop that was held up (a slow step, a snapshot, a busy machine) does not sprint to catch
@@ -68,10 +72,12 @@ class SimLoop:
         self._thread = threading.Thread(target=self._run, name="sim-loop", daemon=True)
         self.steps = 0
         self.wall_started = 0.0
+        self._sim_started = 0.0
 
     def start(self) -> None:
         """Start stepping."""
         self.wall_started = time.monotonic()
+        self._sim_started = self.world.sim_time
         self._thread.start()
 
     def stop(self) -> None:
@@ -90,11 +96,18 @@ class SimLoop:
         last_busy = sim0
         paced_rate = self.rate
         min_wall = 1.0 / MAX_STATE_RATE
+        coast_chunk = max(1, round(STATE_PERIOD / self.world.dt))
+        resting = False
+        seen = self.world.revision
         try:
             while not self._stop.is_set():
-                chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
-                now_sim = self.world.step(chunk)
-                self.steps += chunk
+                if resting and self.world.coast(coast_chunk, seen):
+                    now_sim = self.world.sim_time
+                else:
+                    resting = False
+                    chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
+                    now_sim = self.world.step(chunk)
+                    self.steps += chunk  # physics steps taken (coasting takes none)
                 now_wall = time.monotonic()
                 if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
                     now_wall - last_state_wall >= min_wall
@@ -104,12 +117,14 @@ class SimLoop:
                 if now_wall - last_slow_wall >= 1.0 / 30.0:
                     self._publish_slow()
                     last_slow_wall = now_wall
+                if not resting:
+                    revision = self.world.revision
+                    if revision != seen or self.world.busy():
+                        last_busy, seen = now_sim, revision
+                    resting = now_sim - last_busy > IDLE_AFTER
                 rate = self.rate
-                if not math.isfinite(rate):
-                    if self.world.busy():
-                        last_busy = now_sim
-                    if now_sim - last_busy > IDLE_AFTER:
-                        rate = 1.0  # at rest: real time
+                if not math.isfinite(rate) and now_sim - last_busy > IDLE_AFTER:
+                    rate = 1.0  # at rest: real time
                 if math.isfinite(rate):
                     if rate != paced_rate:  # (re)start pacing from here
                         wall0, sim0, paced_rate = now_wall, now_sim, rate
@@ -128,4 +143,4 @@ class SimLoop:
     def speed(self) -> float:
         """Simulated seconds per wall-clock second since the start."""
         wall = time.monotonic() - self.wall_started
-        return self.steps * self.world.dt / wall if wall > 0 else 0.0
+        return (self.world.sim_time - self._sim_started) / wall if wall > 0 else 0.0

@@ -99,6 +99,7 @@ class SimWorld:
         self.tolerances = tolerances or Tolerances()
         self.dt = 1.0 / self.world.physics.rate
         self._steps = 0
+        self._revision = 0
         if robot in {m.name for m in self.world.models}:
             raise WorldFileError(
                 f"world {self.world.name!r} has a model named {robot!r}, the robot's name; "
@@ -196,6 +197,30 @@ class SimWorld:
         with self.lock:
             return done()
 
+    @property
+    def revision(self) -> int:
+        """How many changes were made to the world from outside (a model moved, spawned or
+        deleted, a reset, a trajectory started or cancelled, a gripper command): a caller that
+        found the world at rest compares it to know whether it may still :meth:`coast`."""
+        return self._revision
+
+    def coast(self, n: int, revision: int) -> bool:
+        """Advance simulated time by ``n`` steps without computing them, unless the world was
+        changed since ``revision`` (then do nothing and return False).
+
+        For a world the caller found at rest (:meth:`busy` false for a while): nothing moves, so
+        a physics step would change nothing but Bullet's solver residue, and skipping it keeps
+        an idle simulation from burning a core. Steps resume with the next change."""
+        with self.lock:
+            if revision != self._revision:
+                return False
+            self._steps += n
+            return True
+
+    def _changed(self) -> None:
+        """Note a change from outside (caller holds the lock)."""
+        self._revision += 1
+
     def _step_once(self) -> None:
         execution = self._execution
         if execution is not None and not execution.done:
@@ -214,12 +239,14 @@ class SimWorld:
             self.fingers.update(self.dt)
 
     def busy(self, speed: float = 1e-3) -> bool:
-        """Whether anything moves: a trajectory, the fingers, or a model faster than ``speed``
-        [m/s or rad/s]."""
+        """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than
+        ``speed`` [m/s or rad/s]."""
         with self.lock:
             if self._execution is not None and not self._execution.done:
                 return True
             if self.fingers is not None and self.fingers.moving:
+                return True
+            if float(np.max(np.abs(self.robot.measure_arm()[1]))) > speed:
                 return True
             for uid in self._movable().values():
                 linear, angular = self.client.getBaseVelocity(uid)
@@ -251,6 +278,7 @@ class SimWorld:
                 )
             model = self._model(name)
             position, orientation = _checked(pose, name)
+            self._changed()
             if self.vacuum is not None:
                 self.vacuum.forget(model.body)
             self.client.resetBasePositionAndOrientation(model.body, position, orientation)
@@ -291,6 +319,7 @@ class SimWorld:
                 )
             except msgspec.ValidationError as exc:
                 raise InvalidModelError(f"cannot spawn {name!r}: {exc}") from exc
+            self._changed()
             model = self._create(spec, from_world_file=False)
             model.first_pose = (position, orientation)  # exact, not via roll-pitch-yaw
             self.client.resetBasePositionAndOrientation(model.body, position, orientation)
@@ -305,6 +334,7 @@ class SimWorld:
                     f"{', '.join(self._models) or '(none)'}"
                 )
             model = self._model(name)
+            self._changed()
             if self.vacuum is not None:
                 self.vacuum.forget(model.body)
             self.client.removeBody(model.body)
@@ -313,6 +343,7 @@ class SimWorld:
     def reset(self) -> None:
         """Restore the world as loaded (see the module docstring); time keeps running."""
         with self.lock:
+            self._changed()
             if self._execution is not None and not self._execution.done:
                 hold = self._waiting[self._execution.trajectory.indices]
                 self._execution.abort(
@@ -451,6 +482,7 @@ class SimWorld:
                 raise ArmBusyError("a trajectory is executing; cancel it or wait for its result")
             current = self.robot.measure_arm()[0]
             timed = validate_trajectory(trajectory, self.robot.limits, current)
+            self._changed()
             self._execution = TrajectoryExecution(
                 timed,
                 self.robot.acceleration_limits,
@@ -467,6 +499,7 @@ class SimWorld:
         with self.lock:
             if self._execution is None or self._execution.done:
                 return False
+            self._changed()
             self._execution.request_cancel()
             return True
 
@@ -474,13 +507,16 @@ class SimWorld:
     def set_vacuum(self, enable: bool) -> VacuumState:
         """Switch the vacuum; on enable it attaches a model at the cup face within capacity."""
         with self.lock:
-            return self._vacuum().set_enabled(enable, self._movable())
+            vacuum = self._vacuum()
+            self._changed()
+            return vacuum.set_enabled(enable, self._movable())
 
     def set_fingers(self, position: float, max_effort: float | None = None) -> FingersState:
         """Move the fingers to a gap of ``position`` [m] pushing at most ``max_effort`` [N] per
         finger (default and ceiling: the hardware's limit)."""
         with self.lock:
             fingers = self._fingers()
+            self._changed()
             limit = fingers.hardware.max_effort
             effort = limit if max_effort is None else min(max(max_effort, 0.0), limit)
             return fingers.command(position, effort)

@@ -48,6 +48,11 @@ def main() -> int:
     run("manip_query latency", ["manip_query.py", *n], results)
     run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
     run(
+        "simulation speed: the executor's loop vs a bare PyBullet loop",
+        ["sim_speed.py", "--rounds", "3" if args.quick else "7"],
+        results,
+    )
+    run(
         "executor: query latency at --rate max, idle CPU",
         [
             "executor.py",

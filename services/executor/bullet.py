@@ -11,6 +11,7 @@ used only while importing, connecting and loading.
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import os
 import sys
@@ -73,12 +74,31 @@ def pybullet() -> ModuleType:
 
 
 def connect(gui: bool = False) -> Any:
-    """A new PyBullet client (``pybullet_utils.bullet_client.BulletClient``), DIRECT or GUI."""
+    """A new PyBullet client (a ``pybullet_utils.bullet_client.BulletClient``), DIRECT or GUI.
+
+    BulletClient binds its client id to a PyBullet function on every attribute access (a
+    ``functools.partial`` and an ``inspect`` check each time: ~2 µs, several times per physics
+    step); this one keeps each bound function after its first use."""
     p = pybullet()
     with quiet_stdout():
-        from pybullet_utils.bullet_client import BulletClient
+        client_type = _caching_client_type()
+        return client_type(connection_mode=p.GUI if gui else p.DIRECT)
 
-        return BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
+
+@cache
+def _caching_client_type() -> type:
+    from pybullet_utils.bullet_client import BulletClient
+
+    class CachingBulletClient(BulletClient):
+        """A BulletClient that keeps the functions it bound to its client id."""
+
+        def __getattr__(self, name: str) -> Any:
+            attribute = super().__getattr__(name)
+            if name != "disconnect" and isinstance(attribute, functools.partial):
+                self.__dict__[name] = attribute  # found without __getattr__ from now on
+            return attribute
+
+    return CachingBulletClient
 
 
 def vec3(values: Sequence[float]) -> Vec3:

@@ -69,6 +69,8 @@ class RobotBody:
             upper=np.array([i[9] for i in infos], dtype=float),
         )
         self.motor_forces = np.array(spec.arm.motor_forces, dtype=float)
+        self._motor_force_list = self.motor_forces.tolist()  # (built once: set every step)
+        self._position_control = p.POSITION_CONTROL
         self.velocity_limits = np.array(spec.arm.velocity_limits, dtype=float)
         self.acceleration_limits = np.array(spec.arm.acceleration_limits, dtype=float)
         self.jerk_limits = np.array(spec.arm.jerk_limits, dtype=float)
@@ -170,14 +172,13 @@ class RobotBody:
 
     def command_arm(self, positions: FloatArray, velocities: FloatArray) -> None:
         """Position control of the arm toward ``positions`` [rad] at ``velocities`` [rad/s]."""
-        p = pybullet()
         self.client.setJointMotorControlArray(
             self.body,
             self.arm_joints,
-            p.POSITION_CONTROL,
+            self._position_control,
             targetPositions=positions.tolist(),
             targetVelocities=velocities.tolist(),
-            forces=self.motor_forces.tolist(),
+            forces=self._motor_force_list,
         )
 
     def hold_passive_joints(self) -> None:

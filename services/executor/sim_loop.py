@@ -134,8 +134,11 @@ class SimLoop:
                     elif ahead < -MAX_LAG:  # held up: give the lag up rather than sprint
                         wall0 = now_wall - (now_sim - sim0) / rate
                 else:
+                    # No yield here: the world lock hands itself to waiting queries between
+                    # steps, and the interpreter's switch interval gives them the GIL; a
+                    # sleep(0) per chunk gave the core away to other processes on a loaded
+                    # machine (82 µs per call measured, for 4 steps of ~50 µs).
                     paced_rate = math.inf
-                    time.sleep(0)  # let the service threads take the GIL between chunks
         except Exception:
             log.exception("simulation loop failed")
             raise

@@ -10,6 +10,7 @@ velocities, quintic with velocities and accelerations.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -59,6 +60,10 @@ class TimedTrajectory:
         self.times = times
         self.final = positions[-1].copy()
         self.coefficients = _coefficients(times, positions, velocities, accelerations)
+        order = self.coefficients.shape[2]
+        self._knots = times.tolist()  # bisect on a list: faster than numpy for one value
+        self._exponents = np.arange(order)
+        self._derivative_factors = np.arange(1, order)
 
     @property
     def duration(self) -> float:
@@ -70,14 +75,12 @@ class TimedTrajectory:
         if t >= self.times[-1]:
             return self.final.copy(), np.zeros_like(self.final)
         t = max(t, 0.0)
-        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        k = bisect.bisect_right(self._knots, t) - 1
         k = min(max(k, 0), len(self.coefficients) - 1)
-        tau = t - self.times[k]
+        tau = t - self._knots[k]
         c = self.coefficients[k]
-        powers = tau ** np.arange(c.shape[1])
-        q = c @ powers
-        dpowers = np.arange(1, c.shape[1]) * tau ** np.arange(c.shape[1] - 1)
-        v = c[:, 1:] @ dpowers
+        q = c @ (tau**self._exponents)
+        v = c[:, 1:] @ (self._derivative_factors * tau ** self._exponents[:-1])
         return q, v
 
 

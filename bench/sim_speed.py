@@ -60,24 +60,27 @@ def rest_to_rest(world: SimWorld, goal: np.ndarray) -> JointTrajectory:
     )
 
 
-def executor_round(world: SimWorld, goal: np.ndarray) -> float:
-    """Run the move through the executor's loop; simulated / wall-clock time."""
+def executor_round(world: SimWorld, goal: np.ndarray) -> tuple[float, float]:
+    """Run the move through the executor's loop; simulated time per wall-clock second and per
+    CPU second of the process."""
     trajectory = rest_to_rest(world, goal)
     loop = SimLoop(world, math.inf, lambda: None, lambda: None)
     loop.start()
     try:
-        t0, s0 = time.perf_counter(), world.sim_time
+        t0, c0, s0 = time.perf_counter(), time.process_time(), world.sim_time
         execution = world.follow_trajectory(trajectory)
         assert execution.wait(60.0), "the move did not end"
         wall, simulated = time.perf_counter() - t0, world.sim_time - s0
+        cpu = time.process_time() - c0
     finally:
         loop.stop()
     assert execution.result is not None and execution.result.error_code == 0
-    return simulated / wall
+    return simulated / wall, simulated / cpu
 
 
-def bare_round(world: SimWorld, goal: np.ndarray) -> float:
-    """The same move as precomputed motor targets and bare steps; simulated / wall-clock time."""
+def bare_round(world: SimWorld, goal: np.ndarray) -> tuple[float, float]:
+    """The same move as precomputed motor targets and bare steps; simulated time per wall-clock
+    second and per CPU second."""
     trajectory = rest_to_rest(world, goal)
     timed = validate_trajectory(trajectory, world.robot.limits, world.robot.measure_arm()[0])
     steps = math.ceil(DURATION / world.dt) + 1
@@ -87,16 +90,16 @@ def bare_round(world: SimWorld, goal: np.ndarray) -> float:
     forces = world.robot.motor_forces.tolist()
     mode = c.POSITION_CONTROL
     with world.lock:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for q, v in commands:
             c.setJointMotorControlArray(
                 body, joints, mode, targetPositions=q, targetVelocities=v, forces=forces
             )
             c.stepSimulation()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     world.robot.reset_arm(goal)  # where the executor's move would have left it
     world.robot.command_arm(goal, np.zeros_like(goal))
-    return steps * world.dt / wall
+    return steps * world.dt / wall, steps * world.dt / cpu
 
 
 def bench_robot(robot: str, rounds: int) -> dict[str, Any]:
@@ -104,19 +107,23 @@ def bench_robot(robot: str, rounds: int) -> dict[str, Any]:
         home = np.array(world.arm_positions())
         room = home + TRAVEL <= world.robot.limits.upper - 0.05
         away = np.where(room, home + TRAVEL, home - TRAVEL)
-        executor: list[float] = []
-        bare: list[float] = []
+        executor: list[tuple[float, float]] = []
+        bare: list[tuple[float, float]] = []
         for i in range(rounds):
             goal = away if i % 2 == 0 else home
             executor.append(executor_round(world, goal))
             bare.append(bare_round(world, home if i % 2 == 0 else away))
-    e, b = statistics.median(executor), statistics.median(bare)
+    e = [statistics.median(r[i] for r in executor) for i in (0, 1)]
+    b = [statistics.median(r[i] for r in bare) for i in (0, 1)]
     return {
         "robot": robot,
         "rounds": rounds,
-        "executor_x_real": e,
-        "bare_x_real": b,
-        "ratio": e / b,
+        "executor_x_real": e[0],
+        "bare_x_real": b[0],
+        "ratio": e[0] / b[0],
+        "executor_sim_per_cpu_s": e[1],
+        "bare_sim_per_cpu_s": b[1],
+        "cpu_ratio": e[1] / b[1],
         "executor_all": executor,
         "bare_all": bare,
     }
@@ -132,13 +139,19 @@ def main() -> int:
     args = parser.parse_args()
     results = [bench_robot(r, args.rounds) for r in args.robots]
     print(
-        "simulation speed during an arm move, in process [x real time, median of rounds];"
-        " bare: the same physics and motion with nothing else (same run)"
+        "simulation speed during an arm move, in process, median of rounds: x real time (wall"
+        " clock) and simulated s per CPU s (steadier on a loaded machine); bare: the same"
+        " physics and motion with nothing else (same run); goal: close to bare"
     )
-    print(f"{'robot':<8}{'executor':>10}{'bare':>8}{'ratio':>7}")
+    print(
+        f"{'robot':<8}{'executor':>10}{'bare':>8}{'ratio':>7}"
+        f"{'exec/cpu':>10}{'bare/cpu':>10}{'ratio':>7}"
+    )
     for r in results:
         print(
-            f"{r['robot']:<8}{r['executor_x_real']:>10.1f}{r['bare_x_real']:>8.1f}{r['ratio']:>7.2f}"
+            f"{r['robot']:<8}{r['executor_x_real']:>10.1f}{r['bare_x_real']:>8.1f}"
+            f"{r['ratio']:>7.2f}{r['executor_sim_per_cpu_s']:>10.1f}"
+            f"{r['bare_sim_per_cpu_s']:>10.1f}{r['cpu_ratio']:>7.2f}"
         )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))

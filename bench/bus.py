@@ -1,5 +1,6 @@
 """Bus benchmark: a project Service call against a bare Zenoh queryable, in JSON and msgpack,
-through a real router; the round trip of an empty action goal; fleet start-up time.
+through a real router; the round trip of an empty action goal; fleet start-up time, and each
+service's time to ready beside a bare process importing the same libraries.
 
     python bench/bus.py [--n 2000] [--json out.json]
 """
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import socket
 import subprocess
 import sys
@@ -111,22 +113,58 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
         server.wait(10)
 
 
-def bench_fleet_start(endpoint: str, fleet: str) -> dict[str, Any] | None:
-    try:
-        from compose.testing import Fleet
-    except ImportError:
-        return None
+#: Fleet start-up goals [ms] (issue 21).
+START_GOAL_MS = {"ur10": 1500.0, "baxter": 2500.0}
+#: The supervisor's line for a service that became ready:
+#: "HH:MM:SS.mmm supervisor     | NAME: starting -> ready (in X s, pid P)".
+READY_LINE = re.compile(r"supervisor\s+\| (\S+): starting -> ready \(in ([0-9.]+) s")
+
+
+def import_floor(module: str) -> float:
+    """Wall-clock time [s] of a bare interpreter that imports ``module`` (a service's
+    ``__main__``: the same libraries, nothing loaded or connected) and exits."""
     t = time.perf_counter()
-    with Fleet(fleet, endpoint=endpoint):
+    subprocess.run([sys.executable, "-c", f"import {module}"], cwd=ROOT, check=True)
+    return time.perf_counter() - t
+
+
+def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
+    """The fleet's start-up to ready, and each service's time to ready as the supervisor prints
+    it, beside a bare process importing the same service's libraries (measured right after)."""
+    from compose.fleet import load_fleet
+    from compose.testing import Fleet
+
+    t = time.perf_counter()
+    with Fleet(fleet, endpoint=endpoint) as running:
         ready = time.perf_counter() - t
-    return {
-        "figure": f"fleet {fleet} start-up to ready",
-        "median_ms": ready * 1e3,
-        "p99_ms": float("nan"),
-        "baseline": "-",
-        "ratio": float("nan"),
-        "goal": "<= 2000 ms",
+        output = list(running.output)
+    per_service = {
+        m.group(1): float(m.group(2)) for m in map(READY_LINE.search, output) if m is not None
     }
+    modules = {n: f"{s.module}.__main__" for n, s in load_fleet(fleet).services.items()}
+    floors = {n: import_floor(modules[n]) for n in per_service}
+    rows = [
+        {
+            "figure": f"fleet {fleet} start-up to ready",
+            "median_ms": ready * 1e3,
+            "p99_ms": float("nan"),
+            "baseline": f"slowest bare import {max(floors.values(), default=0) * 1e3:.0f} ms",
+            "ratio": ready / max(floors.values()) if floors else float("nan"),
+            "goal": f"<= {START_GOAL_MS[fleet]:.0f} ms",
+        }
+    ]
+    for name, took in per_service.items():
+        rows.append(
+            {
+                "figure": f"  {fleet} {name} to ready",
+                "median_ms": took * 1e3,
+                "p99_ms": float("nan"),
+                "baseline": f"bare import {floors[name] * 1e3:.0f} ms",
+                "ratio": took / floors[name],
+                "goal": "-",
+            }
+        )
+    return rows
 
 
 def print_table(rows: list[dict[str, Any]]) -> None:
@@ -163,9 +201,7 @@ def main() -> int:
         rows = bench_services(endpoint, args.n)
         if not args.no_fleet:
             for fleet in ("ur10", "baxter"):
-                row = bench_fleet_start(endpoint, fleet)
-                if row:
-                    rows.append(row)
+                rows += bench_fleet_start(endpoint, fleet)
     finally:
         router.terminate()
         router.wait(10)

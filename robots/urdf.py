@@ -102,9 +102,10 @@ def _override_collision(robot: ET.Element, override: CollisionOverride, spec_nam
     raise RobotSpecError(f"{spec_name}: collision override for unknown link {override.link!r}")
 
 
-def derived_urdf_text(spec: RobotSpec) -> str:
+def derived_urdf_text(spec: RobotSpec, visuals: bool = True) -> str:
     """The derived URDF as text: absolute mesh paths, the spec's collision overrides and its
-    extra links."""
+    extra links; without any ``<visual>`` when ``visuals`` is false (for a process that never
+    renders: parsing the visual meshes is most of a robot's load time, 1-4 s here)."""
     share = example_robot_data_share()
     tree = ET.parse(source_urdf(spec))
     robot = tree.getroot()
@@ -122,6 +123,10 @@ def derived_urdf_text(spec: RobotSpec) -> str:
             )
         _add_link(robot, extra)
         names.add(extra.name)
+    if not visuals:
+        for link in robot.iter("link"):
+            for visual in link.findall("visual"):
+                link.remove(visual)
     return ET.tostring(robot, encoding="unicode")
 
 
@@ -133,13 +138,15 @@ def _cache_dir() -> Path:
 
 
 @cache
-def derived_urdf(spec_name: str) -> Path:
-    """Write (once) and return the derived URDF of robot ``spec_name``."""
+def derived_urdf(spec_name: str, visuals: bool = True) -> Path:
+    """Write (once) and return the derived URDF of robot ``spec_name`` (without visual
+    geometry unless ``visuals``: see :func:`derived_urdf_text`)."""
     from robots.spec import load_robot
 
-    text = derived_urdf_text(load_robot(spec_name))
+    text = derived_urdf_text(load_robot(spec_name), visuals)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
-    path = _cache_dir() / f"{spec_name}-{digest}.urdf"
+    kind = "" if visuals else "-collision"
+    path = _cache_dir() / f"{spec_name}{kind}-{digest}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)

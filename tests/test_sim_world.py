@@ -724,3 +724,18 @@ def test_collision_overrides_replace_the_link_shapes() -> None:
     )
     with pytest.raises(RobotSpecError, match="unknown link 'r_gripper_thumb'"):
         derived_urdf_text(broken)
+
+
+@pytest.mark.parametrize("robot", ["ur10", "baxter"])
+def test_a_urdf_without_visuals_keeps_every_link_joint_and_collision(robot: str) -> None:
+    """What cart_move loads (it never renders): the same model less its visual meshes."""
+    spec = load_robot(robot)
+    full = ET.fromstring(derived_urdf_text(spec))
+    bare = ET.fromstring(derived_urdf_text(spec, visuals=False))
+    assert full.findall(".//visual") and not bare.findall(".//visual")
+    for part in ("link", "joint", "link/collision", "link/inertial"):
+        assert len(bare.findall(part)) == len(full.findall(part)) > 0
+    for link, twin in zip(full.iter("link"), bare.iter("link"), strict=True):
+        assert [ET.tostring(c) for c in link.findall("collision")] == [
+            ET.tostring(c) for c in twin.findall("collision")
+        ]

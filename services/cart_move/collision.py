@@ -117,7 +117,7 @@ class CollisionChecker:
             contactBreakingThreshold=_BREAKING_THRESHOLD, physicsClientId=self._client
         )
         base = pose_from_rpy(spec.base.xyz, spec.base.rpy)
-        path = urdf if urdf is not None else derived_urdf(spec.name)
+        path = urdf if urdf is not None else derived_urdf(spec.name, visuals=False)
         with _quiet():
             self._robot = pybullet.loadURDF(
                 str(path),

@@ -83,7 +83,7 @@ class ArmKinematics:
     ) -> None:
         """Load ``urdf`` (default: the spec's derived URDF); ``other_joints`` [rad] default 0."""
         self.spec = spec
-        self.urdf = urdf if urdf is not None else derived_urdf(spec.name)
+        self.urdf = urdf if urdf is not None else derived_urdf(spec.name, visuals=False)
         self._lock = threading.RLock()
         self.robot = placo.RobotWrapper(str(self.urdf), placo.Flags.ignore_collisions)
         frames = list(self.robot.frame_names())

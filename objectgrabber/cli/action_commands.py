@@ -48,8 +48,9 @@ def cmd_send_goal(args: argparse.Namespace) -> int:
             )
             return EXIT_NO_SERVICE
         goal_id = new_goal_id()
-        handle = client.send_goal(goal, on_feedback if args.feedback else None, goal_id)
-        _line(args, {"goal_id": goal_id, "accepted": True}, f"goal accepted: {goal_id}")
+        with lock:  # feedback that comes before send_goal returns waits for the accepted line
+            handle = client.send_goal(goal, on_feedback if args.feedback else None, goal_id)
+            _line(args, {"goal_id": goal_id, "accepted": True}, f"goal accepted: {goal_id}")
         try:
             outcome = handle.result(timeout=args.wait)
         except KeyboardInterrupt:

@@ -20,6 +20,7 @@ from typing import Any
 
 import msgspec
 import numpy as np
+import zenoh
 from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
@@ -94,14 +95,21 @@ class CartMoveServer:
             FollowJointTrajectoryResult,
             FollowJointTrajectoryFeedback,
         )
-        node.add_closable(
-            node.session.declare_subscriber(node.key(keys.JOINT_STATES), self._on_joint_states)
+        # Only the latest message is kept (in Zenoh, no Python callback): it is read when a
+        # plan or an execution asks for the joints or the time, so 120 messages a second cost
+        # nothing at rest (a callback per message was 2 % of a core).
+        self._joint_states = node.session.declare_subscriber(
+            node.key(keys.JOINT_STATES), zenoh.handlers.RingChannel(1)
         )
+        node.add_closable(self._joint_states)
 
     # ---- live state ----------------------------------------------------------------------
-    def _on_joint_states(self, sample: Any) -> None:
-        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
-        with self._state_lock:
+    def _take_latest(self) -> None:
+        """Take the newest joint_states message, if one came since the last call (caller holds
+        the state lock)."""
+        sample = self._joint_states.try_recv()
+        if sample is not None:
+            msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
             self._joints = msg
             self._advance_clock(msg.stamp)
 
@@ -115,7 +123,11 @@ class CartMoveServer:
     def wait_for_joints(self, timeout: float) -> None:
         """Block until the first joint_states message (bounded)."""
         deadline = time.monotonic() + timeout
-        while self._joints is None:
+        while True:
+            with self._state_lock:
+                self._take_latest()
+                if self._joints is not None:
+                    return
             if time.monotonic() > deadline:
                 raise BusError(f"no joint_states on {self.node.key(keys.JOINT_STATES)}")
             time.sleep(0.02)
@@ -124,11 +136,13 @@ class CartMoveServer:
     def sim_time(self) -> float:
         """The latest simulated time [s]."""
         with self._state_lock:
+            self._take_latest()
             return self._sim_time
 
     def current(self) -> tuple[np.ndarray, dict[str, float]]:
         """The arm's joints [rad] and the other joints (fingers) from the latest joint_states."""
         with self._state_lock:
+            self._take_latest()
             msg = self._joints
         if msg is None:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, "no joint_states from the executor yet")

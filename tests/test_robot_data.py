@@ -56,3 +56,18 @@ def test_the_example_task_picks_the_block_where_the_world_file_puts_it() -> None
     assert block.pose.rpy[2] == pytest.approx(example_task.PICK_YAW)
     # the client's height is 0.4 mm below the resting centre (the original's number)
     assert resting - example_task.BLOCK_Z == pytest.approx(0.0004, abs=1e-9)
+
+
+@pytest.mark.parametrize("robot", ["ur10", "baxter"])
+def test_a_urdf_without_visuals_keeps_every_link_joint_and_collision(robot: str) -> None:
+    """What cart_move loads (it never renders): the same model less its visual meshes."""
+    spec = load_robot(robot)
+    full = ET.fromstring(derived_urdf_text(spec))
+    bare = ET.fromstring(derived_urdf_text(spec, visuals=False))
+    assert full.findall(".//visual") and not bare.findall(".//visual")
+    for part in ("link", "joint", "link/collision", "link/inertial"):
+        assert len(bare.findall(part)) == len(full.findall(part)) > 0
+    for link, twin in zip(full.iter("link"), bare.iter("link"), strict=True):
+        assert [ET.tostring(c) for c in link.findall("collision")] == [
+            ET.tostring(c) for c in twin.findall("collision")
+        ]

@@ -19,9 +19,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import zenoh
 from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
+from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionClient, GoalHandle
 from objectgrabber.bus.errors import BusError, GoalInterrupted, ServiceError
 from objectgrabber.bus.node import Node
@@ -32,7 +34,6 @@ from schemas.codes import CartCommand, CartReturn, GoalStatus, TrajectoryError
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, PoseStamped, TransformStamped
 from schemas.trajectory import (
-    Clock,
     FollowJointTrajectoryFeedback,
     FollowJointTrajectoryGoal,
     FollowJointTrajectoryResult,
@@ -96,21 +97,29 @@ class CartMoveServer:
             FollowJointTrajectoryResult,
             FollowJointTrajectoryFeedback,
         )
-        node.subscriber(keys.JOINT_STATES, JointState, self._on_joint_states)
-        node.subscriber(keys.CLOCK, Clock, self._on_clock)
+        # Only the latest message is kept (in Zenoh, no Python callback): it is read when a
+        # plan or an execution asks for the joints or the time, so 120 messages a second cost
+        # nothing at rest (a callback per message was 2 % of a core).
+        self._joint_states = node.session.declare_subscriber(
+            node.key(keys.JOINT_STATES), zenoh.handlers.RingChannel(1)
+        )
+        node.add_closable(self._joint_states)
 
     # ---- live state ----------------------------------------------------------------------
-    def _on_joint_states(self, msg: JointState) -> None:
-        with self._state_lock:
+    def _take_latest(self) -> None:
+        """Take the newest joint_states message, if one came since the last call (caller holds
+        the state lock)."""
+        sample = self._joint_states.try_recv()
+        if sample is not None:
+            msg = codec.decode(
+                sample.payload.to_bytes(), JointState, codec.format_of(sample.encoding)
+            )
             self._joints = msg
             self._advance_clock(msg.stamp)
 
-    def _on_clock(self, msg: Clock) -> None:
-        with self._state_lock:
-            self._advance_clock(msg.time)
-
     def _advance_clock(self, t: float) -> None:
-        """Keep the latest simulated time (joint_states and clock may interleave), but follow
+        """Keep the latest simulated time (the stamp of joint_states, which the executor
+        publishes with every clock message, so the clock itself is not subscribed), but follow
         a restarted executor's clock back to 0 (caller holds the state lock)."""
         if t > self._sim_time or t < self._sim_time - CLOCK_RESTART:
             self._sim_time = t
@@ -118,7 +127,11 @@ class CartMoveServer:
     def wait_for_joints(self, timeout: float) -> None:
         """Block until the first joint_states message (bounded)."""
         deadline = time.monotonic() + timeout
-        while self._joints is None:
+        while True:
+            with self._state_lock:
+                self._take_latest()
+                if self._joints is not None:
+                    return
             if time.monotonic() > deadline:
                 raise BusError(f"no joint_states on {self.node.key(keys.JOINT_STATES)}")
             time.sleep(0.02)
@@ -127,11 +140,13 @@ class CartMoveServer:
     def sim_time(self) -> float:
         """The latest simulated time [s]."""
         with self._state_lock:
+            self._take_latest()
             return self._sim_time
 
     def current(self) -> tuple[np.ndarray, dict[str, float]]:
         """The arm's joints [rad] and the other joints (fingers) from the latest joint_states."""
         with self._state_lock:
+            self._take_latest()
             msg = self._joints
         if msg is None:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, "no joint_states from the executor yet")

@@ -17,16 +17,18 @@ or spawn names. Policies:
   trajectory ends ABORTED, the arm is put at its waiting pose, the vacuum is off and the fingers
   open. Simulated time keeps running (it is the fleet's clock and never goes back).
 
-Threading: every public method takes one re-entrant lock, so a service may call queries from its
-query threads while one simulation thread calls :meth:`SimWorld.step` in a loop; keep ``n`` small
-(a few steps) so queries wait at most that long. Rate control (real time or faster) is the
+Threading: every public method takes one re-entrant lock (:attr:`SimWorld.lock`, a
+:class:`~services.executor.fair_lock.FairLock`), so a service may call queries from its query
+threads while one simulation thread calls :meth:`SimWorld.step` in a loop. :meth:`SimWorld.step`
+takes the lock for each physics step and the lock goes to the threads in the order they asked for
+it, so a query waits for at most the step under way (and the queries queued before it), whatever
+``n`` is. Rate control (real time or faster) is the
 caller's: :attr:`SimWorld.dt` is the step [s], :attr:`SimWorld.sim_time` the simulated clock [s].
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +63,7 @@ from services.executor.errors import (
     ProtectedModelError,
     UnknownModelError,
 )
+from services.executor.fair_lock import FairLock
 from services.executor.gripper_hw import Fingers, Vacuum
 from services.executor.robot_body import RobotBody
 from services.executor.timed_trajectory import validate_trajectory
@@ -89,12 +92,13 @@ class SimWorld:
         gui: bool = False,
         tolerances: Tolerances | None = None,
     ) -> None:
-        self.lock = threading.RLock()
+        self.lock = FairLock()
         self.spec: RobotSpec = load_robot(robot)
         self.world: WorldSpec = load_world(world)
         self.tolerances = tolerances or Tolerances()
         self.dt = 1.0 / self.world.physics.rate
         self._steps = 0
+        self._revision = 0
         if robot in {m.name for m in self.world.models}:
             raise WorldFileError(
                 f"world {self.world.name!r} has a model named {robot!r}, the robot's name; "
@@ -173,11 +177,13 @@ class SimWorld:
 
     # ------------------------------------------------------------------ stepping
     def step(self, n: int = 1) -> float:
-        """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s]."""
-        with self.lock:
-            for _ in range(n):
+        """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s].
+
+        The lock is taken per step, so a waiting query gets in between two steps."""
+        for _ in range(n):
+            with self.lock:
                 self._step_once()
-            return self.sim_time
+        return self.sim_time
 
     def step_until(self, done: Callable[[], bool], max_time: float) -> bool:
         """Step until ``done()`` or ``max_time`` [s, simulated] has passed; True when done."""
@@ -189,6 +195,30 @@ class SimWorld:
                 self._step_once()
         with self.lock:
             return done()
+
+    @property
+    def revision(self) -> int:
+        """How many changes were made to the world from outside (a model moved, spawned or
+        deleted, a reset, a trajectory started or cancelled, a gripper command): a caller that
+        found the world at rest compares it to know whether it may still :meth:`coast`."""
+        return self._revision
+
+    def coast(self, n: int, revision: int) -> bool:
+        """Advance simulated time by ``n`` steps without computing them, unless the world was
+        changed since ``revision`` (then do nothing and return False).
+
+        For a world the caller found at rest (:meth:`busy` false for a while): nothing moves, so
+        a physics step would change nothing but Bullet's solver residue, and skipping it keeps
+        an idle simulation from burning a core. Steps resume with the next change."""
+        with self.lock:
+            if revision != self._revision:
+                return False
+            self._steps += n
+            return True
+
+    def _changed(self) -> None:
+        """Note a change from outside (caller holds the lock)."""
+        self._revision += 1
 
     def _step_once(self) -> None:
         execution = self._execution
@@ -208,12 +238,14 @@ class SimWorld:
             self.fingers.update(self.dt)
 
     def busy(self, speed: float = 1e-3) -> bool:
-        """Whether anything moves: a trajectory, the fingers, or a model faster than ``speed``
-        [m/s or rad/s]."""
+        """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than
+        ``speed`` [m/s or rad/s]."""
         with self.lock:
             if self._execution is not None and not self._execution.done:
                 return True
             if self.fingers is not None and self.fingers.moving:
+                return True
+            if float(np.max(np.abs(self.robot.measure_arm()[1]))) > speed:
                 return True
             for uid in self._movable().values():
                 linear, angular = self.client.getBaseVelocity(uid)
@@ -245,6 +277,7 @@ class SimWorld:
                 )
             model = self._model(name)
             position, orientation = _checked(pose, name)
+            self._changed()
             if self.vacuum is not None:
                 self.vacuum.forget(model.body)
             self.client.resetBasePositionAndOrientation(model.body, position, orientation)
@@ -285,6 +318,7 @@ class SimWorld:
                 )
             except msgspec.ValidationError as exc:
                 raise InvalidModelError(f"cannot spawn {name!r}: {exc}") from exc
+            self._changed()
             model = self._create(spec, from_world_file=False)
             model.first_pose = (position, orientation)  # exact, not via roll-pitch-yaw
             self.client.resetBasePositionAndOrientation(model.body, position, orientation)
@@ -299,6 +333,7 @@ class SimWorld:
                     f"{', '.join(self._models) or '(none)'}"
                 )
             model = self._model(name)
+            self._changed()
             if self.vacuum is not None:
                 self.vacuum.forget(model.body)
             self.client.removeBody(model.body)
@@ -307,6 +342,7 @@ class SimWorld:
     def reset(self) -> None:
         """Restore the world as loaded (see the module docstring); time keeps running."""
         with self.lock:
+            self._changed()
             if self._execution is not None and not self._execution.done:
                 hold = self._waiting[self._execution.trajectory.indices]
                 self._execution.abort(
@@ -445,6 +481,7 @@ class SimWorld:
                 raise ArmBusyError("a trajectory is executing; cancel it or wait for its result")
             current = self.robot.measure_arm()[0]
             timed = validate_trajectory(trajectory, self.robot.limits, current)
+            self._changed()
             self._execution = TrajectoryExecution(
                 timed,
                 self.robot.acceleration_limits,
@@ -461,6 +498,7 @@ class SimWorld:
         with self.lock:
             if self._execution is None or self._execution.done:
                 return False
+            self._changed()
             self._execution.request_cancel()
             return True
 
@@ -468,13 +506,16 @@ class SimWorld:
     def set_vacuum(self, enable: bool) -> VacuumState:
         """Switch the vacuum; on enable it attaches a model at the cup face within capacity."""
         with self.lock:
-            return self._vacuum().set_enabled(enable, self._movable())
+            vacuum = self._vacuum()
+            self._changed()
+            return vacuum.set_enabled(enable, self._movable())
 
     def set_fingers(self, position: float, max_effort: float | None = None) -> FingersState:
         """Move the fingers to a gap of ``position`` [m] pushing at most ``max_effort`` [N] per
         finger (default and ceiling: the hardware's limit)."""
         with self.lock:
             fingers = self._fingers()
+            self._changed()
             limit = fingers.hardware.max_effort
             effort = limit if max_effort is None else min(max(max_effort, 0.0), limit)
             return fingers.command(position, effort)

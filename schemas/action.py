@@ -18,11 +18,23 @@ GoalId = Annotated[
 ]
 
 
+#: A client's id: the last part of its liveliness token ``<action>/_action/client/<id>``.
+ClientId = Annotated[str, msgspec.Meta(pattern=r"^([0-9a-f]{32})?$")]
+
+
 class SendGoalRequest(msgspec.Struct, forbid_unknown_fields=True):
-    """``send_goal`` query."""
+    """``send_goal`` query.
+
+    ``deadline``: Unix time [s] after which the server must refuse the goal (the client has
+    given up waiting for the acceptance by then); 0 = none. ``client_id``: the client's
+    liveliness token; the server cancels the goal when that token disappears (the client
+    died, froze or lost the router); "" = none.
+    """
 
     goal_id: GoalId
     goal: dict[str, Any] = {}
+    deadline: Annotated[float, msgspec.Meta(ge=0.0)] = 0.0
+    client_id: ClientId = ""
 
 
 class SendGoalReply(msgspec.Struct):
@@ -72,6 +84,7 @@ class GoalStatusEntry(msgspec.Struct):
 
 
 class StatusMessage(msgspec.Struct):
-    """``status`` publication, on every change."""
+    """``status`` publication, on every change: the goals whose status changed. A query on
+    ``status`` answers with every goal the server keeps."""
 
     status_list: list[GoalStatusEntry]

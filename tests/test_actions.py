@@ -29,7 +29,11 @@ def server(bus: Bus) -> Iterator[Bus]:
 
 
 def client(bus: Bus) -> ActionClient[Any, CountdownResult]:
-    return ActionClient(bus.session, KEY, CountdownResult, CountdownFeedback)
+    return client_of(bus.session)
+
+
+def client_of(session: Any) -> ActionClient[Any, CountdownResult]:
+    return ActionClient(session, KEY, CountdownResult, CountdownFeedback)
 
 
 def test_accept_feedback_in_order_and_result(server: Bus) -> None:
@@ -162,3 +166,65 @@ def test_cli_send_goal_with_feedback_json(server: Bus) -> None:
     assert lines[-1]["status"] == 4 and lines[-1]["result"]["counted"] == 3
     out = run_cli(server, "action", "cancel", KEY)
     assert out.returncode == 0
+
+
+def test_a_goal_arriving_after_its_deadline_is_refused(server: Bus) -> None:
+    """A goal that queued in a frozen server reaches it after the client gave up: refused,
+    nothing runs (the deadline is set by the client's acceptance timeout)."""
+    send = ServiceClient[Any](server.session, KEY + "/_action/send_goal")
+    gid = new_goal_id()
+    late = {"goal_id": gid, "goal": {"steps": 5, "period": 0.01}, "deadline": time.time() - 1.0}
+    reply = send.call(late)
+    assert reply["accepted"] is False and reply["reason"].startswith("expired"), reply
+    with pytest.raises(ServiceError) as unknown:  # never started
+        ServiceClient[Any](server.session, KEY + "/_action/get_result").call({"goal_id": gid})
+    assert unknown.value.code == "unknown_goal"
+    # in time: accepted as usual
+    ok = client(server).run({"steps": 1, "period": 0.0}, timeout=10)
+    assert ok.status == GoalStatus.SUCCEEDED
+
+
+def test_a_goal_whose_client_is_gone_is_cancelled(server: Bus) -> None:
+    """The client's session closes mid-goal (as a killed or frozen client's lease ends): the
+    server cancels the goal it was waiting for."""
+    from objectgrabber.bus.session import open_client
+
+    other = open_client([server.endpoint])
+    try:
+        goal = client_of(other).send_goal({"steps": 1000, "period": 0.01})
+    finally:
+        other.close()
+    get = ServiceClient[Any](server.session, KEY + "/_action/get_result", timeout=10)
+    started = time.monotonic()
+    outcome = get.call({"goal_id": goal.goal_id})
+    assert outcome["status"] == GoalStatus.CANCELED, outcome
+    assert time.monotonic() - started < 5.0
+
+
+def test_status_publishes_changes_and_answers_the_history(server: Bus) -> None:
+    """Each status publication carries the goals that changed, not every goal kept; a query
+    on ``status`` lists them all."""
+    import msgspec
+
+    published: list[list[str]] = []
+    lock = threading.Lock()
+
+    def on_sample(sample: Any) -> None:
+        msg = msgspec.msgpack.decode(sample.payload.to_bytes())
+        with lock:
+            published.append([e["goal_id"] for e in msg["status_list"]])
+
+    c = client(server)
+    ids = [c.run({"steps": 1, "period": 0.0}, timeout=10).goal_id for _ in range(3)]
+    sub = server.session.declare_subscriber(KEY + "/_action/status", on_sample)
+    try:
+        time.sleep(0.2)  # the subscription reaches the router
+        last = c.run({"steps": 1, "period": 0.0}, timeout=10).goal_id
+        assert wait_until(lambda: len(published) >= 3, 2.0)  # accepted, executing, succeeded
+    finally:
+        sub.undeclare()
+    with lock:
+        assert all(entry == [last] for entry in published), published
+    history = ServiceClient[Any](server.session, KEY + "/_action/status").call({})
+    kept = {e["goal_id"]: e["status"] for e in history["status_list"]}
+    assert all(kept.get(g) == GoalStatus.SUCCEEDED for g in [*ids, last]), kept

@@ -5,8 +5,13 @@
 * ``get_result``: ``{"goal_id"}``, held until the goal ends → ``{"goal_id", "status", "result"}``;
   an unknown id is the error ``unknown_goal``. Results are kept for :data:`RESULT_RETENTION` s.
 * ``cancel_goal``: ``{"goal_id"}`` (``""`` = all) → ``{"return_code", "goals_canceling"}``.
-* ``feedback/<goal_id>`` and ``status`` publications; a liveliness token ``_action/server`` lets
-  clients notice a server that dies mid-goal.
+* ``feedback/<goal_id>`` and ``status`` publications (``status`` carries the goals whose
+  status changed; a query on ``status`` answers every goal kept); a liveliness token
+  ``_action/server`` lets clients notice a server that dies mid-goal.
+* Nothing runs for a client that has given up: a goal carries the ``deadline`` by which it must
+  be accepted (a goal that queued in a frozen server arrives late and is refused), and the
+  client's liveliness token ``_action/client/<id>``; a running goal whose client token
+  disappears (the client died, froze past its lease or lost the router) is cancelled.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from schemas.action import (
     StatusMessage,
 )
 from schemas.codes import CancelReturn, ErrorCode, GoalStatus
+from schemas.sim import Empty
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +62,9 @@ FEEDBACK_GRACE = 0.2
 #: How long finished goals' results are kept [s] (ROS 2 keeps them ≥ 60 s by default here).
 RESULT_RETENTION = 120.0
 _TERMINAL = (GoalStatus.SUCCEEDED, GoalStatus.CANCELED, GoalStatus.ABORTED)
+#: Longest wait for a goal's acceptance by default [s]: a goal not accepted by then is refused
+#: by the server (see :class:`schemas.action.SendGoalRequest`'s ``deadline``).
+ACCEPT_TIMEOUT = 10.0
 
 
 def new_goal_id() -> str:
@@ -83,6 +92,7 @@ class _GoalRecord:
     cancel_event: threading.Event = field(default_factory=threading.Event)
     waiters: list[tuple[zenoh.Query, codec.WireFormat]] = field(default_factory=list)
     feedback_count: int = 0
+    client_id: str = ""
 
 
 class GoalHandle(Generic[Goal]):
@@ -166,9 +176,19 @@ class ActionServer(Generic[Goal, Result]):
                 self._cancel,
                 name=f"{self.name}/cancel_goal",
             ),
+            Service(
+                session,
+                keys.action_key(key, "status"),
+                Empty,
+                lambda _request: self.status(),
+                name=f"{self.name}/status",
+            ),
         ]
         self._result_q = session.declare_queryable(
             keys.action_key(key, "get_result"), self._get_result
+        )
+        self._clients = session.liveliness().declare_subscriber(
+            keys.action_key(key, "client/*"), self._on_client_token
         )
         self._token = session.liveliness().declare_token(keys.action_key(key, "server"))
 
@@ -178,6 +198,16 @@ class ActionServer(Generic[Goal, Result]):
             goal = msgspec.convert(request.goal, self._goal_type)
         except msgspec.ValidationError as exc:
             raise ServiceError(ErrorCode.INVALID_REQUEST, f"goal: {exc}") from exc
+        if request.deadline and time.time() > request.deadline:
+            late = time.time() - request.deadline
+            log.warning(
+                "%s: goal %s arrived %.2f s late: refused", self.name, request.goal_id, late
+            )
+            return SendGoalReply(
+                request.goal_id,
+                False,
+                f"expired: arrived {late:.2f} s after its deadline (the client gave up)",
+            )
         with self._lock:
             self._prune()
             if request.goal_id in self._goals:
@@ -187,9 +217,9 @@ class ActionServer(Generic[Goal, Result]):
             reason = self._accept(goal) if self._accept is not None else None
             if reason:
                 return SendGoalReply(request.goal_id, False, reason)
-            record = _GoalRecord(request.goal_id, goal)
+            record = _GoalRecord(request.goal_id, goal, client_id=request.client_id)
             self._goals[request.goal_id] = record
-        self._publish_status()
+        self._publish_status([record])
         threading.Thread(
             target=self._run, args=(record,), name=f"goal-{record.goal_id[:8]}", daemon=True
         ).start()
@@ -229,15 +259,38 @@ class ActionServer(Generic[Goal, Result]):
             for record in targets:
                 record.cancel_event.set()
                 record.status = GoalStatus.CANCELING
-        self._publish_status()
+        self._publish_status(targets)
         return CancelReply(int(CancelReturn.ERROR_NONE), [g.goal_id for g in targets])
+
+    def _on_client_token(self, sample: zenoh.Sample) -> None:
+        """A client's token vanished: cancel the goals it is still waiting for."""
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        client_id = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            orphans = [
+                g
+                for g in self._goals.values()
+                if g.client_id == client_id and g.status not in _TERMINAL
+            ]
+            for record in orphans:
+                record.cancel_event.set()
+                record.status = GoalStatus.CANCELING
+        if orphans:
+            log.warning(
+                "%s: client %s is gone: cancelling %s",
+                self.name,
+                client_id,
+                ", ".join(g.goal_id for g in orphans),
+            )
+            self._publish_status(orphans)
 
     # ---- execution -----------------------------------------------------------------------
     def _run(self, record: _GoalRecord) -> None:
         with self._lock:
             if record.status == GoalStatus.ACCEPTED:
                 record.status = GoalStatus.EXECUTING
-        self._publish_status()
+        self._publish_status([record])
         try:
             result = self._execute(GoalHandle(self, record))
         except Exception as exc:
@@ -253,7 +306,7 @@ class ActionServer(Generic[Goal, Result]):
             record.result = result
             record.finished_at = time.monotonic()
             waiters, record.waiters = record.waiters, []
-        self._publish_status()
+        self._publish_status([record])
         for query, fmt in waiters:
             self._reply_result(query, fmt, record)
             query.drop()
@@ -277,10 +330,19 @@ class ActionServer(Generic[Goal, Result]):
             encoding=codec.MSGPACK,
         )
 
-    def _publish_status(self) -> None:
+    def _publish_status(self, changed: list[_GoalRecord]) -> None:
+        """Publish the status of the goals that just changed (not the whole history)."""
         with self._lock:
-            entries = [GoalStatusEntry(g.goal_id, int(g.status)) for g in self._goals.values()]
+            entries = [GoalStatusEntry(g.goal_id, int(g.status)) for g in changed]
         self._status_pub.put(codec.encode(StatusMessage(entries), codec.WireFormat.MSGPACK))
+
+    def status(self) -> StatusMessage:
+        """Every goal kept (running ones and results of the last :data:`RESULT_RETENTION` s)."""
+        with self._lock:
+            self._prune()
+            return StatusMessage(
+                [GoalStatusEntry(g.goal_id, int(g.status)) for g in self._goals.values()]
+            )
 
     def _prune(self) -> None:
         now = time.monotonic()
@@ -305,6 +367,7 @@ class ActionServer(Generic[Goal, Result]):
         """Cancel running goals and undeclare everything."""
         self.cancel_all()
         self._token.undeclare()
+        self._clients.undeclare()
         for svc in self._services:
             svc.close()
         self._result_q.undeclare()
@@ -404,12 +467,14 @@ class ActionClient(Generic[Goal, Result]):
         self._feedback_seen: dict[str, int] = {}
         self._token_sub: Any = None
         self._waiting: set[threading.Event] = set()
+        self.client_id = uuid.uuid4().hex
+        self._client_token: Any = None
 
     def close(self) -> None:
         """Undeclare the client's subscribers (the session's close does it too)."""
         with self._lock:
-            subs = [self._feedback_sub, self._token_sub]
-            self._feedback_sub = self._token_sub = None
+            subs = [self._feedback_sub, self._token_sub, self._client_token]
+            self._feedback_sub = self._token_sub = self._client_token = None
         for sub in subs:
             if sub is not None:
                 sub.undeclare()
@@ -492,14 +557,21 @@ class ActionClient(Generic[Goal, Result]):
         goal_id: str | None = None,
         timeout: float | None = None,
     ) -> ClientGoal[Result]:
-        """Send a goal (subscribing to its feedback first); GoalRejectedError if not accepted."""
+        """Send a goal (subscribing to its feedback first); GoalRejectedError if not accepted.
+
+        ``timeout`` [s] bounds the wait for the acceptance (default :data:`ACCEPT_TIMEOUT`); the
+        server refuses a goal that reaches it later (its deadline). The goal is cancelled by the
+        server if this client's session goes away while it runs."""
         gid = goal_id or new_goal_id()
+        wait = ACCEPT_TIMEOUT if timeout is None else timeout
+        self._declare_client_token()
         if feedback is not None:
             self._listen_feedback(gid, feedback)
         try:
-            pending = self._send.request(
-                SendGoalRequest(gid, msgspec.to_builtins(goal)), timeout=timeout
+            request = SendGoalRequest(
+                gid, msgspec.to_builtins(goal), time.time() + wait, self.client_id
             )
+            pending = self._send.request(request, timeout=wait)
             # Ask for the result right behind the goal, not after its acceptance: the server
             # sees the two in order and holds the second until the goal ends (one round trip
             # less; if it overtakes the goal, it answers unknown_goal and is asked again).
@@ -512,6 +584,13 @@ class ActionClient(Generic[Goal, Result]):
             self._forget_feedback(gid)
             raise GoalRejectedError(self.key, reply.reason)
         return ClientGoal(self, gid, early)
+
+    def _declare_client_token(self) -> None:
+        with self._lock:
+            if self._client_token is None:
+                self._client_token = self._session.liveliness().declare_token(
+                    keys.action_key(self.key, f"client/{self.client_id}")
+                )
 
     def cancel(self, goal_id: str = "") -> CancelReply:
         """Cancel a goal (``""`` = every goal of the server)."""

@@ -126,7 +126,8 @@ class Node:
         return ActionClient(self.session, self.key(relative), result_type, feedback_type)
 
     def add_closable(self, obj: Any) -> None:
-        """Close ``obj`` (anything with ``close()``) when the node closes."""
+        """Close ``obj`` when the node closes: anything with ``close()``, or a Zenoh
+        declaration with ``undeclare()`` (a subscriber has no ``close()`` on zenoh 1.10)."""
         self._closables.append(obj)
 
     def alive(self, service: str) -> bool:
@@ -187,7 +188,8 @@ class Node:
             self._token = None
         for obj in reversed(self._closables):
             try:
-                obj.close()
+                closer = getattr(obj, "close", None) or obj.undeclare
+                closer()
             except Exception:
                 log.exception("%s: closing %r failed", self.name, obj)
         self._closables.clear()

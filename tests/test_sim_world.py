@@ -625,6 +625,20 @@ def test_interpolation_passes_through_the_points(order: str) -> None:
     assert timed.sample(5.0)[0] == pytest.approx([0.5, 0.5]) and not timed.sample(5.0)[1].any()
 
 
+def test_a_trajectory_beyond_the_velocity_limits_is_refused() -> None:
+    """3 rad in 1 ms (a mean speed) or a point's own velocity above the limit: refused,
+    naming the joint and the figure; within the limit: accepted."""
+    limits = ArmLimits(LIMITS.joints, np.full(2, -4.0), np.full(2, 4.0), np.array([2.0, 1.0]))
+    fast = _points((0.0, (0.0, 0.0), [], []), (0.001, (3.0, 0.0), [], []))
+    with pytest.raises(InvalidTrajectoryError, match=r"joint 'a': 3 rad in 0\.001 s is 3000 rad/s"):
+        validate_trajectory(fast, limits, np.zeros(2))
+    quick = _points((0.0, (0.0, 0.0), [0.0, 0.0], []), (1.0, (0.5, 0.5), [0.0, 1.5], []))
+    with pytest.raises(InvalidTrajectoryError, match=r"point 1, joint 'b': velocity 1\.5 rad/s"):
+        validate_trajectory(quick, limits, np.zeros(2))
+    ok = _points((0.0, (0.0, 0.0), [], []), (1.0, (2.0, 1.0), [], []))
+    assert validate_trajectory(ok, limits, np.zeros(2)).duration == 1.0
+
+
 def test_late_first_point_starts_from_the_current_joints() -> None:
     timed = validate_trajectory(
         _points((1.0, (0.02, 0.0), [], []), (2.0, (0.5, 0.0), [], [])), LIMITS, np.zeros(2)

@@ -67,6 +67,7 @@ class RobotBody:
             joints=tuple(spec.arm.joints),
             lower=np.array([i[8] for i in infos], dtype=float),
             upper=np.array([i[9] for i in infos], dtype=float),
+            velocity=np.array(spec.arm.velocity_limits, dtype=float),
         )
         self.motor_forces = np.array(spec.arm.motor_forces, dtype=float)
         self.velocity_limits = np.array(spec.arm.velocity_limits, dtype=float)

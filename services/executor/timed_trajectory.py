@@ -1,18 +1,18 @@
 """A validated joint trajectory that can be sampled at any time.
 
 :func:`validate_trajectory` checks a :class:`schemas.trajectory.JointTrajectory` against the arm
-(joint names, finite numbers, increasing times, URDF position limits, start close to the current
-joints) and raises :class:`InvalidTrajectoryError` naming the joint and the point index. The result,
-:class:`TimedTrajectory`, interpolates between the timed points the way ROS'
-joint_trajectory_controller does: linear when the points carry positions only, cubic Hermite with
-velocities, quintic with velocities and accelerations.
+(joint names, finite numbers, increasing times, URDF position limits, velocity limits, start
+close to the current joints) and raises :class:`InvalidTrajectoryError` naming the joint and the
+point index. The result, :class:`TimedTrajectory`, interpolates between the timed points the
+way ROS' joint_trajectory_controller does: linear when the points carry positions only, cubic
+Hermite with velocities, quintic with velocities and accelerations.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,15 +26,20 @@ FloatArray = NDArray[np.float64]
 START_TOLERANCE = 0.05
 #: Slack [rad] on the URDF position limits (rounding in planners).
 LIMIT_SLACK = 1e-6
+#: Share of a joint's velocity limit a trajectory may ask (planners time to 99 % of it and
+#: sample the timing; a point's velocity or a segment's mean speed above this is refused).
+VELOCITY_SLACK = 1.05
 
 
 @dataclass(frozen=True)
 class ArmLimits:
-    """The arm's joints in order, with URDF position limits [rad] (``lower > upper``: none)."""
+    """The arm's joints in order, with URDF position limits [rad] (``lower > upper``: none)
+    and velocity limits [rad/s] (empty: none)."""
 
     joints: tuple[str, ...]
     lower: FloatArray
     upper: FloatArray
+    velocity: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 class TimedTrajectory:
@@ -161,6 +166,42 @@ def _optional_block(
     return np.array([getattr(p, kind) for p in trajectory.points], dtype=float)
 
 
+def _check_speed(
+    names: Sequence[str],
+    indices: Sequence[int],
+    times: FloatArray,
+    positions: FloatArray,
+    velocities: FloatArray | None,
+    limits: ArmLimits,
+) -> None:
+    """Refuse a point velocity or a segment's mean speed beyond the joint's velocity limit."""
+    if limits.velocity.size == 0:
+        return
+    limit: FloatArray = limits.velocity[np.asarray(indices, dtype=np.intp)]
+    allowed = limit * VELOCITY_SLACK
+    if velocities is not None:
+        i, j = (
+            int(k)
+            for k in np.unravel_index(np.argmax(np.abs(velocities) / allowed), velocities.shape)
+        )
+        if abs(velocities[i, j]) > allowed[j]:
+            raise InvalidTrajectoryError(
+                f"point {i}, joint {names[j]!r}: velocity {velocities[i, j]:.4g} rad/s exceeds "
+                f"its limit {limit[j]:.4g} rad/s"
+            )
+    if len(times) < 2:
+        return
+    step = np.abs(np.diff(positions, axis=0))
+    dt = np.diff(times)
+    speed = step / dt[:, None]
+    i, j = (int(k) for k in np.unravel_index(np.argmax(speed / allowed), speed.shape))
+    if speed[i, j] > allowed[j]:
+        raise InvalidTrajectoryError(
+            f"points {i}-{i + 1}, joint {names[j]!r}: {step[i, j]:.4g} rad in {dt[i]:.4g} s "
+            f"is {speed[i, j]:.4g} rad/s, beyond its limit {limit[j]:.4g} rad/s"
+        )
+
+
 def validate_trajectory(
     trajectory: JointTrajectory,
     limits: ArmLimits,
@@ -203,6 +244,8 @@ def validate_trajectory(
             "velocities too (quintic interpolation needs both)"
         )
     positions = np.array([p.positions for p in points], dtype=float)
+    times = np.array([p.time_from_start for p in points], dtype=float)
+    _check_speed(names, indices, times, positions, velocities, limits)
     start = current[indices]
     for name, q0, now in zip(names, positions[0], start, strict=True):
         if abs(q0 - now) > start_tolerance:
@@ -211,7 +254,6 @@ def validate_trajectory(
                 f"the current {now:.6g} rad (start tolerance {start_tolerance} rad); start the "
                 "trajectory at the current joints"
             )
-    times = np.array([p.time_from_start for p in points], dtype=float)
     if times[0] > 0.0:  # interpolate from the current state, at rest
         times = np.concatenate([[0.0], times])
         positions = np.vstack([start, positions])

@@ -129,6 +129,9 @@ class FleetSpec(msgspec.Struct, forbid_unknown_fields=True):
     world: str = "cafe_table"
     router: RouterSpec = msgspec.field(default_factory=RouterSpec)
     params: dict[str, Any] = {}
+    #: Parameters read once at start-up (object_grabber's ``gripper_id``): refused by
+    #: ``params/<name>/set`` while the fleet runs, so a read never disagrees with their use.
+    read_only_params: list[str] = msgspec.field(default_factory=lambda: ["gripper_id"])
     security: SecuritySpec = msgspec.field(default_factory=SecuritySpec)
     hosts: dict[str, HostSpec] = {}
     path: str = ""

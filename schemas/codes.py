@@ -85,6 +85,8 @@ class GrabberReturn(IntEnum):
     GRIPPER_FAILURE = 18
     #: Ours, not the original's: a lower-layer service did not answer (crashed, restarting).
     LOWER_LAYER_UNAVAILABLE = 19
+    #: Ours: the goal's speed_factor times the SET_SPEED_FACTOR setting is out of range.
+    SPEED_FACTOR_OUT_OF_RANGE = 20
     NO_KNOWN_GRASP_OPTIONS_THIS_GRIPPER_AND_OBJECT = 21
 
 
@@ -153,6 +155,7 @@ class ErrorCode:
     UNKNOWN_FRAME = "unknown_frame"
     NOT_CONNECTED = "not_connected"
     UNKNOWN_PARAM = "unknown_param"
+    READ_ONLY_PARAM = "read_only_param"
     UNKNOWN_MODEL = "unknown_model"
     UNKNOWN_GOAL = "unknown_goal"
     INTERNAL = "internal_error"

@@ -106,12 +106,11 @@ def test_params_read_and_set(fleet: Bus) -> None:
     [(ok, enc, data)] = raw_get(fleet, "grabber/ur10/params/gripper_id", None, None)
     assert ok and enc.startswith("application/json") and json.loads(data)["value"] == 1
     setter = ServiceClient[Any](fleet.session, "grabber/ur10/params/gripper_id/set")
-    assert setter.call({"value": 5})["value"] == 5
-    assert get.call(None)["value"] == 5
-    with pytest.raises(ServiceError) as err:
-        setter.call({"value": "five"})
-    assert err.value.code == "invalid_request"
-    assert setter.call({"value": 1})["value"] == 1
+    for value in (5, 99, -1, 2**63 - 1):  # read at start-up: never changed while running
+        with pytest.raises(ServiceError) as err:
+            setter.call({"value": value})
+        assert err.value.code == "read_only_param" and "restart" in err.value.message
+    assert get.call(None)["value"] == 1
     with pytest.raises(ServiceError) as err:
         ServiceClient[Any](fleet.session, "grabber/ur10/params/nope").call(None)
     assert err.value.code == "unknown_param" and "gripper_id" in err.value.message
@@ -227,3 +226,27 @@ def test_plain_zenoh_client(fleet: Bus) -> None:
     assert out["param"] == {"name": "gripper_id", "value": 1}
     assert out["frames"]["child_frame_id"] == "system_ref_frame"
     assert out["error"]["code"] == "invalid_request"
+
+
+def test_param_store_writes_only_writable_parameters_of_the_same_type() -> None:
+    from services.params.__main__ import ParamStore
+
+    store = ParamStore({"gripper_id": 1, "rate": 1.0, "name": "x"}, read_only=["gripper_id"])
+    assert store.set("rate", 2) == 2 and store.get("rate") == 2
+    assert store.set("name", "y") == "y"
+    with pytest.raises(ServiceError) as err:
+        store.set("rate", "fast")
+    assert err.value.code == "invalid_request"
+    with pytest.raises(ServiceError) as err:
+        store.set("gripper_id", 4)
+    assert err.value.code == "read_only_param"
+
+
+@pytest.mark.parametrize("value", [99, -1, 2**63 - 1, "one", True])
+def test_an_unknown_gripper_id_in_the_fleet_file_is_refused(value: Any) -> None:
+    from compose.fleet import FleetError
+    from services.params.__main__ import check_gripper_id
+
+    with pytest.raises(FleetError, match="not a known gripper; known: 1 "):
+        check_gripper_id({"gripper_id": value})
+    check_gripper_id({"gripper_id": 4})

@@ -2,6 +2,9 @@
 
 Values come from the fleet file's ``[params]`` table. ``params/<name>`` (no payload) reads one;
 ``params/<name>/set`` with ``{"value"}`` writes one (the type must match the current value's).
+Parameters read once at start-up (the fleet file's ``read_only_params``, by default
+``gripper_id``) are refused with ``read_only_param``; ``gripper_id`` must name a gripper of the
+catalogue, or the service does not start.
 """
 
 from __future__ import annotations
@@ -9,13 +12,15 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+from collections.abc import Sequence
 from typing import Any
 
 import msgspec
 
-from compose.fleet import FleetSpec
+from compose.fleet import FleetError, FleetSpec
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node, run_node
+from robots.catalogue import load_gripper_catalogue
 from schemas.codes import ErrorCode
 from schemas.params import ParamSetRequest, ParamValueReply
 
@@ -23,8 +28,9 @@ from schemas.params import ParamSetRequest, ParamValueReply
 class ParamStore:
     """Named values of one fleet; thread-safe."""
 
-    def __init__(self, values: dict[str, Any]) -> None:
+    def __init__(self, values: dict[str, Any], read_only: Sequence[str] = ()) -> None:
         self._values = dict(values)
+        self._read_only = frozenset(read_only)
         self._lock = threading.Lock()
 
     def names(self) -> list[str]:
@@ -43,8 +49,14 @@ class ParamStore:
             return self._values[name]
 
     def set(self, name: str, value: Any) -> Any:
-        """Replace the value of a known parameter with one of the same type."""
+        """Replace the value of a known, writable parameter with one of the same type."""
         current = self.get(name)
+        if name in self._read_only:
+            raise ServiceError(
+                ErrorCode.READ_ONLY_PARAM,
+                f"parameter {name!r} is read once at start-up and cannot change while the fleet "
+                f"runs (it is {current!r}); change it in the fleet file and restart the fleet",
+            )
         ok = isinstance(value, type(current)) or (
             isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool)
         )
@@ -77,9 +89,22 @@ def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValue
     )
 
 
+def check_gripper_id(params: dict[str, Any]) -> None:
+    """Raise :class:`compose.fleet.FleetError` unless ``gripper_id`` (when given) names a
+    gripper of the catalogue."""
+    if "gripper_id" not in params:
+        return
+    value = params["gripper_id"]
+    grippers = load_gripper_catalogue()
+    if isinstance(value, bool) or not isinstance(value, int) or value not in grippers:
+        known = ", ".join(f"{g.id} {g.name}" for g in grippers.values())
+        raise FleetError(f"params: gripper_id {value!r} is not a known gripper; known: {known}")
+
+
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the fleet's parameters."""
-    store = ParamStore(fleet.params)
+    check_gripper_id(fleet.params)
+    store = ParamStore(fleet.params, fleet.read_only_params)
     prefix = node.key("params")
     node.service("params/**", Any, lambda key, req: handle(store, prefix, key, req), keyed=True)
 

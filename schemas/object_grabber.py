@@ -8,8 +8,12 @@ import msgspec
 
 from schemas.geometry import PoseStamped
 
-#: A speed scale: velocity × f, acceleration × f², jerk × f³ (0 < f ≤ 4).
-SpeedFactor = Annotated[float, msgspec.Meta(gt=0.0, le=4.0)]
+#: Slowest and fastest speed scale (slower: a 5 s motion takes over 8 min; ruckig refuses
+#: trajectories longer than about 2 h).
+MIN_SPEED_FACTOR = 0.01
+MAX_SPEED_FACTOR = 4.0
+#: A speed scale: velocity × f, acceleration × f², jerk × f³ (0.01 ≤ f ≤ 4).
+SpeedFactor = Annotated[float, msgspec.Meta(ge=MIN_SPEED_FACTOR, le=MAX_SPEED_FACTOR)]
 
 
 class ObjectGrabberGoal(msgspec.Struct, forbid_unknown_fields=True):

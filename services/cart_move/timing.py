@@ -178,10 +178,19 @@ def _rest_to_rest(
     inp.max_jerk = limits.jerk.tolist()
     inp.synchronization = ruckig.Synchronization.Time
     traj = ruckig.Trajectory(dof)
-    result = otg.calculate(inp, traj)
+    result = _calculate(otg, inp, traj)
     if result not in _OK:
         raise TimingError(f"ruckig could not time the move {start} → {goal}: {result}")
     return traj, dof
+
+
+def _calculate(otg: ruckig.Ruckig, inp: ruckig.InputParameter, traj: ruckig.Trajectory) -> object:
+    """ruckig's result, or a TimingError for the codes its Python binding cannot name (e.g.
+    -101: the trajectory would be longer than ruckig's limit, about 2 h)."""
+    try:
+        return otg.calculate(inp, traj)
+    except ValueError as exc:
+        raise TimingError(f"ruckig refused the move: {exc} (too slow a speed factor?)") from exc
 
 
 def _ruckig_evaluator(traj: ruckig.Trajectory, dof: int) -> Evaluator:
@@ -298,7 +307,11 @@ class _OneDof:
         self.inp.max_velocity = [lim.velocity]
         self.inp.max_acceleration = [lim.acceleration]
         self.inp.max_jerk = [lim.jerk]
-        if self.otg.calculate(self.inp, self.traj) not in _OK:
+        try:
+            result = _calculate(self.otg, self.inp, self.traj)
+        except TimingError:  # longer than ruckig allows: as good as impossible
+            return math.inf
+        if result not in _OK:
             return math.inf
         return float(self.traj.duration)
 

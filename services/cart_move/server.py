@@ -58,6 +58,9 @@ CHAIN_TOLERANCE = 1e-6
 WORLD_FRAMES = ("world",)
 #: A simulated clock that goes back by more than this is a restarted executor's (from 0) [s].
 CLOCK_RESTART = 1.0
+#: Longest wait for the executor to accept a trajectory [s, wall clock]; one that reaches it
+#: later is refused by the executor (nothing moves for a request we gave up on).
+FOLLOW_ACCEPT = 2.0
 
 
 class CommandFailed(Exception):
@@ -382,7 +385,9 @@ class CartMoveServer:
             handle.publish_feedback(CartMoveFeedback(fb.progress, fb.time, "executing"))
 
         try:
-            goal = self._follow.send_goal({"trajectory": trajectory}, on_feedback)
+            goal = self._follow.send_goal(
+                {"trajectory": trajectory}, on_feedback, timeout=FOLLOW_ACCEPT
+            )
         except BusError as exc:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
         started = self.sim_time

@@ -27,6 +27,10 @@ log = logging.getLogger(__name__)
 
 #: Longest wait for cart_move to stop after a cancel [s, wall clock].
 CANCEL_WAIT = 5.0
+#: Longest wait for cart_move to accept a motion [s, wall clock]; a motion request that
+#: reaches it later (it was frozen) is refused by cart_move, so nothing moves behind our back.
+#: Shorter than the fleet's lease (3 s), after which a frozen cart_move is reported gone.
+EXECUTE_ACCEPT = 2.0
 
 
 class Layers:
@@ -125,7 +129,7 @@ class Layers:
         """Execute a plan; on ``cancel`` stop the arm (bounded) and raise :class:`Cancelled`."""
         goal = CartMoveGoal(int(CartCommand.EXECUTE_PLANNED_PATH), plan_id=plan_id)
         try:
-            handle = self._cart.send_goal(goal, on_feedback)
+            handle = self._cart.send_goal(goal, on_feedback, timeout=EXECUTE_ACCEPT)
         except GoalRejectedError as exc:
             raise GrabberFailure(
                 GrabberReturn.FAILED_CANNOT_REACH, f"cart_move refused to execute: {exc.reason}"

@@ -7,7 +7,9 @@ the intended contacts (DESIGN §6).
   movable model nearest the tool) and moves with the tool.
 * Straight lines may touch: the gripper with a movable model near their start or end (the
   target object from approach to grasp and from place to depart), and the held object with the
-  table near their start or end (lifting it off, putting it down). Joint moves may touch nothing.
+  table near their start or end (lifting it off, putting it down). Joint moves may touch the
+  same near their start only (moving away from an object a stopped task left the gripper
+  touching or holding on the table); nothing after that.
 """
 
 from __future__ import annotations
@@ -102,10 +104,12 @@ class Scene:
         attached = self.attached(state, tool)
         # the held object sits in the gripper (fingers squeeze it by a millimetre)
         always = frozenset([pair(GRIPPER, ATTACHED)] if attached is not None else [])
-        if not line:
-            return CollisionQuery(attached, AllowedContacts(always))
         ends = frozenset(
             [pair(GRIPPER, m) for m in self.movable if m != state.held]
             + [pair(ATTACHED, s) for s in self.static]
         )
+        if not line:
+            return CollisionQuery(
+                attached, AllowedContacts(always, ends, frozenset(), CONTACT_ZONE)
+            )
         return CollisionQuery(attached, AllowedContacts(always, ends, ends, CONTACT_ZONE))

@@ -48,8 +48,9 @@ from objectgrabber.sdk.sim import HardwareClient
 from robots.spec import load_robot
 from schemas.cart_move import CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GoalStatus, GrabberReturn
+from schemas.geometry import Header, PoseStamped
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
-from schemas.trajectory import Clock
+from schemas.trajectory import Clock, JointState
 
 pytestmark = pytest.mark.slow
 
@@ -62,6 +63,8 @@ SERVER_GONE_BOUND = 1.0
 RESTART_BOUND = 60.0
 #: Slow grabs (speed factor) so that a kill lands mid-motion even at --rate max.
 SLOW = 0.1
+#: The slowest grab: still moving when a frozen service's lease (3 s) expires.
+SLOWEST = 0.01
 
 #: Measurements, printed at the end: what -> seconds.
 TIMES: dict[str, float] = {}
@@ -120,13 +123,55 @@ def cell(request: pytest.FixtureRequest) -> Iterator[Cell]:
 
 
 def grab_ok(cell: Cell) -> None:
-    """From a fresh world, a grab succeeds and the block really is lifted."""
-    cell.reset()
-    result = ObjectGrabber(cell.session, cell.name, timeout=60).grab(1000, PICK)
+    """Out of whatever a fault left, with ordinary goals only (no ``sim/reset``, no
+    ``set_model_state``): the waiting pose, a grab where the block lies (read, not set) and a
+    drop-off at the pick-up pose all succeed, and the block really is lifted and put down."""
+    grabber = ObjectGrabber(cell.session, cell.name, timeout=60)
+    gripper = GripperClient(cell.session, cell.name)
+    assert grabber.move_to_waiting_pose().return_code == 0
+    if gripper.holding():  # a fault left the block in the gripper: put it down first
+        assert grabber.dropoff(1000, PICK).return_code == 0
+    lying = SimClient(cell.session, cell.name).get_model_state("toy_block")
+    result = grabber.grab(1000, PoseStamped(lying, Header("world")))
     assert result.return_code == 0, result
-    assert cell.block_z() > BLOCK_START[2] + 0.08, "reported a grab, but the block is not lifted"
-    assert GripperClient(cell.session, cell.name).holding()
-    cell.reset()
+    assert cell.block_z() > lying.position.z + 0.08, "reported a grab, but the block is not lifted"
+    assert gripper.holding()
+    assert grabber.dropoff(1000, PICK).return_code == 0
+    assert not gripper.holding()
+    block = SimClient(cell.session, cell.name).get_model_state("toy_block").position
+    assert (block.x, block.y, block.z) == pytest.approx(BLOCK_START, abs=0.005)
+
+
+class JointWatch:
+    """Records the arm's joint_states (wall-clock arrival, positions) while open."""
+
+    def __init__(self, cell: Cell) -> None:
+        self.samples: list[tuple[float, list[float]]] = []
+        self._lock = threading.Lock()
+        self._sub = cell.session.declare_subscriber(
+            f"grabber/{cell.name}/joint_states", self._on_sample
+        )
+        wait_for(lambda: bool(self.samples), 10, "joint_states")
+
+    def _on_sample(self, sample: Any) -> None:
+        msg = msgspec.msgpack.decode(sample.payload.to_bytes(), type=JointState)
+        with self._lock:
+            self.samples.append((time.monotonic(), list(msg.position)))
+
+    def since(self, t: float) -> list[list[float]]:
+        """Positions received after monotonic time ``t``."""
+        with self._lock:
+            return [q for at, q in self.samples if at > t]
+
+    def spread(self, t: float) -> float:
+        """The largest change of any joint after ``t`` [rad] (0 if nothing arrived)."""
+        qs = self.since(t)
+        if not qs:
+            return 0.0
+        return max(max(col) - min(col) for col in zip(*qs, strict=True))
+
+    def close(self) -> None:
+        self._sub.undeclare()
 
 
 def read_clock(cell: Cell, timeout: float = 5.0) -> float:
@@ -404,6 +449,181 @@ def test_frozen_service_turns_stale(cell: Cell) -> None:
         os.kill(pid, signal.SIGCONT)
     TIMES["manip_query resumed: ready after"] = cell.fleet.wait_state("manip_query", "ready", 15)
     assert cell.fleet.pids()["manip_query"] == pid
+    grab_ok(cell)
+
+
+# ---------------------------------------------------------------- recovery without a reset
+# Each case leaves the cell as the fault left it and gets out with ordinary goals (grab_ok).
+
+#: How long the frozen cart_move stays frozen: longer than the lease (3 s) [s, wall clock].
+FREEZE = 5.0
+#: How far the arm may still move after a goal ended ABORTED: the executor's stop ramp [rad].
+STOP_RAMP = 0.02
+#: After this long past ABORTED [s, wall clock] the arm is at rest: nothing may move.
+AT_REST = 1.0
+
+
+def _sim_time_passes(cell: Cell, seconds: float) -> None:
+    """Wait (bounded) until ``seconds`` of simulated time have passed."""
+    start = read_clock(cell)
+    wait_for(lambda: read_clock(cell) > start + seconds, 60, f"{seconds} s of simulated time")
+
+
+def test_frozen_cart_move_moves_nothing_after_the_grab_aborts(cell: Cell) -> None:
+    """SIGSTOP of cart_move for 5 s during the approach: the grab ends ABORTED (19) at the
+    lease; the executor stops the trajectory whose client is gone; on SIGCONT nothing runs
+    (no joint moves after ABORTED), and the next goals succeed."""
+    cell.reset()  # the fault's starting point, not a repair
+    moving = threading.Event()
+    goal = cell.grabber_client().send_goal(
+        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOWEST),
+        lambda fb: moving.set() if fb.stage == "approach" and fb.progress > 0.12 else None,
+    )
+    assert moving.wait(60)
+    watch = JointWatch(cell)
+    pid = cell.fleet.pids()["cart_move"]
+    os.kill(pid, signal.SIGSTOP)
+    frozen = time.monotonic()
+    try:
+        outcome = goal.result(timeout=30)
+        ended = time.monotonic()
+        assert outcome.status == GoalStatus.ABORTED, outcome
+        assert outcome.result.return_code == GrabberReturn.LOWER_LAYER_UNAVAILABLE, outcome
+        TIMES["cart_move frozen: grab ABORTED after"] = ended - frozen
+        wait_for(lambda: time.monotonic() > frozen + FREEZE, FREEZE + 1, "the freeze")
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    try:
+        cell.fleet.wait_state("cart_move", "ready", 30)
+        _sim_time_passes(cell, 30.0)  # longer than the rest of the approach would take
+        assert watch.spread(ended) < STOP_RAMP, watch.spread(ended)
+        assert watch.spread(ended + AT_REST) < 1e-4, "a joint moved after the goal ABORTED"
+    finally:
+        watch.close()
+    assert "is gone: cancelling" in cell.fleet.log("executor")
+    grab_ok(cell)
+
+
+def test_a_motion_request_queued_in_a_frozen_cart_move_never_runs(cell: Cell) -> None:
+    """The ghost motion: an EXECUTE sent to a frozen cart_move queues there; its client gives
+    up (no acceptance within 2 s); on SIGCONT cart_move refuses it (its deadline passed) and
+    the arm stays where it is."""
+    grab_ok(cell)
+    arm: ActionClient[Any, CartMoveResult] = ActionClient(
+        cell.session, f"grabber/{cell.name}/cart_move", CartMoveResult
+    )
+    plan = arm.run(
+        {"command_code": int(CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE)}, timeout=30
+    ).result
+    assert plan.return_code == 0, plan
+    watch = JointWatch(cell)
+    pid = cell.fleet.pids()["cart_move"]
+    os.kill(pid, signal.SIGSTOP)
+    sent = time.monotonic()
+    try:
+        with pytest.raises(BusError):  # NoServiceError: no acceptance in time
+            arm.send_goal(
+                {"command_code": int(CartCommand.EXECUTE_PLANNED_PATH), "plan_id": plan.plan_id},
+                timeout=2.0,
+            )
+        wait_for(lambda: time.monotonic() > sent + FREEZE, FREEZE + 1, "the freeze")
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    try:
+        cell.fleet.wait_state("cart_move", "ready", 30)
+        wait_for(lambda: "late: refused" in cell.fleet.log("cart_move"), 30, "the refusal")
+        _sim_time_passes(cell, plan.computed_arrival_time + 2.0)
+        assert watch.spread(sent) < 1e-4, "the queued motion ran"
+    finally:
+        watch.close()
+    grab_ok(cell)
+
+
+def test_gripper_lost_at_grasp_while_the_vacuum_holds(cell: Cell) -> None:
+    """The gripper freezes at GRASP after switching the vacuum on (the test switches it on
+    through ``hw/vacuum``, as the gripper's last act): the grab fails GRIPPER_FAILURE, the arm
+    backs off holding the block (off the table) and the result says what to do; the next goals
+    succeed once the gripper is back."""
+    cell.reset()  # the fault's starting point, not a repair
+    stages: list[str] = []
+    grasping = threading.Event()
+    pid = cell.fleet.pids()["gripper"]
+
+    def on_feedback(fb: ObjectGrabberFeedback) -> None:
+        if fb.stage == "descend" and "descend" not in stages:
+            os.kill(pid, signal.SIGSTOP)  # GRASP will queue in the frozen gripper
+        if fb.stage == "grasp":
+            grasping.set()
+        stages.append(fb.stage)
+
+    try:
+        goal = cell.grabber_client().send_goal(
+            ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK), on_feedback
+        )
+        assert grasping.wait(60)
+        vacuum = HardwareClient(cell.session, cell.name).vacuum(True)
+        assert vacuum.holding == "toy_block", vacuum
+        outcome = goal.result(timeout=30)
+        assert outcome.result.return_code == GrabberReturn.GRIPPER_FAILURE, outcome
+        assert "backed off" in outcome.result.message, outcome.result.message
+        assert "DROPOFF_OBJECT" in outcome.result.message, outcome.result.message
+        assert cell.block_z() > BLOCK_START[2] + 0.05, "the held block was not lifted clear"
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    cell.fleet.wait_state("gripper", "ready", 30)
+    assert GripperClient(cell.session, cell.name).holding()
+    grab_ok(cell)
+
+
+def test_cancel_during_the_descent(cell: Cell) -> None:
+    """Cancelled just before the cup reaches the block: CANCELED, the gripper backs off and
+    holds nothing; the waiting pose, a grab and a drop-off follow."""
+    cell.reset()  # the fault's starting point, not a repair
+    low = threading.Event()
+    goal = cell.grabber_client().send_goal(
+        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK, speed_factor=SLOW),
+        lambda fb: low.set() if fb.stage == "descend" and fb.progress >= 0.64 else None,
+    )
+    assert low.wait(120)
+    goal.cancel()
+    outcome = goal.result(timeout=60)
+    assert outcome.status == GoalStatus.CANCELED, outcome
+    assert "backed off" in outcome.result.message, outcome.result.message
+    assert "holding nothing" in outcome.result.message, outcome.result.message
+    assert not GripperClient(cell.session, cell.name).holding()
+    assert cell.block_z() == pytest.approx(BLOCK_START[2], abs=0.003)
+    grab_ok(cell)
+
+
+def test_gripper_id_cannot_change_while_the_fleet_runs(cell: Cell) -> None:
+    """An unknown (or any) gripper_id set while running is refused: ``param get`` keeps what
+    the grabber uses, and a restarted grabber still works."""
+    from objectgrabber.bus.errors import ServiceError
+    from objectgrabber.bus.service import ServiceClient
+
+    key = f"grabber/{cell.name}/params/gripper_id"
+    for value in (99, -1, 2**63 - 1):
+        with pytest.raises(ServiceError) as refused:
+            ServiceClient[Any](cell.session, key + "/set").call({"value": value})
+        assert refused.value.code == "read_only_param"
+    assert ServiceClient[Any](cell.session, key).call(None)["value"] == 1
+    pid = cell.fleet.pids()["object_grabber"]
+    os.kill(pid, signal.SIGKILL)
+    wait_restarted(cell.fleet, "object_grabber", pid, RESTART_BOUND)
+    grab_ok(cell)
+
+
+def test_straddle_while_holding_is_refused(cell: Cell) -> None:
+    """STRADDLE opens the gripper: while holding it is refused and the block stays held."""
+    grabber = ObjectGrabber(cell.session, cell.name, timeout=60)
+    assert grabber.move_to_waiting_pose().return_code == 0
+    lying = SimClient(cell.session, cell.name).get_model_state("toy_block")
+    assert grabber.grab(1000, PoseStamped(lying, Header("world"))).return_code == 0
+    with pytest.raises(TaskFailed) as refused:
+        grabber.send(ObjectGrabberGoal(int(ActionCode.STRADDLE_OBJECT), 1000, PLACE))
+    assert refused.value.name == "GRIPPER_FAILURE" and "DROPOFF_OBJECT" in refused.value.message
+    assert GripperClient(cell.session, cell.name).holding()
+    assert cell.block_z() > BLOCK_START[2] + 0.08
     grab_ok(cell)
 
 

@@ -36,3 +36,9 @@ def key_poses(object_pose: PoseStamped, approach: Pose, grasp: Pose, depart: Pos
         gripper_pose(object_pose, grasp),
         gripper_pose(object_pose, depart),
     )
+
+
+def backed_off(gripper: PoseStamped, distance: float) -> PoseStamped:
+    """The gripper pose ``distance`` [m] back along its own z (away from what it faces)."""
+    t = tf.from_pose(gripper.pose) @ tf.make([0.0, 0.0, -distance], [0.0, 0.0, 0.0, 1.0])
+    return PoseStamped(tf.to_pose(t), Header(gripper.header.frame_id, gripper.header.stamp))

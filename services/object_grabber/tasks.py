@@ -5,6 +5,11 @@ approach, grasp and depart motions are all planned (from ``q_start``, before the
 gripper, checked empty, opens meanwhile); it then moves to the approach pose (joint space),
 descends in a straight line, grasps and verifies, and departs in a straight line. A drop-off
 applies the same relative poses to the desired object pose.
+
+A task that fails or is cancelled with the gripper near the object leaves the arm clear of it
+where it can: a grab that has not lifted the object yet releases it, and the gripper backs off
+straight along its own z; the result says what the gripper holds and what to do next. The
+waiting pose backs off first too when the arm starts in contact with something.
 """
 
 from __future__ import annotations
@@ -12,6 +17,8 @@ from __future__ import annotations
 import bisect
 import itertools
 import logging
+import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,10 +28,16 @@ from schemas.cart_move import PLAN_CHAIN, CartMoveGoal, CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GrabberReturn, GripperCommand, QueryCode
 from schemas.geometry import PoseStamped
 from schemas.gripper import GripperReply
-from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
+from schemas.object_grabber import (
+    MAX_SPEED_FACTOR,
+    MIN_SPEED_FACTOR,
+    ObjectGrabberFeedback,
+    ObjectGrabberGoal,
+    ObjectGrabberResult,
+)
 from schemas.viewer import GoalKeyPoses
 from services.object_grabber.errors import Cancelled, GrabberFailure
-from services.object_grabber.keyposes import KeyPoses, key_poses
+from services.object_grabber.keyposes import KeyPoses, backed_off, key_poses
 from services.object_grabber.layers import Layers
 
 log = logging.getLogger(__name__)
@@ -35,6 +48,12 @@ _PLAN_FAILURES = (
     GrabberReturn.FAILED_CANNOT_REACH_GRASP_POSE,
     GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE,
 )
+
+#: How far the gripper backs off along its own z (away from the object) [m].
+BACK_OFF = 0.1
+#: A failed task backs off only when the gripper is this near its grasp or place pose [m]
+#: (touching the object or nearly; the approach and depart poses are 0.1 m away).
+NEAR_OBJECT = 0.05
 
 #: The manip_query questions of one strategy's poses, in the order of a task's motions.
 _POSE_QUERIES = (
@@ -53,6 +72,15 @@ class Motion:
     start: float
     span: float
     failure: GrabberReturn
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a failure of the running task must undo: the gripper pose at the object, and
+    whether the object is to be let go (a grab that has not lifted it yet)."""
+
+    target: PoseStamped
+    release: bool
 
 
 @dataclass
@@ -80,18 +108,23 @@ class Grabber:
         self._publish_key_poses = publish_key_poses
         self.speed_factor = 1.0
         self.last_choice: tuple[int, int] | None = None
+        self._recovery: Recovery | None = None
 
     # ---- entry point ---------------------------------------------------------------------
     def run(self, handle: GoalHandle[ObjectGrabberGoal]) -> ObjectGrabberResult:
         """Run one goal; every failure becomes a result with the grabber's own code."""
         goal = handle.goal
+        self._recovery = None
         try:
             return self._dispatch(handle, goal)
-        except Cancelled as exc:
-            return ObjectGrabberResult(int(exc.code), f"{exc.message}; {self._gripper_state()}")
-        except GrabberFailure as exc:
+        except GrabberFailure as exc:  # Cancelled too
             log.info("goal %s failed: %s", handle.goal_id, exc)
-            return ObjectGrabberResult(int(exc.code), exc.message)
+            recovery, self._recovery = self._recovery, None
+            if recovery is None and not isinstance(exc, Cancelled):
+                return ObjectGrabberResult(int(exc.code), exc.message)
+            return ObjectGrabberResult(int(exc.code), f"{exc.message}; {self._recover(recovery)}")
+        finally:
+            self._recovery = None
 
     def _dispatch(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
@@ -123,7 +156,16 @@ class Grabber:
 
     # ---- helpers -------------------------------------------------------------------------
     def _speed(self, goal: ObjectGrabberGoal) -> float:
-        return self.speed_factor * goal.speed_factor
+        """The speed factor of the goal's motions: the goal's times the setting."""
+        f = self.speed_factor * goal.speed_factor
+        if not MIN_SPEED_FACTOR <= f <= MAX_SPEED_FACTOR:
+            raise GrabberFailure(
+                GrabberReturn.SPEED_FACTOR_OUT_OF_RANGE,
+                f"speed_factor {goal.speed_factor:g} times the set speed factor "
+                f"{self.speed_factor:g} is {f:g}; the product must be within "
+                f"[{MIN_SPEED_FACTOR:g}, {MAX_SPEED_FACTOR:g}]",
+            )
+        return f
 
     def _feedback(
         self, handle: GoalHandle[ObjectGrabberGoal], stage: str, progress: float, message: str = ""
@@ -132,12 +174,86 @@ class Grabber:
             raise Cancelled(f"cancelled before {stage}")
         handle.publish_feedback(ObjectGrabberFeedback(stage, round(progress, 4), message))
 
-    def _gripper_state(self) -> str:
+    def _holding(self) -> bool | None:
+        """Whether the gripper holds an object (TEST_GRASP); None when it cannot tell."""
         try:
-            reply = self.layers.gripper(int(GripperCommand.TEST_GRASP))
+            return self.layers.gripper(int(GripperCommand.TEST_GRASP)).holding
         except GrabberFailure as exc:
-            return f"gripper state unknown ({exc.message})"
-        return "gripper holding an object" if reply.holding else "gripper holding nothing"
+            log.warning("after a failure: %s", exc.message)
+            return None
+
+    # ---- recovery ------------------------------------------------------------------------
+    def _recover(self, recovery: Recovery | None) -> str:
+        """After a failed or cancelled task: near the object, let go of it if the task says so
+        and back off; then say what the gripper holds and what to do next."""
+        held = self._holding()
+        steps: list[str] = []
+        if recovery is not None and self._near(recovery.target):
+            if recovery.release and held is not False:
+                released = self._release_quietly()
+                steps.append(released)
+                held = self._holding()
+            steps.append(self._back_off_now())
+        if held is None:
+            steps.append(
+                "gripper state unknown: ask it (TEST_GRASP) when it is back; "
+                "if it holds the object, DROPOFF_OBJECT puts it down"
+            )
+        elif held:
+            steps.append("gripper holding an object: DROPOFF_OBJECT puts it down")
+        else:
+            steps.append("gripper holding nothing")
+        return "; ".join(steps)
+
+    def _release_quietly(self) -> str:
+        try:
+            reply = self.layers.gripper(int(GripperCommand.RELEASE))
+        except GrabberFailure as exc:
+            return f"could not release ({exc.message})"
+        return "released" if reply.success else f"could not release ({reply.message})"
+
+    def _near(self, target: PoseStamped) -> bool:
+        """Whether the gripper is within :data:`NEAR_OBJECT` of ``target`` (False if unknown)."""
+        try:
+            here = self.layers.cart(
+                CartMoveGoal(int(CartCommand.GET_TOOL_POSE), des_pose_gripper=target)
+            )
+        except GrabberFailure:
+            return False
+        if not self.layers.cart_ok(here) or here.current_pose_gripper is None:
+            return False
+        a, b = here.current_pose_gripper.pose.position, target.pose.position
+        return math.dist(a.as_list(), b.as_list()) < NEAR_OBJECT
+
+    def _back_off_now(self) -> str:
+        """Back off (plan and execute, not cancellable: it is the way out); what happened."""
+        try:
+            plan = self._back_off_plan(self.speed_factor)
+            result = self.layers.execute(plan.plan_id, threading.Event())
+        except GrabberFailure as exc:
+            return (
+                f"could not back off ({exc.message}): MOVE_TO_WAITING_POSE once cart_move answers"
+            )
+        if not self.layers.cart_ok(result):
+            return f"could not back off ({result.message}): MOVE_TO_WAITING_POSE next"
+        return f"backed off {BACK_OFF:g} m"
+
+    def _back_off_plan(self, speed: float) -> CartMoveResult:
+        """A straight line :data:`BACK_OFF` back along the gripper's z from where it is (a line
+        may start in contact with what the gripper touches or holds)."""
+        here = self.layers.cart(CartMoveGoal(int(CartCommand.GET_TOOL_POSE)))
+        if not self.layers.cart_ok(here) or here.current_pose_gripper is None:
+            raise GrabberFailure(GrabberReturn.FAILED_CANNOT_REACH, here.message)
+        plan = self.layers.cart(
+            CartMoveGoal(
+                int(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE),
+                des_pose_gripper=backed_off(here.current_pose_gripper, BACK_OFF),
+                speed_factor=speed,
+            )
+        )
+        if not self.layers.cart_ok(plan):
+            raise GrabberFailure(GrabberReturn.FAILED_CANNOT_REACH, plan.message)
+        return plan
 
     def _object_pose(self, goal: ObjectGrabberGoal) -> PoseStamped:
         if goal.object_frame is None:
@@ -343,6 +459,7 @@ class Grabber:
             raise GrabberFailure(
                 GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
             )
+        self._recovery = Recovery(task.poses.grasp, release=True)
         moved = self._execute_chain(
             handle,
             [
@@ -354,6 +471,7 @@ class Grabber:
         grasped = self._gripper(GripperCommand.GRASP)  # its reply says whether it holds
         self._feedback(handle, "verify", 0.7)
         if not grasped.holding:
+            self._recovery = Recovery(task.poses.grasp, release=False)
             self._gripper(GripperCommand.RELEASE)
             self._execute(
                 handle,
@@ -363,12 +481,14 @@ class Grabber:
                 0.25,
                 GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE,
             )
+            self._recovery = None  # backed off already
             raise GrabberFailure(
                 GrabberReturn.FAILED_OBJECT_NOT_IN_GRIPPER,
                 f"nothing held after GRASP at the pick-up pose of object "
                 f"{goal.object_id}; released and backed off",
             )
         self.last_choice = (task.strategy, task.option)
+        self._recovery = Recovery(task.poses.grasp, release=False)
         moved += self._execute(
             handle, depart, "depart", 0.75, 0.25, GrabberReturn.FAILED_CANNOT_REACH_DEPART_POSE
         )
@@ -399,6 +519,7 @@ class Grabber:
         task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         approach, place, depart = task.plans
+        self._recovery = Recovery(task.poses.grasp, release=False)
         moved = self._execute_chain(
             handle,
             [
@@ -426,9 +547,15 @@ class Grabber:
     ) -> ObjectGrabberResult:
         object_pose = self._object_pose(goal)
         self._feedback(handle, "plan", 0.0)
-        task = self._plan(
-            object_pose, self._options(goal.object_id, goal.grasp_option), self._speed(goal)
-        )
+        held = self.layers.gripper_soon(int(GripperCommand.TEST_GRASP))
+        options = self._options(goal.object_id, goal.grasp_option)
+        if held().holding:
+            raise GrabberFailure(
+                GrabberReturn.GRIPPER_FAILURE,
+                "the gripper holds an object: STRADDLE_OBJECT opens the gripper and would drop "
+                "it; DROPOFF_OBJECT first",
+            )
+        task = self._plan(object_pose, options, self._speed(goal))
         self._announce(handle, goal, task)
         self._feedback(handle, "open", 0.05)
         opened = self._gripper(GripperCommand.RELEASE)
@@ -437,6 +564,7 @@ class Grabber:
                 GrabberReturn.GRIPPER_FAILURE, f"could not open the gripper: {opened.message}"
             )
         approach, descend = task.plans[0], task.plans[1]
+        self._recovery = Recovery(task.poses.grasp, release=False)
         moved = self._execute_chain(
             handle,
             [
@@ -450,17 +578,45 @@ class Grabber:
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal
     ) -> ObjectGrabberResult:
         self._feedback(handle, "plan", 0.0)
+        speed = self._speed(goal)
+        direct = self.layers.cart(
+            CartMoveGoal(int(CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE), speed_factor=speed)
+        )
+        if self.layers.cart_ok(direct):
+            moved = self._execute(
+                handle, direct, "waiting_pose", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH
+            )
+            return ObjectGrabberResult(0, "at the waiting pose", moved)
+        # refused from here (e.g. the gripper in contact with an object): back off first
+        try:
+            back = self._back_off_plan(speed)
+        except GrabberFailure as exc:
+            raise GrabberFailure(
+                GrabberReturn.FAILED_CANNOT_REACH,
+                f"{direct.message}; backing off first fails too: {exc.message}",
+            ) from exc
         plan = self.layers.cart(
             CartMoveGoal(
-                int(CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE), speed_factor=self._speed(goal)
+                int(CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE),
+                q_start=back.q_arm,
+                speed_factor=speed,
             )
         )
         if not self.layers.cart_ok(plan):
-            raise GrabberFailure(GrabberReturn.FAILED_CANNOT_REACH, plan.message)
-        moved = self._execute(
-            handle, plan, "waiting_pose", 0.05, 0.95, GrabberReturn.FAILED_CANNOT_REACH
+            raise GrabberFailure(
+                GrabberReturn.FAILED_CANNOT_REACH,
+                f"{direct.message}; after backing off {BACK_OFF:g} m: {plan.message}",
+            )
+        moved = self._execute_chain(
+            handle,
+            [
+                Motion(back, "back_off", 0.05, 0.15, GrabberReturn.FAILED_CANNOT_REACH),
+                Motion(plan, "waiting_pose", 0.2, 0.8, GrabberReturn.FAILED_CANNOT_REACH),
+            ],
         )
-        return ObjectGrabberResult(0, "at the waiting pose", moved)
+        return ObjectGrabberResult(
+            0, f"at the waiting pose (backed off {BACK_OFF:g} m first)", moved
+        )
 
     def _cart_goal(
         self, handle: GoalHandle[ObjectGrabberGoal], goal: ObjectGrabberGoal

@@ -193,8 +193,13 @@ class Fleet:
         return self.proc.pid if self.proc is not None else None
 
     def state_file(self) -> dict[str, Any]:
-        """The supervisor's ``supervisor.json`` now (empty once it stopped)."""
-        return read_state(self.name, self.run_root) or {}
+        """Our supervisor's ``supervisor.json`` now (empty once it stopped, and when the file is
+        another supervisor's: a fleet of the same name already running, whose processes
+        :meth:`stop` must never touch)."""
+        state = read_state(self.name, self.run_root) or {}
+        if self.proc is None or state.get("pid") != self.proc.pid:
+            return {}
+        return state
 
     def states(self) -> dict[str, str]:
         """``{service: state}`` as the supervisor sees it now."""

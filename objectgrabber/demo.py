@@ -140,6 +140,12 @@ def run_client(fleet: str, endpoint: str, report: DemoReport, echo: bool) -> Non
     report.client_exit = proc.wait(timeout=600)
 
 
+def demo_name(fleet: str) -> str:
+    """The demo's own fleet name (``<fleet>-demo``): it never touches a fleet started by
+    ``grabber up``, even on the same router."""
+    return f"{load_fleet(fleet).name}-demo"
+
+
 def run_demo(
     fleet: str,
     rate: str = "realtime",
@@ -157,6 +163,7 @@ def run_demo(
         print(f"starting fleet {fleet} on {ep} (executor rate {rate}) ...", flush=True)
     with Fleet(
         fleet,
+        name=demo_name(fleet),
         endpoint=ep,
         overrides={"executor.rate": rate},
         run_dir=run_root(),

@@ -396,6 +396,27 @@ def test_same_fleet_name_twice_is_refused(pf: Path, tmp_path: Path) -> None:
         assert same_bus.returncode == 1 and "another supervisor of fleet 'pf'" in same_bus.stderr
 
 
+def test_a_second_fleet_of_the_same_name_never_stops_the_first(pf: Path, tmp_path: Path) -> None:
+    """A second start of the same fleet (as a demo beside ``grabber up`` used to be) fails to
+    start and stops what it started only: the running fleet's processes live on."""
+    from compose.testing import FleetStartError
+
+    with Fleet(str(pf), run_dir=tmp_path / "runs") as fleet:
+        pids = list(fleet.pids().values())
+        second = Fleet(str(pf), run_dir=tmp_path / "runs", endpoint=fleet.endpoint)
+        assert second.state_file() == {}  # not its supervisor's file
+        with pytest.raises(FleetStartError):
+            second.start()
+        assert all(pid_alive(pid) for pid in pids), fleet.states()
+        assert set(fleet.states().values()) == {"ready"}
+
+
+def test_the_demo_runs_under_its_own_name() -> None:
+    from objectgrabber.demo import demo_name
+
+    assert demo_name("ur10") == "ur10-demo" and demo_name("baxter") == "baxter-demo"
+
+
 def test_no_child_outlives_a_supervisor_killed_with_sigkill(pf: Path, tmp_path: Path) -> None:
     fleet = Fleet(str(pf), run_dir=tmp_path / "runs").start()
     try:

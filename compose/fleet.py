@@ -43,12 +43,26 @@ class SubjectSpec(msgspec.Struct, forbid_unknown_fields=True):
     cert_common_names: list[str] = []
 
 
+#: What untrusted clients may never call unless a fleet file lists its own ``calls`` (it is
+#: added to the file's ``restricted``): what moves the hardware directly (the executor's
+#: trajectories, the vacuum, the fingers) and cancelling goals (``cancel_goal`` with ``""``
+#: stops everyone's; a client's own goals stop when its session closes).
+DEFAULT_RESTRICTED = (
+    "follow_joint_trajectory/**",
+    "hw/vacuum",
+    "hw/fingers",
+    "object_grabber/_action/cancel_goal",
+    "cart_move/_action/cancel_goal",
+)
+
+
 class AccessSpec(msgspec.Struct, forbid_unknown_fields=True):
     """Access control on the fleet's router (Zenoh ACL, compiled as default-deny).
 
     ``trusted`` subjects may do everything (the fleet's own ``security.user`` always is).
-    Everyone else may call ``calls`` minus ``restricted`` (keys relative to ``grabber/<fleet>/``),
-    subscribe to the fleet's publications and see its liveliness tokens, and nothing else.
+    Everyone else may call ``calls`` minus ``restricted`` (keys relative to ``grabber/<fleet>/``;
+    with the default ``calls``, :data:`DEFAULT_RESTRICTED` is restricted too), subscribe to the
+    fleet's publications and see its liveliness tokens, and nothing else.
     """
 
     trusted: list[SubjectSpec] = []

@@ -23,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from compose.fleet import AccessSpec, FleetError, FleetSpec, SubjectSpec
+from compose.fleet import DEFAULT_RESTRICTED, AccessSpec, FleetError, FleetSpec, SubjectSpec
 from schemas import keys
 
 USER = "transport/auth/usrpwd/user"
@@ -187,12 +187,17 @@ def check_endpoints(spec: FleetSpec, endpoints: Sequence[str], listening: bool) 
 
 
 def allowed_calls(access: AccessSpec) -> list[str]:
-    """``calls`` (default :data:`STANDARD_CALLS`) minus what ``restricted`` covers."""
-    calls = list(access.calls if access.calls is not None else STANDARD_CALLS)
+    """``calls`` minus what ``restricted`` covers; by default :data:`STANDARD_CALLS` minus
+    ``restricted`` and :data:`compose.fleet.DEFAULT_RESTRICTED` (moving the hardware directly,
+    cancelling goals)."""
+    if access.calls is not None:
+        calls, restricted = list(access.calls), list(access.restricted)
+    else:
+        calls, restricted = list(STANDARD_CALLS), [*DEFAULT_RESTRICTED, *access.restricted]
     out: list[str] = []
     for call in calls:
         ke = zenoh.KeyExpr(call)
-        hits = [r for r in access.restricted if zenoh.KeyExpr(r).intersects(ke)]
+        hits = [r for r in restricted if zenoh.KeyExpr(r).intersects(ke)]
         if not hits:
             out.append(call)
         elif not any(zenoh.KeyExpr(r).includes(ke) for r in hits):

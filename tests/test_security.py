@@ -206,8 +206,12 @@ def test_a_trusted_user_reaches_every_service(secured: Any) -> None:
         assert call(s, "grabber/sec/params/gripper_id") == [
             ("grabber/sec/params/gripper_id", {"name": "gripper_id", "value": 1})
         ]
-        assert call(s, "grabber/sec/params/gripper_id/set", {"value": 1})
+        # the set reaches the store (which refuses it: gripper_id is read-only while running)
+        with pytest.raises(AssertionError, match="read_only_param"):
+            call(s, "grabber/sec/params/gripper_id/set", {"value": 1})
         assert "toy_block" in SimClient(s, "sec").list_models()
+        hw = call(s, "grabber/sec/hw/vacuum", {"enable": False})  # hardware: trusted only
+        assert hw and hw[0][1]["enabled"] is False
 
 
 def test_access_control_limits_an_untrusted_user(secured: Any) -> None:
@@ -231,6 +235,11 @@ def test_access_control_limits_an_untrusted_user(secured: Any) -> None:
         with pytest.raises(NoServiceError, match="access control"):
             ServiceClient(guest, "grabber/sec/sim/list_models", timeout=2.0).call({})
         assert call(guest, "grabber/sec/params/gripper_id/set", {"value": 4}) == []
+        # Denied by default: what moves the hardware directly, and cancelling goals.
+        assert call(guest, "grabber/sec/hw/vacuum", {"enable": True}) == []
+        for action in ("object_grabber", "cart_move", "follow_joint_trajectory"):
+            assert call(guest, f"grabber/sec/{action}/_action/cancel_goal", {"goal_id": ""}) == []
+        assert call(guest, "grabber/sec/follow_joint_trajectory/_action/send_goal", {}) == []
         # Wildcards leak nothing and do not even reach the restricted services: sim/reset
         # would put the block back; a wildcard set would change the parameter.
         for key in ("grabber/sec/**", "grabber/**", "**", "grabber/sec/sim/*", "grabber/*/sim/**"):
@@ -358,4 +367,11 @@ def test_access_control_compiles_to_default_deny() -> None:
         {"id": "trusted-0", "interfaces": ["lo"]},
         {"id": "trusted-1", "usernames": ["me"]},
     ]
-    assert len(allowed_calls(AccessSpec())) == len(STANDARD_CALLS)
+    # by default, untrusted clients may not move the hardware directly nor cancel goals
+    default = allowed_calls(AccessSpec())
+    for call in ("follow_joint_trajectory/_action/send_goal", "hw/vacuum", "hw/fingers"):
+        assert call in STANDARD_CALLS and call not in default
+    assert not [c for c in default if c.endswith("cancel_goal")]
+    assert "object_grabber/_action/send_goal" in default and "hw/state" in default
+    everything = AccessSpec(calls=list(STANDARD_CALLS))  # a file's own calls: taken as given
+    assert allowed_calls(everything) == list(STANDARD_CALLS)

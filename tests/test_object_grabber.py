@@ -142,6 +142,33 @@ def test_a_preferred_strategy_that_is_not_available_falls_back(fresh: FleetHandl
     assert GripperClient(fresh.session, fresh.name).holding()
 
 
+def test_speed_factors_out_of_range_get_clear_codes(fresh: FleetHandle) -> None:
+    """The goal's speed factor times the set one must lie in [0.01, 4]: outside, the goal ends
+    SPEED_FACTOR_OUT_OF_RANGE before anything moves; a factor below 0.01 is refused on the wire
+    (invalid_request naming the bound), not by a traceback in cart_move."""
+    from objectgrabber.bus.errors import ServiceError
+
+    grabber = ObjectGrabber(fresh.session, fresh.name)
+    assert grabber.set_speed_factor(4.0).return_code == 0
+    try:
+        with pytest.raises(TaskFailed) as fast:
+            grabber.move_to_waiting_pose(speed_factor=2.0)
+    finally:
+        grabber.set_speed_factor(1.0)
+    assert fast.value.name == "SPEED_FACTOR_OUT_OF_RANGE" and "is 8" in fast.value.message
+    assert grabber.set_speed_factor(0.1).return_code == 0
+    try:
+        with pytest.raises(TaskFailed) as slow:
+            grabber.move_to_waiting_pose(speed_factor=0.05)
+    finally:
+        grabber.set_speed_factor(1.0)
+    assert slow.value.name == "SPEED_FACTOR_OUT_OF_RANGE", slow.value
+    with pytest.raises(ServiceError) as tiny:
+        grabber.move_to_waiting_pose(speed_factor=1e-3)
+    assert tiny.value.code == "invalid_request" and "0.01" in tiny.value.message
+    assert grabber.move_to_waiting_pose(speed_factor=0.5).return_code == 0
+
+
 def test_test_code_speed_factor_waiting_pose(fresh: FleetHandle) -> None:
     status, result = run(fresh, ObjectGrabberGoal(int(ActionCode.TEST_CODE)))
     assert status == GoalStatus.SUCCEEDED and result.return_code == 0

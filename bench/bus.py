@@ -104,11 +104,51 @@ def bench_services(endpoint: str, n: int) -> list[dict[str, Any]]:
                 "goal": "-",
             }
         )
+        rows.extend(bench_goal_history(session, client, g["median_ms"], len(goals)))
         session.close()
         return rows
     finally:
         server.terminate()
         server.wait(10)
+
+
+def bench_goal_history(
+    session: Any, client: ActionClient[Any, ObjectGrabberResult], fresh_ms: float, n: int
+) -> list[dict[str, Any]]:
+    """The same empty goal with 2,000 more goals kept by the server (results are kept 120 s),
+    and the size of a ``status`` publication then: it carries the goals that changed."""
+    for _ in range(2000):
+        client.run({"action_code": 0}, timeout=5)
+    sizes: list[int] = []
+    sub = session.declare_subscriber(
+        "bench/action/_action/status", lambda sample: sizes.append(len(sample.payload.to_bytes()))
+    )
+    time.sleep(0.2)  # the subscription reaches the router
+    goals = []
+    for _ in range(n):
+        t = time.perf_counter()
+        client.run({"action_code": 0}, timeout=5)
+        goals.append(time.perf_counter() - t)
+    sub.undeclare()
+    g = stats(goals)
+    return [
+        {
+            "figure": "empty action goal, 2,000 goals kept",
+            **g,
+            "baseline": f"no goals kept {fresh_ms:.3f} ms",
+            "ratio": g["median_ms"] / fresh_ms,
+            "goal": "<= 1.2",
+        },
+        {
+            "figure": "status publication size, 2,000 kept",
+            "unit": "B",
+            "median_ms": float(np.median(sizes)) if sizes else float("nan"),
+            "p99_ms": float(np.max(sizes)) if sizes else float("nan"),
+            "baseline": "-",
+            "ratio": float("nan"),
+            "goal": "< 1 KB",
+        },
+    ]
 
 
 def bench_fleet_start(endpoint: str, fleet: str) -> dict[str, Any] | None:
@@ -133,7 +173,8 @@ def print_table(rows: list[dict[str, Any]]) -> None:
     print(f"{'figure':<42} {'median':>10} {'p99':>10} {'ratio':>7}  {'goal':<10} baseline")
     for r in rows:
         print(
-            f"{r['figure']:<42} {r['median_ms']:>8.3f}ms {r['p99_ms']:>8.3f}ms "
+            f"{r['figure']:<42} {r['median_ms']:>8.3f}{r.get('unit', 'ms'):<2} "
+            f"{r['p99_ms']:>8.3f}{r.get('unit', 'ms'):<2} "
             f"{r['ratio']:>7.2f}  {r['goal']:<10} {r['baseline']}"
         )
 

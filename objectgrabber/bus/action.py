@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import collections
 import logging
 import threading
 import time
@@ -157,6 +158,10 @@ class ActionServer(Generic[Goal, Result]):
         self._error_result = error_result
         self._one_at_a_time = one_at_a_time
         self._goals: dict[str, _GoalRecord] = {}
+        #: Goals still running, and finished ones in the order they finished (for pruning):
+        #: no per-goal work grows with the results kept.
+        self._active: dict[str, _GoalRecord] = {}
+        self._finished: collections.deque[_GoalRecord] = collections.deque()
         self._lock = threading.Lock()
         self._status_pub = session.declare_publisher(
             keys.action_key(key, "status"), encoding=codec.MSGPACK
@@ -212,13 +217,14 @@ class ActionServer(Generic[Goal, Result]):
             self._prune()
             if request.goal_id in self._goals:
                 return SendGoalReply(request.goal_id, False, "duplicate goal_id")
-            if self._one_at_a_time and any(g.status not in _TERMINAL for g in self._goals.values()):
+            if self._one_at_a_time and self._active:
                 return SendGoalReply(request.goal_id, False, "busy")
             reason = self._accept(goal) if self._accept is not None else None
             if reason:
                 return SendGoalReply(request.goal_id, False, reason)
             record = _GoalRecord(request.goal_id, goal, client_id=request.client_id)
             self._goals[request.goal_id] = record
+            self._active[request.goal_id] = record
         self._publish_status([record])
         threading.Thread(
             target=self._run, args=(record,), name=f"goal-{record.goal_id[:8]}", daemon=True
@@ -248,7 +254,7 @@ class ActionServer(Generic[Goal, Result]):
     def _cancel(self, request: GoalIdRequest) -> CancelReply:
         with self._lock:
             if request.goal_id == "":
-                targets = [g for g in self._goals.values() if g.status not in _TERMINAL]
+                targets = list(self._active.values())
             else:
                 record = self._goals.get(request.goal_id)
                 if record is None:
@@ -268,11 +274,7 @@ class ActionServer(Generic[Goal, Result]):
             return
         client_id = str(sample.key_expr).rsplit("/", 1)[-1]
         with self._lock:
-            orphans = [
-                g
-                for g in self._goals.values()
-                if g.client_id == client_id and g.status not in _TERMINAL
-            ]
+            orphans = [g for g in self._active.values() if g.client_id == client_id]
             for record in orphans:
                 record.cancel_event.set()
                 record.status = GoalStatus.CANCELING
@@ -305,6 +307,8 @@ class ActionServer(Generic[Goal, Result]):
                 record.status = GoalStatus.ABORTED
             record.result = result
             record.finished_at = time.monotonic()
+            self._active.pop(record.goal_id, None)
+            self._finished.append(record)
             waiters, record.waiters = record.waiters, []
         self._publish_status([record])
         for query, fmt in waiters:
@@ -345,19 +349,16 @@ class ActionServer(Generic[Goal, Result]):
             )
 
     def _prune(self) -> None:
+        """Forget results older than :data:`RESULT_RETENTION` (caller holds the lock)."""
         now = time.monotonic()
-        for goal_id in [
-            g.goal_id
-            for g in self._goals.values()
-            if g.status in _TERMINAL and now - g.finished_at > RESULT_RETENTION
-        ]:
-            del self._goals[goal_id]
+        while self._finished and now - self._finished[0].finished_at > RESULT_RETENTION:
+            del self._goals[self._finished.popleft().goal_id]
 
     @property
     def busy(self) -> bool:
         """True while a goal is running."""
         with self._lock:
-            return any(g.status not in _TERMINAL for g in self._goals.values())
+            return bool(self._active)
 
     def cancel_all(self) -> None:
         """Ask every running goal to stop (used at shutdown)."""

@@ -250,3 +250,19 @@ def test_an_unknown_gripper_id_in_the_fleet_file_is_refused(value: Any) -> None:
     with pytest.raises(FleetError, match="not a known gripper; known: 1 "):
         check_gripper_id({"gripper_id": value})
     check_gripper_id({"gripper_id": 4})
+
+
+def test_a_node_closes_the_zenoh_subscribers_it_was_given(
+    fleet: Bus, caplog: pytest.LogCaptureFixture
+) -> None:
+    """zenoh 1.10's Subscriber has no close(): the node undeclares it, without an error
+    (``grabber down`` used to log two AttributeError tracebacks from cart_move)."""
+    from objectgrabber.bus.node import Node
+    from objectgrabber.bus.session import open_client
+
+    session = open_client([fleet.endpoint])
+    node = Node("closing", "ur10", session)
+    node.add_closable(session.declare_subscriber("grabber/ur10/joint_states", lambda _s: None))
+    with caplog.at_level("ERROR"):
+        node.close()
+    assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text

@@ -124,8 +124,16 @@ def test_cancel_stops_the_arm(fleet: tuple[Bus, str]) -> None:
             -1,
             "current",
         ),
+        (
+            lambda g: [
+                p.__setitem__("time_from_start", p["time_from_start"] * 1e-3)
+                for p in g["trajectory"]["points"]
+            ],
+            -1,
+            "beyond its limit",
+        ),
     ],
-    ids=["unknown_joint", "decreasing_time", "beyond_limits", "jump_from_current"],
+    ids=["unknown_joint", "decreasing_time", "beyond_limits", "jump_from_current", "too_fast"],
 )
 def test_bad_trajectories_are_rejected(
     fleet: tuple[Bus, str], mutate: Any, code: int, text: str

@@ -595,6 +595,34 @@ def test_cancel_during_the_descent(cell: Cell) -> None:
     grab_ok(cell)
 
 
+def test_cancel_at_the_grasp(cell: Cell) -> None:
+    """Cancelled as the gripper grasps: before the depart starts the block is let go where it
+    lies and the gripper backs off; once the depart has begun it backs off holding the block
+    and says to drop it off. Either way the next goals succeed."""
+    cell.reset()  # the fault's starting point, not a repair
+    sent: list[Any] = []
+
+    def on_feedback(fb: ObjectGrabberFeedback) -> None:
+        if fb.stage == "grasp" and sent:
+            sent[0].cancel()
+
+    goal = cell.grabber_client().send_goal(
+        ObjectGrabberGoal(int(ActionCode.GRAB_OBJECT), 1000, PICK), on_feedback
+    )
+    sent.append(goal)
+    outcome = goal.result(timeout=60)
+    assert outcome.status == GoalStatus.CANCELED, outcome
+    message = outcome.result.message
+    assert "backed off" in message, message
+    if GripperClient(cell.session, cell.name).holding():
+        assert "DROPOFF_OBJECT" in message, message
+        assert cell.block_z() > BLOCK_START[2] + 0.05
+    else:
+        assert "released" in message and "holding nothing" in message, message
+        assert cell.block_z() == pytest.approx(BLOCK_START[2], abs=0.003)
+    grab_ok(cell)
+
+
 def test_gripper_id_cannot_change_while_the_fleet_runs(cell: Cell) -> None:
     """An unknown (or any) gripper_id set while running is refused: ``param get`` keeps what
     the grabber uses, and a restarted grabber still works."""

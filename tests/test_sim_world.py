@@ -7,6 +7,7 @@ One world per robot for the whole module (loading Baxter takes ~1.3 s); every te
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import threading
@@ -239,6 +240,24 @@ def test_set_spawn_delete(world: SimWorld) -> None:
     assert "can" in world.list_models()
     world.delete_model("can")
     assert "can" not in world.list_models()
+
+
+def test_spawning_the_same_model_again_does_not_grow_memory(world: SimWorld) -> None:
+    """PyBullet never frees a shape; the world reuses identical ones, so 1,500 spawns and
+    deletes of one box keep ≈ 1 KB each (≈ 5 KB each before, 7 MB in all)."""
+
+    def rss_mb() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+    for _ in range(100):  # warm up allocators
+        world.spawn_model("crate", "box", [0.1, 0.1, 0.1], 1.0, pose(-1.0, -1.0, 0.05))
+        world.delete_model("crate")
+    before = rss_mb()
+    for _ in range(1500):
+        world.spawn_model("crate", "box", [0.1, 0.1, 0.1], 1.0, pose(-1.0, -1.0, 0.05))
+        world.delete_model("crate")
+    assert rss_mb() - before < 4.0
 
 
 def test_reset_restores_the_world(world: SimWorld) -> None:

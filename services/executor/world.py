@@ -105,6 +105,10 @@ class SimWorld:
         self._q_cmd = self._waiting.copy()
         self._v_cmd = np.zeros_like(self._q_cmd)
         self._models: dict[str, _Model] = {}
+        #: Collision and visual shapes by their description: PyBullet never frees a shape (its
+        #: removeCollisionShape refuses one a removed body used), so a model spawned again
+        #: with the same shapes reuses them (≈ 1 KB kept per spawn instead of ≈ 5 KB).
+        self._shapes: dict[bytes, tuple[int, int]] = {}
         self._execution: TrajectoryExecution | None = None
         self.client: Any = connect(gui)
         try:
@@ -371,8 +375,13 @@ class SimWorld:
             visual_kwargs["visualFramePositions"].append(shape.xyz)
             visual_kwargs["visualFrameOrientations"].append(orientation)
             visual_kwargs["rgbaColors"].append(list(shape.color))
-        collision = c.createCollisionShapeArray(**collision_kwargs)
-        visual = c.createVisualShapeArray(**visual_kwargs)
+        described = msgspec.json.encode([collision_kwargs, visual_kwargs])
+        if described not in self._shapes:
+            self._shapes[described] = (
+                c.createCollisionShapeArray(**collision_kwargs),
+                c.createVisualShapeArray(**visual_kwargs),
+            )
+        collision, visual = self._shapes[described]
         position, orientation = _pose_of(c, spec.pose)
         body = c.createMultiBody(
             baseMass=spec.mass,

@@ -48,6 +48,11 @@ def main() -> int:
     run("manip_query latency", ["manip_query.py", *n], results)
     run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
     run(
+        "memory over a long run (bounded?)",
+        ["memory.py", "--rounds", "4" if args.quick else "8"],
+        results,
+    )
+    run(
         "pick-and-place cycle, simulation speed, random poses",
         ["cycle.py", "--n", "10" if args.quick else "50"],
         results,

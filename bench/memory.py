@@ -69,25 +69,25 @@ def main() -> int:
     parser.add_argument("--models", type=int, default=100, help="models spawned per round")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
-    fleet = Fleet("ur10", name="membench", overrides={"executor.rate": "max"}, ready_timeout=120)
-    fleet.start()
     samples: dict[str, list[float]] = {}
-    try:
+    with Fleet(
+        "ur10", name="membench", overrides={"executor.rate": "max"}, ready_timeout=120
+    ) as fleet:  # its run folder is removed afterwards
         session = open_client([fleet.endpoint])
-        pids = {name: fleet.pids()[name] for name in WATCHED}
-        if fleet.router_pid is not None:
-            pids["router"] = fleet.router_pid
-        started = time.monotonic()
-        for k in range(args.rounds + 1):
-            if k:
-                one_round(session, fleet.name, args.models)
-            for name, pid in pids.items():
-                samples.setdefault(name, []).append(rss_mb(pid))
-            print(f"round {k}: " + ", ".join(f"{n} {v[-1]:.0f}" for n, v in samples.items()))
-        seconds = time.monotonic() - started
-        session.close()
-    finally:
-        fleet.stop()
+        try:
+            pids = {name: fleet.pids()[name] for name in WATCHED}
+            if fleet.router_pid is not None:
+                pids["router"] = fleet.router_pid
+            started = time.monotonic()
+            for k in range(args.rounds + 1):
+                if k:
+                    one_round(session, fleet.name, args.models)
+                for name, pid in pids.items():
+                    samples.setdefault(name, []).append(rss_mb(pid))
+                print(f"round {k}: " + ", ".join(f"{n} {v[-1]:.0f}" for n, v in samples.items()))
+            seconds = time.monotonic() - started
+        finally:
+            session.close()
     rows = []
     half = args.rounds // 2
     for name, mb in samples.items():

@@ -64,6 +64,11 @@ def main() -> int:
         results,
     )
     run(
+        "memory over a long run (bounded?)",
+        ["memory.py", "--rounds", "4" if args.quick else "8"],
+        results,
+    )
+    run(
         "pick-and-place cycle, simulation speed, random poses",
         ["cycle.py", "--n", "10" if args.quick else "50"],
         results,

@@ -14,6 +14,7 @@ from typing import Any, Literal
 import msgspec
 
 from objectgrabber.bus.session import DEFAULT_ENDPOINT
+from schemas import keys
 
 COMPOSE_DIR = Path(__file__).resolve().parent
 
@@ -43,12 +44,28 @@ class SubjectSpec(msgspec.Struct, forbid_unknown_fields=True):
     cert_common_names: list[str] = []
 
 
+#: What untrusted clients may never call unless a fleet file lists its own ``calls`` (it is
+#: added to the file's ``restricted``): what moves the hardware directly (the executor's
+#: trajectories, the vacuum, the fingers) and cancelling goals (``cancel_goal`` with ``""``
+#: stops everyone's; a client's own goals stop when its session closes).
+DEFAULT_RESTRICTED = (
+    f"{keys.FOLLOW_JOINT_TRAJECTORY}/**",
+    keys.hw(keys.VACUUM),
+    keys.hw(keys.FINGERS),
+    *(
+        keys.action_key(a, keys.CANCEL_GOAL)
+        for a in (keys.COORDINATOR, keys.OBJECT_GRABBER, keys.CART_MOVE)
+    ),
+)
+
+
 class AccessSpec(msgspec.Struct, forbid_unknown_fields=True):
     """Access control on the fleet's router (Zenoh ACL, compiled as default-deny).
 
     ``trusted`` subjects may do everything (the fleet's own ``security.user`` always is).
-    Everyone else may call ``calls`` minus ``restricted`` (keys relative to ``grabber/<fleet>/``),
-    subscribe to the fleet's publications and see its liveliness tokens, and nothing else.
+    Everyone else may call ``calls`` minus ``restricted`` (keys relative to ``grabber/<fleet>/``;
+    with the default ``calls``, :data:`DEFAULT_RESTRICTED` is restricted too), subscribe to the
+    fleet's publications and see its liveliness tokens, and nothing else.
     """
 
     trusted: list[SubjectSpec] = []
@@ -129,6 +146,9 @@ class FleetSpec(msgspec.Struct, forbid_unknown_fields=True):
     world: str = "cafe_table"
     router: RouterSpec = msgspec.field(default_factory=RouterSpec)
     params: dict[str, Any] = {}
+    #: Parameters read once at start-up (object_grabber's ``gripper_id``): refused by
+    #: ``params/<name>/set`` while the fleet runs, so a read never disagrees with their use.
+    read_only_params: list[str] = msgspec.field(default_factory=lambda: ["gripper_id"])
     security: SecuritySpec = msgspec.field(default_factory=SecuritySpec)
     hosts: dict[str, HostSpec] = {}
     path: str = ""

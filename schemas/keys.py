@@ -120,6 +120,8 @@ STATUS = "status"
 FEEDBACK = "feedback"
 #: The action server's liveliness token (``<action>/_action/server``).
 SERVER = "server"
+#: A client's liveliness token (``<action>/_action/client/<id>``): its goals end when it goes.
+CLIENT = "client"
 
 # The simulator's operations (``sim/<operation>``), served by the executor.
 SIM = "sim"

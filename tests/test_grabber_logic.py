@@ -102,6 +102,8 @@ class FakeLayers:
     def cart(self, goal: CartMoveGoal) -> CartMoveResult:
         if goal.command_code == CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE:
             return self._plan_result()
+        if goal.command_code == CartCommand.GET_TOOL_POSE:  # not known: never near the object
+            return CartMoveResult(CartReturn.SUCCESS, "tool pose unknown")
         assert goal.des_pose_gripper is not None
         target = goal.des_pose_gripper.pose.position
         marker, depth = round(-target.x), round(-target.y)

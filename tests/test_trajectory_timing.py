@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from schemas.trajectory import JointTrajectory, TrajectoryPoint
+from services.executor.errors import InvalidTrajectoryError
 from services.executor.timed_trajectory import ArmLimits, validate_trajectory
 from services.executor.trajectory_follower import StopProfile
 
@@ -70,3 +71,17 @@ def test_stop_profile_respects_the_acceleration_and_jerk_limits() -> None:
     assert not stop.sample(stop.duration)[1].any()
     # time-optimal: barely longer than a constant deceleration at the limit plus the jerk ramp
     assert stop.duration <= float(np.max(np.abs(v0) / a_max)) + float(np.max(a_max / j_max)) + 1e-6
+
+
+def test_a_trajectory_beyond_the_velocity_limits_is_refused() -> None:
+    """3 rad in 1 ms (a mean speed) or a point's own velocity above the limit: refused,
+    naming the joint and the figure; within the limit: accepted."""
+    limits = ArmLimits(LIMITS.joints, np.full(2, -4.0), np.full(2, 4.0), np.array([2.0, 1.0]))
+    fast = _points((0.0, (0.0, 0.0), [], []), (0.001, (3.0, 0.0), [], []))
+    with pytest.raises(InvalidTrajectoryError, match=r"joint 'a': 3 rad in 0\.001 s is 3000 rad/s"):
+        validate_trajectory(fast, limits, np.zeros(2))
+    quick = _points((0.0, (0.0, 0.0), [0.0, 0.0], []), (1.0, (0.5, 0.5), [0.0, 1.5], []))
+    with pytest.raises(InvalidTrajectoryError, match=r"point 1, joint 'b': velocity 1\.5 rad/s"):
+        validate_trajectory(quick, limits, np.zeros(2))
+    ok = _points((0.0, (0.0, 0.0), [], []), (1.0, (2.0, 1.0), [], []))
+    assert validate_trajectory(ok, limits, np.zeros(2)).duration == 1.0

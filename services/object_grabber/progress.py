@@ -58,6 +58,7 @@ STAGES: dict[ActionCode, dict[str, Stage]] = {
     ),
     ActionCode.MOVE_TO_WAITING_POSE: _stages(
         Stage("plan", 0.0),
+        Stage("back_off", 0.05, 0.15),  # refused from a contact: backing off first
         Stage("waiting_pose", 0.05, 0.95),
     ),
     ActionCode.CART_MOVE_CURRENT_TO_CART_GOAL: _stages(
@@ -65,3 +66,6 @@ STAGES: dict[ActionCode, dict[str, Stage]] = {
         Stage("move", 0.05, 0.95),
     ),
 }
+
+#: The waiting pose's motion after a back-off: its progress follows the back-off's.
+WAITING_POSE_AFTER_BACK_OFF = Stage("waiting_pose", 0.2, 0.8)

@@ -61,3 +61,18 @@ def yaw_pose(x: float, y: float, z: float, yaw: float) -> Pose:
 def angle_between(a: Matrix, b: Matrix) -> float:
     """The rotation angle between the orientations of two transforms [rad]."""
     return float(Rotation.from_matrix(a[:3, :3].T @ b[:3, :3]).magnitude())
+
+
+def look_at(eye: Sequence[float], target: Sequence[float]) -> Matrix:
+    """The pose of a camera's optical frame (z forward, x right, y down) at ``eye`` [m] looking at
+    ``target`` [m], its image upright (x horizontal) unless it looks straight up or down."""
+    z = np.asarray(target, dtype=float) - np.asarray(eye, dtype=float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-9:  # looking along the vertical: keep the world's x to the right
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    t = np.eye(4)
+    t[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    t[:3, 3] = list(eye)
+    return t

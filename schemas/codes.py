@@ -46,6 +46,14 @@ class ObjectId(IntEnum):
     TABLE_SURFACE = 1002
 
 
+class FindCode(IntEnum):
+    """object_finder ``found_object_code``."""
+
+    OBJECT_NOT_FOUND = 0
+    OBJECT_FOUND = 1
+    OBJECT_CODE_NOT_RECOGNIZED = 2
+
+
 class GripperCommand(IntEnum):
     """gripper ``cmd_code``."""
 
@@ -155,5 +163,6 @@ class ErrorCode:
     UNKNOWN_PARAM = "unknown_param"
     UNKNOWN_MODEL = "unknown_model"
     UNKNOWN_GOAL = "unknown_goal"
+    NO_DEPTH = "no_depth"
     INTERNAL = "internal_error"
     UNAVAILABLE = "unavailable"

@@ -8,12 +8,14 @@ import msgspec
 
 from schemas import (
     action,
+    camera,
     cart_move,
     errors,
     frames,
     geometry,
     gripper,
     manip_query,
+    object_finder,
     object_grabber,
     params,
     sim,
@@ -33,6 +35,8 @@ _MODULES = (
     cart_move,
     object_grabber,
     sim,
+    camera,
+    object_finder,
     viewer,
 )
 

@@ -2,8 +2,9 @@
 
 A PyBullet world (the fleet's robot at its waiting pose, the table, the toy block) that executes
 timed joint trajectories (action ``follow_joint_trajectory``), publishes ``joint_states``,
-``clock`` and ``hw/state``, drives the gripper hardware (``hw/vacuum``, ``hw/fingers``) and
-answers the simulator services ``sim/*`` (poses in ``world``).
+``clock`` and ``hw/state``, drives the gripper hardware (``hw/vacuum``, ``hw/fingers``),
+answers the simulator services ``sim/*`` (poses in ``world``) and, when the world file has a
+camera, ``camera/info`` and ``camera/depth`` (docs/perception.md).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from compose.fleet import FleetSpec
 from objectgrabber.bus.action import GoalHandle
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node, run_node
+from schemas.camera import CameraInfoRequest, DepthRequest
 from schemas.codes import ErrorCode, TrajectoryError
 from schemas.sim import (
     Empty,
@@ -104,7 +106,7 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the world, serve everything, start the simulation thread."""
-    world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui)
+    world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui, fleet=node.fleet)
     node.add_closable(world)
     joint_states = node.publisher("joint_states")
     clock = node.publisher("clock")
@@ -166,6 +168,14 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         guarded(lambda r: SnapshotReply(world.snapshot(r.width, r.height, r.eye, r.target))),
         workers=1,
     )
+    if world.camera is not None:
+        node.service("camera/info", CameraInfoRequest, guarded(lambda r: world.camera_info()))
+        node.service(
+            "camera/depth",
+            DepthRequest,
+            guarded(lambda r: world.depth_image(r.with_rgb)),
+            workers=1,
+        )
     node.service("hw/vacuum", VacuumCommand, guarded(lambda r: world.set_vacuum(r.enable)))
     node.service(
         "hw/fingers", FingersCommand, guarded(lambda r: world.set_fingers(r.position, r.max_effort))

@@ -43,6 +43,10 @@ class InvalidSnapshotError(ExecutorError, ValueError):
     """A snapshot request with a bad camera (eye / target not 3 values, or equal)."""
 
 
+class NoCameraError(ExecutorError):
+    """A camera request to a world whose file has no ``[camera]``."""
+
+
 class NoSuchHardwareError(ExecutorError):
     """A gripper-hardware command the fitted gripper does not have (vacuum vs fingers)."""
 

@@ -36,9 +36,11 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from objectgrabber import transforms as tf
 from robots.spec import FingersHardware, RobotSpec, VacuumHardware, load_robot
 from robots.urdf import derived_urdf
-from schemas.geometry import Pose
+from schemas.camera import OPTICAL_FRAME, CameraInfo, DepthImage, ImageHeader
+from schemas.geometry import Header, Pose, PoseStamped
 from schemas.sim import FingersState, HardwareState, VacuumState
 from schemas.trajectory import JointState, JointTrajectory
 from services.executor import render
@@ -52,10 +54,12 @@ from services.executor.bullet import (
     quiet_stdout,
     to_bullet,
 )
+from services.executor.depth_camera import DepthCamera
 from services.executor.errors import (
     ArmBusyError,
     InvalidModelError,
     ModelExistsError,
+    NoCameraError,
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
@@ -66,6 +70,7 @@ from services.executor.robot_body import RobotBody
 from services.executor.timed_trajectory import validate_trajectory
 from services.executor.trajectory_follower import Tolerances, TrajectoryExecution
 from services.executor.world_file import ModelPose, ModelSpec, ShapeSpec, WorldSpec, load_world
+from services.frames.tree import FrameTree
 
 DEFAULT_COLOR = (0.8, 0.3, 0.2, 1.0)
 
@@ -89,11 +94,14 @@ class SimWorld:
         world: str | Path = "cafe_table",
         gui: bool = False,
         tolerances: Tolerances | None = None,
+        fleet: str = "",
     ) -> None:
         self.lock = threading.RLock()
         self.spec: RobotSpec = load_robot(robot)
         self.world: WorldSpec = load_world(world)
         self.tolerances = tolerances or Tolerances()
+        camera = self.world.camera
+        self.camera = None if camera is None else DepthCamera(camera, fleet or robot)
         self.dt = 1.0 / self.world.physics.rate
         self._steps = 0
         if robot in {m.name for m in self.world.models}:
@@ -523,6 +531,49 @@ class SimWorld:
         """A PNG of the scene from ``eye`` toward ``target`` [m, world] (empty: a default view)."""
         with self.lock:
             return render.snapshot_png(self.client, width, height, eye, target)
+
+    # ------------------------------------------------------------------ depth camera
+    def camera_info(self) -> CameraInfo:
+        """The camera model and its optical frame's pose in ``system_ref_frame``."""
+        camera = self._camera()
+        srf_in_world = FrameTree(self.spec.frames).lookup("world", "system_ref_frame")
+        pose = tf.to_pose(tf.inverse(srf_in_world) @ camera.pose)
+        spec = camera.spec
+        return CameraInfo(
+            width=spec.width,
+            height=spec.height,
+            fx=spec.focal,
+            fy=spec.focal,
+            cx=camera.cx,
+            cy=camera.cy,
+            depth_scale=camera.depth_scale,
+            min_range=spec.min_range,
+            max_range=spec.max_range,
+            pose=PoseStamped(pose, Header("system_ref_frame", self.sim_time)),
+        )
+
+    def depth_image(self, with_rgb: bool = False) -> DepthImage:
+        """A depth image of the world now (rendered under the lock, noise added outside it)."""
+        camera = self._camera()
+        with self.lock:
+            floor = self._ground if self.world.physics.ground else None
+            capture = camera.capture(self.client, self.sim_time, with_rgb, floor)
+        depth, png = camera.encode(capture)
+        return DepthImage(
+            header=ImageHeader(OPTICAL_FRAME, capture.stamp),
+            width=camera.spec.width,
+            height=camera.spec.height,
+            depth=depth,
+            rgb_png=png,
+        )
+
+    def _camera(self) -> DepthCamera:
+        if self.camera is None:
+            raise NoCameraError(
+                f"world {self.world.name!r} has no [camera]; add one to its world file "
+                "(see docs/perception.md)"
+            )
+        return self.camera
 
 
 def _geometry(p: Any, shape: ShapeSpec) -> tuple[int, list[float], float, float]:

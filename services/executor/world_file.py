@@ -15,6 +15,10 @@ A world file holds the physics settings and the models placed around the robot::
     pose = { xyz = [0.5, -0.35, 0.7925], rpy = [0.0, 0.0, 2.0011] }   # [m], [rad], in world
     shapes = [{ shape = "box", size = [0.2, 0.035, 0.035], color = [0.9, 0.3, 0.1, 1.0] }]
 
+    [camera]                       # optional: a fixed depth camera (docs/perception.md)
+    eye = [1.45, -0.2, 1.55]       # [m], in world
+    target = [0.6, -0.2, 0.775]    # [m]: the optical axis passes through it
+
 Each shape is a ``box`` (size [x, y, z] m) or a ``cylinder`` along its z (size [diameter, height]
 m), placed at ``xyz`` / ``rpy`` in the model frame (default: the model origin). A model with mass
 has its centre of mass at the model origin. Models are loaded in file order, after the robot.
@@ -93,13 +97,55 @@ class PhysicsSpec(msgspec.Struct, forbid_unknown_fields=True):
     contact_breaking_threshold: Annotated[float, msgspec.Meta(gt=0.0, le=0.1)] = 0.02
 
 
+class DepthNoiseSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """Axial depth noise σ(z) = ``sigma_base`` + ``sigma_quadratic`` (z − ``z_offset``)² [m] (a
+    Kinect's, Nguyen, Izadi & Lovell 2012), drawn from a generator seeded with ``seed`` and the
+    fleet's name; depths are then rounded to ``quantum`` [m]."""
+
+    sigma_base: NonNegative = 0.0012
+    sigma_quadratic: NonNegative = 0.0019
+    z_offset: NonNegative = 0.4
+    quantum: Annotated[float, msgspec.Meta(gt=0.0, le=0.1)] = 0.001
+    seed: Annotated[int, msgspec.Meta(ge=0, le=2**31 - 1)] = 0
+
+
+class CameraSpec(msgspec.Struct, forbid_unknown_fields=True):
+    """A depth camera fixed in the world: at ``eye`` [m] looking at ``target`` [m] (both in
+    ``world``), ``width`` × ``height`` px with focal length ``focal`` [px] (fx = fy, principal point
+    at the image centre), returns between ``min_range`` and ``max_range`` [m] along the optical
+    axis, and its noise."""
+
+    eye: Vector3
+    target: Vector3
+    width: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 640
+    height: Annotated[int, msgspec.Meta(ge=16, le=4096)] = 480
+    focal: Annotated[float, msgspec.Meta(gt=1.0, le=1e5)] = 525.0
+    min_range: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 0.5
+    max_range: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 4.0
+    noise: DepthNoiseSpec = msgspec.field(default_factory=DepthNoiseSpec)
+
+    def __post_init__(self) -> None:
+        if self.min_range >= self.max_range:
+            raise ValueError(
+                f"camera min_range {self.min_range} m must be below max_range {self.max_range} m"
+            )
+        if sum((a - b) ** 2 for a, b in zip(self.eye, self.target, strict=True)) < 1e-6:
+            raise ValueError(f"camera eye and target are both {self.eye}: expected apart")
+        if self.max_range / self.noise.quantum >= 2**16:
+            raise ValueError(
+                f"camera max_range {self.max_range} m does not fit 16 bits of "
+                f"{self.noise.quantum} m; expected max_range < {self.noise.quantum * 2**16:.1f} m"
+            )
+
+
 class WorldSpec(msgspec.Struct, forbid_unknown_fields=True):
-    """A world: physics settings and models."""
+    """A world: physics settings, models and an optional depth camera."""
 
     name: str
     description: str = ""
     physics: PhysicsSpec = msgspec.field(default_factory=PhysicsSpec)
     models: list[ModelSpec] = []
+    camera: CameraSpec | None = None
 
     def __post_init__(self) -> None:
         names = [m.name for m in self.models]

@@ -1,0 +1,79 @@
+"""The object finder: ``python -m services.object_finder --fleet F``.
+
+``{"object_id", "surface_ht" = null}`` → ``{"found_object_code", "object_pose", "objects",
+"surface_ht", "message"}``: asks the executor's ``camera/info`` and ``camera/depth``, finds the
+support surface and the catalogue objects resting on it (docs/perception.md). Robot- and
+gripper-agnostic: it knows the catalogue's shapes, never the simulator's models.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+from compose.fleet import FleetSpec
+from objectgrabber.bus.errors import BusError, ServiceError
+from objectgrabber.bus.node import Node, run_node
+from robots.catalogue import load_object_catalogue
+from schemas import keys
+from schemas.camera import CameraInfo, CameraInfoRequest, DepthImage, DepthRequest
+from schemas.codes import ErrorCode
+from schemas.object_finder import FindReply, FindRequest
+from services.object_finder.cloud import point_cloud
+from services.object_finder.config import load_config
+from services.object_finder.errors import BadImageError, BlindCameraError
+from services.object_finder.finder import ObjectFinder
+
+log = logging.getLogger("object_finder")
+
+#: How long a depth image may take to arrive [s].
+DEPTH_TIMEOUT = 10.0
+
+
+def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
+    """Load the catalogue and the tuning, serve ``object_finder``."""
+    finder = ObjectFinder(load_object_catalogue(), load_config())
+    info_client = node.client(keys.CAMERA_INFO, CameraInfo, timeout=DEPTH_TIMEOUT)
+    depth_client = node.client(keys.CAMERA_DEPTH, DepthImage, timeout=DEPTH_TIMEOUT)
+
+    def handle(request: FindRequest) -> FindReply:
+        if not finder.recognises(request.object_id):
+            return finder.unrecognised(request.object_id)
+        start = time.perf_counter()
+        try:
+            pending_info = info_client.request(CameraInfoRequest())
+            image = depth_client.call(DepthRequest())
+            info = pending_info.result()
+        except ServiceError as exc:
+            raise ServiceError(ErrorCode.UNAVAILABLE, f"the executor's camera: {exc}") from exc
+        except BusError as exc:
+            raise ServiceError(ErrorCode.UNAVAILABLE, f"no depth camera answered: {exc}") from exc
+        seen = time.perf_counter()
+        try:
+            points = point_cloud(image, info)
+        except BlindCameraError as exc:
+            raise ServiceError(ErrorCode.NO_DEPTH, str(exc)) from exc
+        except BadImageError as exc:
+            raise ServiceError(ErrorCode.INTERNAL, f"camera/depth sent {exc}") from exc
+        reply = finder.find(points, request.object_id, request.surface_ht, image.header.stamp)
+        log.debug(
+            "object %d: image %.0f ms, fit %.0f ms: %s",
+            request.object_id,
+            1000 * (seen - start),
+            1000 * (time.perf_counter() - seen),
+            reply.message,
+        )
+        return reply
+
+    node.service(keys.OBJECT_FINDER, FindRequest, handle, workers=1)
+
+
+def main() -> int:
+    """Entry point."""
+    return run_node("object_finder", setup, description=__doc__ or "")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

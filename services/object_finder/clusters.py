@@ -1,0 +1,33 @@
+"""Connected groups of points in the surface's x, y (8-connected cells of a grid)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from services.object_finder.models import Array
+
+
+def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.intp]]:
+    """Indices of ``xy`` [m] per cluster (points in touching cells of ``cell`` [m]), largest
+    first; clusters with fewer than ``min_points`` points are left out."""
+    if len(xy) == 0:
+        return []
+    index = np.floor((xy - xy.min(axis=0)) / cell).astype(int)
+    grid = np.zeros(index.max(axis=0) + 1, dtype=bool)
+    grid[index[:, 0], index[:, 1]] = True
+    labels, count = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
+    of_point = labels[index[:, 0], index[:, 1]]
+    order = np.argsort(of_point, kind="stable")
+    bounds = np.searchsorted(of_point[order], np.arange(1, count + 2))
+    groups = [order[bounds[k] : bounds[k + 1]] for k in range(count)]
+    groups = [g for g in groups if len(g) >= min_points]
+    return sorted(groups, key=len, reverse=True)
+
+
+def occupied_cells(xy: Array, cell: float) -> int:
+    """How many cells of ``cell`` [m] the points ``xy`` [m] fall in."""
+    if len(xy) == 0:
+        return 0
+    return len(np.unique(np.floor(xy / cell).astype(np.int64), axis=0))

@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "objectgrabber.cli.fleet_commands",
     "objectgrabber.cli.sim_commands",
     "objectgrabber.cli.layer_commands",
+    "objectgrabber.cli.find_commands",
     "objectgrabber.cli.demo_commands",
     "objectgrabber.cli.view_commands",
 )

@@ -11,6 +11,7 @@ import zenoh
 
 from objectgrabber.bus.session import open_client
 from objectgrabber.sdk.errors import MotionFailed, TaskFailed
+from objectgrabber.sdk.object_finder import ObjectFinder
 from objectgrabber.sdk.object_grabber import ObjectGrabber
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from schemas.geometry import Header, PoseStamped
@@ -33,6 +34,7 @@ def object_pose(
 __all__ = [
     "HardwareClient",
     "MotionFailed",
+    "ObjectFinder",
     "ObjectGrabber",
     "SimClient",
     "TaskFailed",

@@ -73,14 +73,15 @@ class DepthCamera:
 
     @property
     def cx(self) -> float:
-        """Principal point column [px] (pixel centres at integer columns)."""
-        return (self.spec.width - 1) / 2.0
+        """Principal point column [px], pixel centres at integer columns. Measured: TinyRenderer
+        samples half a pixel off a centred pinhole's (width − 1) / 2, which put the block 1.0 mm
+        off along the image's x; width / 2 fits it to 0.1 mm."""
+        return self.spec.width / 2.0
 
     @property
     def cy(self) -> float:
-        """Principal point row [px]: TinyRenderer samples its rows half a pixel above the centres
-        of a centred pinhole ((height − 1) / 2 would put the table 0.7 mm high; this fits it to
-        a few µm without noise)."""
+        """Principal point row [px], measured as :attr:`cx`: (height − 1) / 2 put the table
+        0.7 mm high; height / 2 − 1 fits it to a few µm without noise."""
         return self.spec.height / 2.0 - 1.0
 
     def capture(

@@ -1,6 +1,7 @@
 """The frames service: ``python -m services.frames --fleet F``.
 
-Serves the static frame tree of the fleet's robot (``robots/<robot>/robot.toml``):
+Serves the static frame tree of the fleet's robot (``robots/<robot>/robot.toml``) and, when the
+fleet's world file has a camera, its ``camera_optical_frame``:
 ``{"target_frame", "source_frame"}`` → the pose of ``source_frame`` in ``target_frame``.
 """
 
@@ -13,11 +14,23 @@ from compose.fleet import FleetSpec
 from objectgrabber import transforms as tf
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node, run_node
-from robots.spec import load_robot
+from robots.spec import StaticFrame, load_robot
+from schemas.camera import OPTICAL_FRAME
 from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, TransformStamped
+from services.executor.world_file import load_world
 from services.frames.tree import FrameTree, NotConnectedError, UnknownFrameError
+
+
+def camera_frames(world: str) -> list[StaticFrame]:
+    """The world's camera optical frame in ``world`` (none when the world has no camera)."""
+    camera = load_world(world).camera
+    if camera is None:
+        return []
+    pose = tf.to_pose(tf.look_at(camera.eye, camera.target))
+    q = pose.orientation
+    return [StaticFrame(OPTICAL_FRAME, "world", pose.position.as_list(), (q.x, q.y, q.z, q.w))]
 
 
 def handle(tree: FrameTree, request: FrameRequest) -> TransformStamped:
@@ -37,7 +50,7 @@ def handle(tree: FrameTree, request: FrameRequest) -> TransformStamped:
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the robot's static frames."""
-    tree = FrameTree(load_robot(fleet.robot).frames)
+    tree = FrameTree([*load_robot(fleet.robot).frames, *camera_frames(fleet.world)])
     node.service("frames", FrameRequest, lambda req: handle(tree, req))
 
 

@@ -45,6 +45,7 @@ class MatchConfig(msgspec.Struct, forbid_unknown_fields=True):
     yaw_step: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
     min_coverage: Fraction
     border: Length
+    free_weight: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)]
     border_weight: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)]
     see_through: Fraction
     max_objects: Count

@@ -30,8 +30,9 @@ from services.object_finder.refine import refine
 from services.object_finder.search import search
 from services.object_finder.surface import Surface, find_surface
 
-#: How far inside its footprint an object must show the surface to count as floating [m].
-SEE_THROUGH_INSET = 0.005
+#: How far inside its fitted footprint an object must show the surface to count as floating
+#: [m]: beyond the side faces' lowest points (their lateral noise is ~1.7 mm at 1.15 m).
+SEE_THROUGH_INSET = 0.008
 
 
 @dataclass
@@ -141,15 +142,14 @@ class ObjectFinder:
     def _match(self, models: list[ObjectModel], xyh: Array) -> list[Match]:
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
+        free = xyh[np.abs(xyh[:, 2]) < match_cfg.layer, :2]
         for model in models:
             layer = np.abs(xyh[:, 2] - model.height) < match_cfg.layer
             top = xyh[layer, :2]
             for group in clusters(top, 2 * seg.cell, seg.min_cluster_points):
-                for candidate in search(model, top[group], seg.cell, match_cfg):
-                    match = Match(model, candidate.placement, candidate.coverage)
-                    if not self._floating(match, xyh):
-                        matches.append(match)
-        return self._fit(matches, xyh)
+                for candidate in search(model, top[group], free, seg.cell, match_cfg):
+                    matches.append(Match(model, candidate.placement, candidate.coverage))
+        return [m for m in self._fit(matches, xyh) if not self._floating(m, xyh)]
 
     def _floating(self, match: Match, xyh: Array) -> bool:
         """Whether the surface shows through the match's footprint (it does not rest on it)."""

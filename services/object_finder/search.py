@@ -2,9 +2,13 @@
 
 Per candidate yaw the top-layer points are turned into the model's axes and binned into an
 occupancy grid; a box filter the size of the footprint counts the occupied cells under every
-placement, and a larger one the occupied cells in the ring around it. The score is the covered
-fraction minus ``border_weight`` times the ring's occupied fraction, so that of two touching
-objects the placement flush with the outer edges wins over one straddling the seam.
+placement, and a larger one the occupied cells in the ring around it. A third counts the cells
+inside the footprint (less a cell at its edge) where the *surface* shows: free space, which a
+resting object would hide. The score is the covered fraction minus ``free_weight`` times the free
+fraction minus ``border_weight`` times the ring's occupied fraction: a placement straddling two
+touching objects covers surface seen between them, and of two flush ones the placement flush with
+the outer edges wins over one straddling the seam. Cells hidden from the camera (behind a taller
+object) are neither covered nor free: occlusion lowers the coverage only.
 """
 
 from __future__ import annotations
@@ -46,15 +50,26 @@ def _grid(points: Array, cell: float, pad: float) -> tuple[NDArray[np.float64], 
     return grid, low + cell / 2.0
 
 
+def _cells(points: Array, cell: float) -> Array:
+    """The centres of the cells of ``cell`` [m] that hold any of ``points`` (x, y) [m]."""
+    if len(points) == 0:
+        return points
+    cells = np.unique(np.floor(points / cell).astype(np.int64), axis=0)
+    return np.asarray((cells + 0.5) * cell, dtype=np.float64)
+
+
 def best_placement(
-    model: ObjectModel, top: Array, cell: float, config: MatchConfig
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
 ) -> Candidate | None:
-    """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m]."""
+    """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
+    with ``free`` (x, y) [m] the points where the surface itself was seen."""
     if len(top) == 0:
         return None
     half = model.half_extents
     pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell
+    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
+    free = _cells(free[((free >= low) & (free <= high)).all(axis=1)], cell)
     best: Candidate | None = None
     if model.round:
         yaws = [0.0]
@@ -65,20 +80,30 @@ def best_placement(
         c, s = math.cos(yaw), math.sin(yaw)
         turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
         grid, origin = _grid(turned, cell, pad)
+        seen = _occupancy(free, c, s, origin, grid.shape, cell)
         if model.round:
             inner = _disk(half[0] / cell)
             outer = _disk(half[0] / cell + ring)
+            core = _disk(max(half[0] / cell - 1.0, 0.5))
             covered = ndimage.correlate(grid, inner, mode="constant")
             around = ndimage.correlate(grid, outer, mode="constant") - covered
-            area, ring_area = inner.sum(), outer.sum() - inner.sum()
+            surface = ndimage.correlate(seen, core, mode="constant")
+            area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
         else:
             size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
             big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
+            small = (max(1, size[0] - 2), max(1, size[1] - 2))
             area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
+            core_area = small[0] * small[1]
             covered = ndimage.uniform_filter(grid, size, mode="constant") * area
             around = ndimage.uniform_filter(grid, big, mode="constant") * (big[0] * big[1])
             around -= covered
-        score = covered / area - config.border_weight * around / max(ring_area, 1.0)
+            surface = ndimage.uniform_filter(seen, small, mode="constant") * core_area
+        score = (
+            covered / area
+            - config.free_weight * surface / core_area
+            - config.border_weight * around / max(ring_area, 1.0)
+        )
         i, j = np.unravel_index(int(np.argmax(score)), score.shape)
         if best is not None and score[i, j] <= best.score:
             continue
@@ -92,13 +117,33 @@ def best_placement(
     return best
 
 
-def search(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> list[Candidate]:
+def _occupancy(
+    points: Array, c: float, s: float, origin: Array, shape: tuple[int, ...], cell: float
+) -> NDArray[np.float64]:
+    """Occupancy of ``points`` (x, y) [m] turned by the yaw (cos ``c``, sin ``s``) in a grid of
+    ``shape`` whose cell (0, 0) is centred at ``origin``."""
+    grid = np.zeros(shape, dtype=float)
+    if len(points) == 0:
+        return grid
+    turned = np.column_stack(
+        [c * points[:, 0] + s * points[:, 1], -s * points[:, 0] + c * points[:, 1]]
+    )
+    index = np.floor((turned - origin) / cell + 0.5).astype(int)
+    keep = (index >= 0).all(axis=1) & (index < shape).all(axis=1)
+    grid[index[keep, 0], index[keep, 1]] = 1.0
+    return grid
+
+
+def search(
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+) -> list[Candidate]:
     """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m], greedily:
-    take the best one covering at least ``min_coverage``, drop the points under it, repeat."""
+    take the best one covering at least ``min_coverage``, drop the points under it, repeat.
+    ``free`` (x, y) [m]: where the surface itself was seen."""
     found: list[Candidate] = []
     remaining = top
     while len(found) < config.max_objects and len(remaining) > 0:
-        candidate = best_placement(model, remaining, cell, config)
+        candidate = best_placement(model, remaining, free, cell, config)
         if candidate is None or candidate.coverage < config.min_coverage:
             break
         found.append(candidate)

@@ -1,0 +1,251 @@
+"""Process level: the depth camera (executor) and object_finder on both robots, compared with the
+simulator's ground truth (``sim/get_model_state``) through plain Zenoh JSON queries."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import pytest
+from conftest import Bus, run_cli
+from numpy.typing import NDArray
+
+from objectgrabber import transforms as tf
+from objectgrabber.sdk import ObjectFinder, connect
+from objectgrabber.sdk.sim import SimClient
+from schemas.geometry import Pose
+from schemas.sim import SpawnModel
+
+pytestmark = pytest.mark.slow
+
+TABLE_TOP = 0.775  # [m]
+BLOCK_SIZE = [0.2, 0.035, 0.035]  # [m]
+CAN_SIZE = [0.066, 0.122]  # [m] diameter, height
+BLOCK_Z = TABLE_TOP + BLOCK_SIZE[2] / 2
+CAN_Z = TABLE_TOP + CAN_SIZE[1] / 2
+
+
+@pytest.fixture(scope="module", params=["ur10", "baxter"])
+def fleet(request: pytest.FixtureRequest, module_bus: Bus) -> Iterator[tuple[Bus, str]]:
+    name = request.param
+    executor = module_bus.service("services.executor", name, "--rate", "max", timeout=90)
+    finder = module_bus.service("services.object_finder", name, timeout=30)
+    yield module_bus, name
+    finder.stop()
+    executor.stop()
+
+
+def query(bus: Bus, key: str, payload: Any, timeout: float = 15.0) -> tuple[bool, Any]:
+    """One plain Zenoh query with a JSON payload: (ok, decoded JSON reply)."""
+    replies = list(
+        bus.session.get(
+            key, payload=json.dumps(payload).encode(), encoding="application/json", timeout=timeout
+        )
+    )
+    assert replies, f"no reply on {key}"
+    reply = replies[0]
+    sample = reply.ok if reply.ok is not None else reply.err
+    assert sample is not None
+    return reply.ok is not None, json.loads(sample.payload.to_bytes())
+
+
+def find(bus: Bus, fleet: str, object_id: int) -> dict[str, Any]:
+    ok, reply = query(bus, f"grabber/{fleet}/object_finder", {"object_id": object_id})
+    assert ok, reply
+    return reply
+
+
+def plain(pose: dict[str, Any] | Pose) -> dict[str, Any]:
+    """A pose as JSON-like builtins (a reply's pose already is)."""
+    return pose if isinstance(pose, dict) else msgspec.to_builtins(pose)
+
+
+def yaw_of(pose: dict[str, Any] | Pose) -> float:
+    q = plain(pose)["orientation"]
+    return math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
+
+
+def position(pose: dict[str, Any] | Pose) -> NDArray[np.float64]:
+    p = plain(pose)["position"]
+    return np.array([p["x"], p["y"], p["z"]])
+
+
+def errors(found: dict[str, Any], truth: Pose, period: float) -> tuple[float, float]:
+    """Position [m] and yaw [deg] error of a found pose against the truth (yaw mod ``period``)."""
+    pose = found["object_pose"]["pose"]
+    distance = float(np.linalg.norm(position(pose) - position(truth)))
+    if period == 0.0:
+        return distance, 0.0
+    d = (yaw_of(pose) - yaw_of(truth) + period / 2) % period - period / 2
+    return distance, abs(math.degrees(d))
+
+
+def check_three(
+    every: dict[str, Any], truth: dict[str, Pose], max_distance: float, max_yaw: float
+) -> None:
+    """Two blocks and a can found, each within ``max_distance`` [m] and ``max_yaw`` [deg] of
+    the nearest model of its kind."""
+    assert every["found_object_code"] == 1, every["message"]
+    assert sorted(o["object_id"] for o in every["objects"]) == [1000, 1000, 1001]
+    for obj in every["objects"]:
+        candidates = ["can"] if obj["object_id"] == 1001 else ["toy_block", "block_b"]
+        seen = position(obj["object_pose"]["pose"])
+        nearest = min(candidates, key=lambda n: float(np.linalg.norm(seen - position(truth[n]))))
+        period = 0.0 if nearest == "can" else math.pi
+        distance, yaw_error = errors(obj, truth[nearest], period)
+        assert distance <= max_distance and yaw_error <= max_yaw, (nearest, distance, yaw_error)
+        assert obj["fit_error"] < 0.004
+
+
+def spawn(bus: Bus, fleet: str, name: str, shape: str, x: float, y: float, yaw: float) -> None:
+    sim = SimClient(bus.session, fleet)
+    size, z = (BLOCK_SIZE, BLOCK_Z) if shape == "box" else (CAN_SIZE, CAN_Z)
+    if name in sim.list_models():
+        sim.set_model_state(name, tf.yaw_pose(x, y, z, yaw))
+        return
+    mass = 0.1 if shape == "box" else 0.39
+    request = SpawnModel(name, shape, list(size), mass, tf.yaw_pose(x, y, z, yaw))  # type: ignore[arg-type]
+    ok, reply = query(bus, f"grabber/{fleet}/sim/spawn_model", msgspec.to_builtins(request))
+    assert ok, reply
+
+
+def remove(bus: Bus, fleet: str, *names: str) -> None:
+    for name in names:
+        query(bus, f"grabber/{fleet}/sim/delete_model", {"model_name": name})
+
+
+def test_camera_info_and_depth(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    ok, info = query(bus, f"grabber/{name}/camera/info", {})
+    assert ok and info["width"] == 640 and info["height"] == 480 and info["fx"] == 525.0
+    assert info["frame_id"] == "camera_optical_frame" and info["depth_scale"] == 0.001
+    camera = position(info["pose"]["pose"])
+    assert np.allclose(camera, [1.45, -0.2, 1.55])
+    image = ObjectFinder(bus.session, name).depth_image()
+    depth = np.frombuffer(image.depth, dtype="<u2").reshape(480, 640)
+    # the optical axis meets the table top at its target, 1.149 m away
+    expected = np.linalg.norm(camera - [0.6, -0.2, TABLE_TOP])
+    assert abs(np.median(depth[235:245, 315:325]) * 0.001 - expected) < 0.004
+    assert image.header.frame_id == "camera_optical_frame" and image.rgb_png == b""
+
+
+def test_finds_the_block_at_random_poses(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    sim = SimClient(bus.session, name)
+    rng = np.random.default_rng(18)
+    found_errors = []
+    for _ in range(10):
+        x, y, yaw = rng.uniform(0.5, 0.85), rng.uniform(-0.34, 0.1), rng.uniform(-math.pi, math.pi)
+        sim.set_model_state("toy_block", tf.yaw_pose(x, y, BLOCK_Z, yaw))
+        reply = find(bus, name, 1000)
+        truth = sim.get_model_state("toy_block")
+        assert reply["found_object_code"] == 1, reply["message"]
+        assert len(reply["objects"]) == 1 and reply["objects"][0]["object_id"] == 1000
+        assert reply["object_pose"] == reply["objects"][0]["object_pose"]
+        assert reply["object_pose"]["header"]["frame_id"] == "system_ref_frame"
+        yaw_found = yaw_of(reply["object_pose"]["pose"])
+        assert -math.pi / 2 <= yaw_found < math.pi / 2  # folded by the block's symmetry
+        distance, yaw_error = errors(reply, truth, math.pi)
+        assert distance < 0.003 and yaw_error < 1.5, (x, y, yaw, distance, yaw_error)
+        found_errors.append((distance, yaw_error))
+    p95 = np.percentile(np.array(found_errors), 95, axis=0)
+    assert p95[0] <= 0.002 and p95[1] <= 1.0, p95
+
+
+def test_finds_the_table_surface(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    reply = find(bus, name, 1002)
+    assert reply["found_object_code"] == 1, reply["message"]
+    assert abs(reply["surface_ht"] - TABLE_TOP) < 0.002
+    centre = position(reply["object_pose"]["pose"])
+    assert abs(centre[2] - TABLE_TOP) < 0.002 and 0.39 < centre[0] < 1.31
+
+
+def test_refuses_what_is_not_there(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    reply = find(bus, name, 1001)  # no can in the world
+    assert reply["found_object_code"] == 0 and reply["object_pose"] is None
+    assert "none matches a cylinder 0.066 across, 0.122 tall" in reply["message"]
+    assert "on the surface at z 0.77" in reply["message"]
+    unknown = find(bus, name, 5)
+    assert unknown["found_object_code"] == 2 and "1000 TOY_BLOCK_ID" in unknown["message"]
+    ok, error = query(bus, f"grabber/{name}/object_finder", {"object_id": "block"})
+    assert not ok and error["code"] == "invalid_request"
+    ok, error = query(bus, f"grabber/{name}/object_finder", {"object_id": -3})
+    assert not ok and error["code"] == "invalid_request"
+    assert find(bus, name, 1000)["found_object_code"] == 1  # still serving
+
+
+def test_several_objects_at_once(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    sim = SimClient(bus.session, name)
+    sim.set_model_state("toy_block", tf.yaw_pose(0.55, -0.3, BLOCK_Z, 0.4))
+    spawn(bus, name, "block_b", "box", 0.8, -0.05, -1.1)
+    spawn(bus, name, "can", "cylinder", 0.62, 0.08, 0.0)
+    try:
+        every = find(bus, name, 0)
+        truth = sim.get_model_states(["toy_block", "block_b", "can"])
+        check_three(every, truth, 0.003, 1.5)
+        blocks = find(bus, name, 1000)
+        assert len(blocks["objects"]) == 2
+        fits = [o["fit_error"] for o in blocks["objects"]]
+        assert fits == sorted(fits)  # best fit first
+    finally:
+        remove(bus, name, "block_b", "can")
+
+
+def test_touching_objects(fleet: tuple[Bus, str]) -> None:
+    bus, name = fleet
+    sim = SimClient(bus.session, name)
+    x, y, yaw = 0.62, -0.2, 0.3
+    c, s = math.cos(yaw), math.sin(yaw)
+    sim.set_model_state("toy_block", tf.yaw_pose(x, y, BLOCK_Z, yaw))
+    # a second block side by side (long faces touching, 40 mm along), a can against the block's
+    # end away from the camera (a can in front would hide most of the blocks' tops)
+    spawn(bus, name, "block_b", "box", x - s * 0.0352 + c * 0.04, y + c * 0.0352 + s * 0.04, yaw)
+    spawn(bus, name, "can", "cylinder", x - c * 0.1332, y - s * 0.1332, 0.0)
+    try:
+        every = find(bus, name, 0)
+        truth = sim.get_model_states(["toy_block", "block_b", "can"])
+        check_three(every, truth, 0.005, 3.0)
+    finally:
+        remove(bus, name, "block_b", "can")
+
+
+def test_a_floating_object_is_not_resting(fleet: tuple[Bus, str]) -> None:
+    """A block held 5 cm above the table (as a gripper would) is not on the surface."""
+    bus, name = fleet
+    spawn(bus, name, "lifted", "box", 0.7, 0.05, 0.2)
+    sim = SimClient(bus.session, name)
+    try:
+        # a static copy: spawn with mass so it falls; hold it by re-placing it just before looking
+        sim.set_model_state("lifted", tf.yaw_pose(0.7, 0.05, BLOCK_Z + 0.05, 0.2))
+        reply = find(bus, name, 1000)
+        poses = [position(o["object_pose"]["pose"]) for o in reply["objects"]]
+        assert all(np.linalg.norm(p[:2] - [0.7, 0.05]) > 0.05 for p in poses), poses
+    finally:
+        remove(bus, name, "lifted")
+
+
+def test_cli_and_sdk(fleet: tuple[Bus, str], tmp_path: Path) -> None:
+    bus, name = fleet
+    out = run_cli(bus, "find", name, "TOY_BLOCK_ID")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("1 OBJECT_FOUND") and "1000 TOY_BLOCK_ID: x" in out.stdout
+    out = run_cli(bus, "find", name, "COKE_CAN_UPRIGHT")
+    assert out.returncode == 1 and out.stdout.startswith("0 OBJECT_NOT_FOUND")
+    out = run_cli(bus, "find", name, "TABLE_SURFACE", "--json")
+    assert out.returncode == 0 and abs(json.loads(out.stdout)["surface_ht"] - TABLE_TOP) < 0.002
+    session = connect([bus.endpoint])
+    try:
+        finder = ObjectFinder(session, name)
+        height = finder.surface_height()
+        assert height is not None and abs(height - TABLE_TOP) < 0.002
+        assert [o.object_id for o in finder.objects()] == [1000]
+    finally:
+        session.close()

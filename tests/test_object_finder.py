@@ -218,18 +218,24 @@ def test_touching_objects(fleet: tuple[Bus, str]) -> None:
 
 
 def test_a_floating_object_is_not_resting(fleet: tuple[Bus, str]) -> None:
-    """A block held 5 cm above the table (as a gripper would) is not on the surface."""
+    """Static boxes in the air (as a gripper would hold them) are not reported: a block 5 cm
+    up, and a 10 mm plate whose top is at a resting block's height (the surface shows under it)."""
     bus, name = fleet
-    spawn(bus, name, "lifted", "box", 0.7, 0.05, 0.2)
-    sim = SimClient(bus.session, name)
+    SimClient(bus.session, name).set_model_state("toy_block", tf.yaw_pose(0.5, -0.35, BLOCK_Z, 2.0))
+    for model, size, x, z in (
+        ("lifted", BLOCK_SIZE, 0.7, BLOCK_Z + 0.05),
+        ("plate", [0.2, 0.035, 0.01], 0.55, TABLE_TOP + 0.03),
+    ):
+        pose = tf.yaw_pose(x, 0.05, z, 0.2)
+        request = SpawnModel(model, "box", list(size), 0.0, pose)
+        ok, reply = query(bus, f"grabber/{name}/sim/spawn_model", msgspec.to_builtins(request))
+        assert ok, reply
     try:
-        # a static copy: spawn with mass so it falls; hold it by re-placing it just before looking
-        sim.set_model_state("lifted", tf.yaw_pose(0.7, 0.05, BLOCK_Z + 0.05, 0.2))
-        reply = find(bus, name, 1000)
+        reply = find(bus, name, 0)
         poses = [position(o["object_pose"]["pose"]) for o in reply["objects"]]
-        assert all(np.linalg.norm(p[:2] - [0.7, 0.05]) > 0.05 for p in poses), poses
+        assert len(poses) == 1 and np.linalg.norm(poses[0][:2] - [0.5, -0.35]) < 0.05, poses
     finally:
-        remove(bus, name, "lifted")
+        remove(bus, name, "lifted", "plate")
 
 
 def test_cli_and_sdk(fleet: tuple[Bus, str], tmp_path: Path) -> None:

@@ -26,8 +26,19 @@ def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.int
     return sorted(groups, key=len, reverse=True)
 
 
+def occupied(xy: Array, cell: float) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+    """The grid of cells of ``cell`` [m] holding any of the points ``xy`` [m] (a mark per
+    point, no sorting), and the index of its cell (0, 0)."""
+    index = np.floor(xy / cell).astype(np.int64)
+    low = index.min(axis=0)
+    index -= low
+    grid = np.zeros(index.max(axis=0) + 1, dtype=bool)
+    grid[index[:, 0], index[:, 1]] = True
+    return grid, low
+
+
 def occupied_cells(xy: Array, cell: float) -> int:
     """How many cells of ``cell`` [m] the points ``xy`` [m] fall in."""
     if len(xy) == 0:
         return 0
-    return len(np.unique(np.floor(xy / cell).astype(np.int64), axis=0))
+    return int(occupied(xy, cell)[0].sum())

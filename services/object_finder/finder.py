@@ -27,7 +27,7 @@ from services.object_finder.clusters import clusters, occupied_cells
 from services.object_finder.config import FinderConfig
 from services.object_finder.models import Array, ObjectModel, Placement
 from services.object_finder.refine import refine
-from services.object_finder.search import search
+from services.object_finder.search import cells, search
 from services.object_finder.surface import Surface, find_surface
 
 #: How far inside its fitted footprint an object must show the surface to count as floating
@@ -142,7 +142,7 @@ class ObjectFinder:
     def _match(self, models: list[ObjectModel], xyh: Array) -> list[Match]:
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
-        free = xyh[np.abs(xyh[:, 2]) < match_cfg.layer, :2]
+        free = cells(xyh[np.abs(xyh[:, 2]) < match_cfg.layer, :2], seg.cell)
         for model in models:
             layer = np.abs(xyh[:, 2] - model.height) < match_cfg.layer
             top = xyh[layer, :2]

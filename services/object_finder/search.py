@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from services.object_finder.clusters import occupied
 from services.object_finder.config import MatchConfig
 from services.object_finder.models import Array, ObjectModel, Placement
 
@@ -50,26 +51,27 @@ def _grid(points: Array, cell: float, pad: float) -> tuple[NDArray[np.float64], 
     return grid, low + cell / 2.0
 
 
-def _cells(points: Array, cell: float) -> Array:
+def cells(points: Array, cell: float) -> Array:
     """The centres of the cells of ``cell`` [m] that hold any of ``points`` (x, y) [m]."""
     if len(points) == 0:
         return points
-    cells = np.unique(np.floor(points / cell).astype(np.int64), axis=0)
-    return np.asarray((cells + 0.5) * cell, dtype=np.float64)
+    grid, low = occupied(points, cell)
+    return np.asarray((np.argwhere(grid) + low + 0.5) * cell, dtype=np.float64)
 
 
 def best_placement(
     model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
 ) -> Candidate | None:
     """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
-    with ``free`` (x, y) [m] the points where the surface itself was seen."""
+    with ``free`` (x, y) [m] the centres of the cells where the surface itself was seen
+    (:func:`cells`)."""
     if len(top) == 0:
         return None
     half = model.half_extents
     pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell
     low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
-    free = _cells(free[((free >= low) & (free <= high)).all(axis=1)], cell)
+    free = free[((free >= low) & (free <= high)).all(axis=1)]
     best: Candidate | None = None
     if model.round:
         yaws = [0.0]
@@ -139,7 +141,7 @@ def search(
 ) -> list[Candidate]:
     """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m], greedily:
     take the best one covering at least ``min_coverage``, drop the points under it, repeat.
-    ``free`` (x, y) [m]: where the surface itself was seen."""
+    ``free`` (x, y) [m]: the centres of the cells where the surface itself was seen."""
     found: list[Candidate] = []
     remaining = top
     while len(found) < config.max_objects and len(remaining) > 0:

@@ -21,8 +21,17 @@ from schemas.action import (
     SendGoalRequest,
     StatusMessage,
 )
+from schemas.camera import CameraInfo, CameraInfoRequest, DepthImage, DepthRequest, ImageHeader
 from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
-from schemas.codes import ActionCode, CartCommand, GoalStatus, GripperId, ObjectId, QueryCode
+from schemas.codes import (
+    ActionCode,
+    CartCommand,
+    FindCode,
+    GoalStatus,
+    GripperId,
+    ObjectId,
+    QueryCode,
+)
 from schemas.errors import ErrorReply
 from schemas.frames import FrameRequest
 from schemas.geometry import (
@@ -36,6 +45,7 @@ from schemas.geometry import (
 )
 from schemas.gripper import GripperReply, GripperRequest
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
+from schemas.object_finder import FindReply, FindRequest, FoundObject
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from schemas.params import ParamSetRequest, ParamValueReply
 from schemas.sim import (
@@ -120,6 +130,14 @@ EXAMPLES: dict[str, Any] = {
     "FingersState": FingersState(0.035, True, 0.0, False),
     "HardwareState": HardwareState(VacuumState(False), None),
     "GoalKeyPoses": GoalKeyPoses(GID, 101, 1000, STAMPED, STAMPED, STAMPED, STAMPED),
+    "CameraInfoRequest": CameraInfoRequest(),
+    "CameraInfo": CameraInfo(640, 480, 525.0, 525.0, 320.0, 239.0, 0.001, 0.5, 4.0, STAMPED),
+    "DepthRequest": DepthRequest(True),
+    "ImageHeader": ImageHeader("camera_optical_frame", 2.5),
+    "DepthImage": DepthImage(ImageHeader("camera_optical_frame", 2.5), 2, 1, b"\x01\x02\x03\x04"),
+    "FindRequest": FindRequest(1000, 0.775),
+    "FoundObject": FoundObject(1000, STAMPED, 0.0012),
+    "FindReply": FindReply(1, STAMPED, [FoundObject(1000, STAMPED, 0.0012)], 0.775, "found"),
 }
 
 
@@ -158,6 +176,9 @@ def test_codes_keep_the_original_numbers() -> None:
     assert ObjectId.TOY_BLOCK_ID == 1000 and ActionCode.SET_SPEED_FACTOR == 11
     assert QueryCode.GET_GRASP_POSE_TRANSFORMS == 10 and CartCommand.EXECUTE_PLANNED_PATH == 100
     assert GoalStatus.ABORTED == 6
+    assert ObjectId.TABLE_SURFACE == 1002 and FindCode.OBJECT_CODE_NOT_RECOGNIZED == 2
+    request = msgspec.json.decode(b'{"object_id": 1002}', type=FindRequest)
+    assert request.surface_ht is None
     # the wire carries plain integers
     assert msgspec.json.encode(ManipQueryRequest(ObjectId.TOY_BLOCK_ID, 1, 1)).startswith(
         b'{"object_id":1000'

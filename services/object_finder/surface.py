@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import ConvexHull, Delaunay
+from scipy.spatial import ConvexHull, Delaunay, QhullError
 
 from services.object_finder.cloud import Points
 from services.object_finder.clusters import clusters
@@ -17,8 +17,9 @@ from services.object_finder.config import SurfaceConfig
 
 #: Grid cell of the surface's region [m].
 REGION_CELL = 0.01
-#: Most points the plane fit uses (an even sample of the candidates): 20 k points fit the plane
-#: to a few µm and keep the fit near 10 ms.
+#: Most points the plane fit uses (a random sample of the candidates, seeded: a regular stride
+#: can alias with the image's rows): 20 k points fit the plane to a few µm and keep the fit near
+#: 10 ms.
 FIT_SAMPLE = 20000
 
 
@@ -88,9 +89,12 @@ def fit_surface(points: Points, height: float, config: SurfaceConfig) -> Surface
     near = points[np.abs(points[:, 2] - height) < 2 * config.inlier]
     if len(near) < config.min_points:
         return None
-    sample = max(1, len(near) // FIT_SAMPLE)
-    scale = len(near) / len(near[::sample])
-    near = near[::sample]
+    if len(near) > FIT_SAMPLE:
+        keep = np.random.default_rng(0).random(len(near)) < FIT_SAMPLE / len(near)
+        scale = len(near) / max(int(keep.sum()), 1)
+        near = near[keep]
+    else:
+        scale = 1.0
     patch = clusters(near[:, :2], REGION_CELL, round(config.min_points / scale))
     if not patch:
         return None
@@ -105,22 +109,31 @@ def fit_surface(points: Points, height: float, config: SurfaceConfig) -> Surface
     tilt = math.degrees(math.atan(math.hypot(coefficients[0], coefficients[1])))
     if tilt > config.max_tilt:
         return None
-    origin, mask = _region(inliers[:, :2])
+    region = _region(inliers[:, :2])
+    if region is None:
+        return None
+    origin, mask = region
     low, high = inliers[:, :2].min(axis=0), inliers[:, :2].max(axis=0)
     middle = (low + high) / 2
     centre = np.array([*middle, middle @ coefficients[:2] + coefficients[2]])
     return Surface(coefficients, centre, origin, mask, round(len(inliers) * scale))
 
 
-def _region(xy: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """The convex hull of ``xy`` [m] as a mask of REGION_CELL cells, and its corner."""
+def _region(
+    xy: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]] | None:
+    """The convex hull of ``xy`` [m] as a mask of REGION_CELL cells, and its corner; None when
+    the cells lie on a line (no area: not a surface)."""
     origin = xy.min(axis=0)
     shape = np.floor((xy.max(axis=0) - origin) / REGION_CELL).astype(int) + 1
     index = np.floor((xy - origin) / REGION_CELL).astype(int)
     grid = np.zeros(shape, dtype=bool)
     grid[index[:, 0], index[:, 1]] = True
     occupied = np.argwhere(grid)
-    hull = Delaunay(occupied[ConvexHull(occupied).vertices].astype(float))
+    try:
+        hull = Delaunay(occupied[ConvexHull(occupied).vertices].astype(float))
+    except QhullError:
+        return None
     u, v = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
     cells = np.column_stack([u.ravel(), v.ravel()]).astype(float)
     mask = (hull.find_simplex(cells) >= 0).reshape(shape)

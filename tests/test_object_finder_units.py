@@ -1,0 +1,67 @@
+"""In process, no simulator: the point cloud's checks, the finder's replies on synthetic scenes,
+yaw folding. (The process-level tests with ground truth are in test_object_finder.py.)"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robots.catalogue import load_object_catalogue
+from schemas.camera import CameraInfo, DepthImage, ImageHeader
+from schemas.codes import FindCode
+from schemas.geometry import Header, Point, Pose, PoseStamped, Quaternion
+from services.object_finder.cloud import point_cloud
+from services.object_finder.config import load_config
+from services.object_finder.errors import BadImageError, BlindCameraError
+from services.object_finder.finder import ObjectFinder
+from services.object_finder.models import ObjectModel
+
+# looking straight down from 1.5 m (optical z = -world z, x = world x, y = -world y)
+INFO = CameraInfo(
+    64, 48, 50.0, 50.0, 32.0, 23.0, 0.001, 0.5, 4.0,
+    PoseStamped(Pose(Point(0.8, 0.0, 1.5), Quaternion(1.0, 0.0, 0.0, 0.0)), Header()),
+)  # fmt: skip
+
+
+def image(depth: np.ndarray) -> DepthImage:
+    return DepthImage(
+        ImageHeader("camera_optical_frame", 0.0), 64, 48, depth.astype("<u2").tobytes()
+    )
+
+
+def test_an_image_without_returns_is_a_blind_camera() -> None:
+    with pytest.raises(BlindCameraError, match="returns in 0 of 3072 pixels"):
+        point_cloud(image(np.zeros((48, 64))), INFO)
+
+
+def test_an_image_of_the_wrong_size_is_refused() -> None:
+    bad = DepthImage(ImageHeader("camera_optical_frame", 0.0), 64, 48, b"\x00" * 10)
+    with pytest.raises(BadImageError, match="expected 6144"):
+        point_cloud(bad, INFO)
+
+
+def test_the_floor_alone_has_no_surface_and_a_flat_top_has() -> None:
+    finder = ObjectFinder(load_object_catalogue(), load_config())
+    floor = point_cloud(image(np.full((48, 64), 1500)), INFO)  # every point at z = 0
+    reply = finder.find(floor, 1000)
+    assert reply.found_object_code == FindCode.OBJECT_NOT_FOUND
+    assert "no horizontal surface" in reply.message and "3072 points" in reply.message
+    u, v = np.meshgrid(np.arange(1000.0), np.arange(1000.0))
+    top = np.column_stack([0.5 + u.ravel() * 6e-4, -0.3 + v.ravel() * 6e-4, np.full(u.size, 0.775)])
+    surface = finder.find(top, 1002)
+    assert surface.found_object_code == FindCode.OBJECT_FOUND
+    assert surface.surface_ht == pytest.approx(0.775, abs=1e-6)
+    assert "none matches a 0.2 × 0.035 × 0.035 box" in finder.find(top, 1000).message
+    assert finder.find(top, 77).found_object_code == FindCode.OBJECT_CODE_NOT_RECOGNIZED
+
+
+def test_yaw_is_folded_by_the_symmetry() -> None:
+    catalogue = load_object_catalogue()
+    block, can = ObjectModel(catalogue[1000]), ObjectModel(catalogue[1001])
+    assert block.fold_yaw(math.radians(100)) == pytest.approx(math.radians(-80))
+    assert block.fold_yaw(-math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert block.fold_yaw(math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert can.fold_yaw(1.2) == 0.0 and can.round
+    assert block.describe() == "a 0.2 × 0.035 × 0.035 box"

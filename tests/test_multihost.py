@@ -228,7 +228,14 @@ def test_a_host_runs_its_part_and_waits_for_the_other_hosts_services(
     spec = load_fleet(str(write_fleet(tmp_path, Hosts("a", "b", "10.0.0.1", "10.0.0.2"), "tcp")))
     arm, brain = spec.part("arm"), spec.part("brain")
     assert arm.start_order() == ["executor", "gripper"]
-    assert brain.start_order() == ["params", "frames", "manip_query", "cart_move", "object_grabber"]
+    assert brain.start_order() == [
+        "params",
+        "frames",
+        "manip_query",
+        "cart_move",
+        "object_grabber",
+        "object_finder",
+    ]
     assert arm.remote["params"] == "brain" and brain.remote["executor"] == "arm"
     assert arm.router.endpoint == f"tcp/10.0.0.1:{PORT}" and arm.router.peers == []
     assert brain.router.peers == [f"tcp/10.0.0.1:{PORT}"]  # the later host links to the earlier

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -297,7 +298,8 @@ def print_robot(robot: str, fig: dict[str, Any]) -> None:
         _row("clutter (2 blocks + can)", fig["clutter"], "no FP"),
         _row("touching", fig["touching"], "≤5 mm, ≤3° p95"),
     ]
-    print(f"\n{robot}")
+    load = fig["load_average"]
+    print(f"\n{robot} (load average {load[0]:.1f} / {load[1]:.1f} at start / end, 2 cores)")
     for r in rows:
         print(f"  {r[0]:<27} {r[1]:>6} {r[2]:>3}  {r[3]:<22} {r[4]:<22} {r[5]}")
     ratio_pos = single["position_m"]["p95"] / base["position_m"]["p95"]
@@ -344,12 +346,14 @@ def main() -> int:
     for robot in args.robots:
         rng = np.random.default_rng(args.seed)
         cell = Cell(robot)
+        load = os.getloadavg()[0]
         try:
             figures[robot] = {
                 "single": single_scenes(cell, args.n, rng),
                 "clutter": clutter_scenes(cell, args.clutter, False, rng),
                 "touching": clutter_scenes(cell, args.clutter, True, rng),
             }
+            figures[robot]["load_average"] = [load, os.getloadavg()[0]]
         finally:
             cell.close()
         print_robot(robot, figures[robot])

@@ -73,12 +73,7 @@ def best_placement(
     low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
     free = free[((free >= low) & (free <= high)).all(axis=1)]
     best: Candidate | None = None
-    if model.round:
-        yaws = [0.0]
-    else:
-        period = model.yaw_period or 2.0 * math.pi
-        yaws = list(np.arange(0.0, period, math.radians(config.yaw_step)))
-    for yaw in yaws:
+    for yaw in _yaws(model, top, cell, config):
         c, s = math.cos(yaw), math.sin(yaw)
         turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
         grid, origin = _grid(turned, cell, pad)
@@ -117,6 +112,31 @@ def best_placement(
         coverage = float(covered[i, j] / area)
         best = Candidate(Placement(float(x), float(y), float(yaw)), coverage, float(score[i, j]))
     return best
+
+
+#: A cluster whose top covers at most this many times the footprint's area is one object: its
+#: principal axis gives the yaw, and only a few steps around it are searched.
+SINGLE_AREA = 1.3
+#: Search steps on each side of the principal axis for a single object.
+AXIS_STEPS = 2
+
+
+def _yaws(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> list[float]:
+    """The yaws [rad] to search: one for a round model; a few around the principal axis of the
+    points of a single elongated object; else every ``yaw_step`` over the symmetry's period."""
+    if model.round:
+        return [0.0]
+    step = math.radians(config.yaw_step)
+    half = model.half_extents
+    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3:
+        centred = top - top.mean(axis=0)
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+        along = math.atan2(axis[1], axis[0]) - (0.0 if half[0] >= half[1] else math.pi / 2)
+        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)]
+    period = model.yaw_period or 2.0 * math.pi
+    return list(np.arange(0.0, period, step))
 
 
 def _occupancy(

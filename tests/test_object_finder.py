@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from conftest import Bus, run_cli
 from numpy.typing import NDArray
+from PIL import Image
 
 from objectgrabber import transforms as tf
 from objectgrabber.sdk import ObjectFinder, connect
@@ -247,6 +248,12 @@ def test_cli_and_sdk(fleet: tuple[Bus, str], tmp_path: Path) -> None:
     assert out.returncode == 1 and out.stdout.startswith("0 OBJECT_NOT_FOUND")
     out = run_cli(bus, "find", name, "TABLE_SURFACE", "--json")
     assert out.returncode == 0 and abs(json.loads(out.stdout)["surface_ht"] - TABLE_TOP) < 0.002
+    out = run_cli(bus, "sim", "snapshot", name, "--depth", "-o", str(tmp_path / "depth.png"))
+    assert out.returncode == 0, out.stderr
+    grey = np.asarray(Image.open(tmp_path / "depth.png"))
+    assert (
+        grey.shape == (480, 640) and grey[240, 320] > grey[5, 5]
+    )  # the table nearer than the floor
     session = connect([bus.endpoint])
     try:
         finder = ObjectFinder(session, name)

@@ -24,8 +24,38 @@ def _vector(text: str | None) -> list[float]:
     return values
 
 
+def depth_png(depth: bytes, width: int, height: int, min_range: float, scale: float) -> bytes:
+    """A depth image as a grey PNG: near bright, far dark, no return black."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    metres = np.frombuffer(depth, dtype="<u2").reshape(height, width) * scale
+    seen = metres > 0
+    grey = np.zeros((height, width), dtype=np.uint8)
+    if seen.any():
+        far = float(np.percentile(metres[seen], 99))
+        span = max(far - min_range, 1e-3)
+        grey[seen] = np.clip(255 - 235 * (metres[seen] - min_range) / span, 20, 255)
+    buffer = io.BytesIO()
+    Image.fromarray(grey).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
 def cmd_snapshot(args: argparse.Namespace) -> int:
-    """Save a PNG picture of a fleet's simulated scene."""
+    """Save a PNG picture of a fleet's simulated scene (or of its depth camera's image)."""
+    if args.depth:
+        from objectgrabber.sdk.object_finder import ObjectFinder
+
+        with session(args) as s:
+            camera = ObjectFinder(s, args.fleet, timeout=args.timeout)
+            info = camera.camera_info()
+            image = camera.depth_image()
+        png = depth_png(image.depth, image.width, image.height, info.min_range, info.depth_scale)
+        Path(args.output).write_bytes(png)
+        print(f"wrote {args.output} (depth, {image.width}x{image.height}, near bright)")
+        return 0
     request = Snapshot(args.width, args.height, _vector(args.eye), _vector(args.target))
     with session(args) as s:
         png = SimClient(s, args.fleet, timeout=args.timeout).snapshot(request)
@@ -70,6 +100,9 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     snap.add_argument("--height", type=int, default=480)
     snap.add_argument("--eye", help="camera position x,y,z in world [m]")
     snap.add_argument("--target", help="point the camera looks at x,y,z [m]")
+    snap.add_argument(
+        "--depth", action="store_true", help="the world's depth camera image instead (grey)"
+    )
     snap.set_defaults(func=cmd_snapshot)
     models = ssub.add_parser("models", parents=[common], help="list models and their poses")
     models.add_argument("fleet")

@@ -417,7 +417,7 @@ def test_no_process_outlives_a_killed_supervisor(cell: Cell) -> None:
     router = cell.fleet.router_pid
     assert router is not None
     pids = [cell.fleet.supervisor_pid, router, *cell.fleet.pids().values()]
-    assert len(pids) == 9  # supervisor, its router, seven services
+    assert len(pids) == 10  # supervisor, its router, eight services
     os.kill(cell.fleet.supervisor_pid, signal.SIGKILL)
     killed = time.monotonic()
     wait_for(lambda: not [p for p in pids if _alive(p)], 15, "every process gone")

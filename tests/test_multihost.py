@@ -193,6 +193,7 @@ def run_cell(path: Path, hosts: Hosts, scheme: str, tmp: Path, client_config: Pa
             "manip_query",
             "cart_move",
             "object_grabber",
+            "object_finder",
         }
         assert "host brain (elsewhere: executor on arm, gripper on arm)" in brain.log("supervisor")
         assert f"endpoint {arm_ep}; host arm" in arm.log("supervisor")

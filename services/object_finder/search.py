@@ -65,14 +65,22 @@ def best_placement(
     """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
     with ``free`` (x, y) [m] the centres of the cells where the surface itself was seen
     (:func:`cells`)."""
+    found = placements(model, top, free, cell, config)
+    return found[0] if found else None
+
+
+def placements(
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+) -> list[Candidate]:
+    """The best placement of each searched yaw, best score first (see :func:`best_placement`)."""
     if len(top) == 0:
-        return None
+        return []
     half = model.half_extents
     pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell
     low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
     free = free[((free >= low) & (free <= high)).all(axis=1)]
-    best: Candidate | None = None
+    found: list[Candidate] = []
     for yaw in _yaws(model, top, cell, config):
         c, s = math.cos(yaw), math.sin(yaw)
         turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
@@ -102,16 +110,15 @@ def best_placement(
             - config.border_weight * around / max(ring_area, 1.0)
         )
         i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-        if best is not None and score[i, j] <= best.score:
-            continue
         u, v = origin + cell * np.array([i, j], dtype=float)
         if not model.round:  # an even window's centre is half a cell before its index
             u -= cell / 2 if size[0] % 2 == 0 else 0.0
             v -= cell / 2 if size[1] % 2 == 0 else 0.0
         x, y = c * u - s * v, s * u + c * v
         coverage = float(covered[i, j] / area)
-        best = Candidate(Placement(float(x), float(y), float(yaw)), coverage, float(score[i, j]))
-    return best
+        placement = Placement(float(x), float(y), float(yaw))
+        found.append(Candidate(placement, coverage, float(score[i, j])))
+    return sorted(found, key=lambda c: -c.score)
 
 
 #: A cluster whose top covers at most this many times the footprint's area is one object: its
@@ -156,20 +163,62 @@ def _occupancy(
     return grid
 
 
+#: How many distinct first placements a cluster of several objects tries.
+ALTERNATIVES = 3
+#: First placements closer than this in position [m] and yaw [rad] are the same one.
+DISTINCT = (0.015, math.radians(12.0))
+
+
 def search(
     model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
 ) -> list[Candidate]:
-    """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m], greedily:
-    take the best one covering at least ``min_coverage``, drop the points under it, repeat.
-    ``free`` (x, y) [m]: the centres of the cells where the surface itself was seen."""
+    """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m]: take the best
+    one covering at least ``min_coverage``, drop the points under it, repeat. A cluster larger
+    than one object tries the :data:`ALTERNATIVES` best distinct first placements and keeps
+    the sequence covering the most (a first placement straddling two touching objects takes
+    both's points and leaves the second unfound). ``free`` (x, y) [m]: the centres of the cells
+    where the surface itself was seen."""
+    firsts = placements(model, top, free, cell, config)
+    firsts = [c for c in firsts if c.coverage >= config.min_coverage]
+    if not firsts:
+        return []
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if area <= SINGLE_AREA * model.footprint_area:
+        return _greedy(model, top, free, cell, config, firsts[0])
+    distinct: list[Candidate] = []
+    for c in firsts:
+        if all(not _same(model, c.placement, d.placement) for d in distinct):
+            distinct.append(c)
+        if len(distinct) == ALTERNATIVES:
+            break
+    runs = [_greedy(model, top, free, cell, config, first) for first in distinct]
+    return max(runs, key=lambda run: sum(c.coverage for c in run))
+
+
+def _same(model: ObjectModel, a: Placement, b: Placement) -> bool:
+    period = model.yaw_period or 2.0 * math.pi
+    turn = abs((a.yaw - b.yaw + period / 2) % period - period / 2)
+    return math.hypot(a.x - b.x, a.y - b.y) < DISTINCT[0] and turn < DISTINCT[1]
+
+
+def _greedy(
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    cell: float,
+    config: MatchConfig,
+    first: Candidate,
+) -> list[Candidate]:
+    """``first``, then greedily the best placement over the points no placement covers yet."""
     found: list[Candidate] = []
     remaining = top
-    while len(found) < config.max_objects and len(remaining) > 0:
-        candidate = best_placement(model, remaining, free, cell, config)
-        if candidate is None or candidate.coverage < config.min_coverage:
-            break
+    candidate: Candidate | None = first
+    while candidate is not None and candidate.coverage >= config.min_coverage:
         found.append(candidate)
         xyh = np.column_stack([remaining, np.full(len(remaining), model.height)])
         local = model.local(xyh, candidate.placement)
         remaining = remaining[~model.inside_footprint(local, config.border)]
+        if len(found) >= config.max_objects or len(remaining) == 0:
+            break
+        candidate = best_placement(model, remaining, free, cell, config)
     return found

@@ -29,12 +29,12 @@ import numpy as np
 
 from examples.coordinator_common import coordinator, open_session, parser
 from objectgrabber.bus.errors import BusError
+from objectgrabber.placement import placement_error
 from objectgrabber.sdk import ManipFailed, SimClient, object_pose
 from objectgrabber.sdk.gripper import GripperClient
 from robots.catalogue import load_object_catalogue
 from schemas.codes import GripperCommand, ManipReturn, ObjectId
 from schemas.geometry import PoseStamped
-from services.coordinator.placement import placement_error
 
 #: The region of the table both arms reach [m] (x, y in system_ref_frame).
 REGION_X = (0.50, 0.72)

@@ -166,6 +166,7 @@ class ErrorCode:
     READ_ONLY_PARAM = "read_only_param"
     UNKNOWN_MODEL = "unknown_model"
     UNKNOWN_GOAL = "unknown_goal"
+    NO_DEPTH = "no_depth"
     INTERNAL = "internal_error"
     UNAVAILABLE = "unavailable"
 

@@ -108,6 +108,8 @@ JOINT_STATES = "joint_states"
 CLOCK = "clock"
 OBJECT_FINDER = "object_finder"
 COORDINATOR = "coordinator"
+CAMERA_INFO = "camera/info"
+CAMERA_DEPTH = "camera/depth"
 #: Every action of a fleet.
 ACTIONS = (COORDINATOR, OBJECT_GRABBER, CART_MOVE, FOLLOW_JOINT_TRAJECTORY)
 

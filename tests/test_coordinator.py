@@ -17,13 +17,13 @@ from conftest import ROOT, FleetHandle, shared_fleet
 
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError
+from objectgrabber.placement import placement_error
 from objectgrabber.sdk import Coordinator, ManipFailed, SimClient, object_pose
 from objectgrabber.sdk.gripper import GripperClient
 from robots.catalogue import load_object_catalogue
 from schemas.codes import GoalStatus, ManipFeedback, ManipReturn, ManipTask, PerceptionSource
 from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal, CoordinatorResult
 from schemas.geometry import Pose
-from services.coordinator.placement import placement_error
 
 pytestmark = pytest.mark.slow
 

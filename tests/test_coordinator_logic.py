@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from objectgrabber.placement import yaw_of
 from objectgrabber.sdk import object_pose
 from robots.catalogue import load_object_catalogue
 from schemas.codes import (
@@ -30,7 +31,6 @@ from schemas.object_finder import FindReply, FoundObject
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
 from services.coordinator.errors import ManipFailure, TaskCancelled
 from services.coordinator.layers import GrabberOutcome
-from services.coordinator.placement import yaw_of
 from services.coordinator.tasks import STAGES, Coordinator, Progress
 
 BLOCK = 1000

@@ -12,6 +12,7 @@ import zenoh
 from objectgrabber.bus.session import open_client
 from objectgrabber.sdk.coordinator import Coordinator
 from objectgrabber.sdk.errors import ManipFailed, MotionFailed, TaskFailed
+from objectgrabber.sdk.object_finder import ObjectFinder
 from objectgrabber.sdk.object_grabber import ObjectGrabber
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from schemas.geometry import Header, PoseStamped
@@ -36,6 +37,7 @@ __all__ = [
     "HardwareClient",
     "ManipFailed",
     "MotionFailed",
+    "ObjectFinder",
     "ObjectGrabber",
     "SimClient",
     "TaskFailed",

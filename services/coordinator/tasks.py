@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from objectgrabber.bus.action import GoalHandle
+from objectgrabber.placement import distance_xy, placement_error, stack_pose
 from robots.catalogue import Catalogue, ObjectSpec
 from schemas.codes import (
     ActionCode,
@@ -32,7 +33,6 @@ from schemas.object_finder import FindReply
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal
 from services.coordinator.errors import ManipFailure, TaskCancelled
 from services.coordinator.layers import CellLayers, GrabberOutcome
-from services.coordinator.placement import distance_xy, placement_error, stack_pose
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,224 @@
+"""Template search: where a model's top face best covers the points seen at its height.
+
+Per candidate yaw the top-layer points are turned into the model's axes and binned into an
+occupancy grid; a box filter the size of the footprint counts the occupied cells under every
+placement, and a larger one the occupied cells in the ring around it. A third counts the cells
+inside the footprint (less a cell at its edge) where the *surface* shows: free space, which a
+resting object would hide. The score is the covered fraction minus ``free_weight`` times the free
+fraction minus ``border_weight`` times the ring's occupied fraction: a placement straddling two
+touching objects covers surface seen between them, and of two flush ones the placement flush with
+the outer edges wins over one straddling the seam. Cells hidden from the camera (behind a taller
+object) are neither covered nor free: occlusion lowers the coverage only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from services.object_finder.clusters import occupied
+from services.object_finder.config import MatchConfig
+from services.object_finder.models import Array, ObjectModel, Placement
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A placement found by the search and the fraction of its footprint covered (0–1)."""
+
+    placement: Placement
+    coverage: float
+    score: float
+
+
+def _disk(radius_cells: float) -> NDArray[np.float64]:
+    r = math.ceil(radius_cells)
+    u, v = np.mgrid[-r : r + 1, -r : r + 1]
+    return (u * u + v * v <= radius_cells * radius_cells).astype(float)
+
+
+def _grid(points: Array, cell: float, pad: float) -> tuple[NDArray[np.float64], Array]:
+    """Occupancy of ``points`` (x, y) [m] in cells of ``cell`` [m], ``pad`` [m] around; returns
+    the grid and the centre of cell (0, 0)."""
+    low = points.min(axis=0) - pad
+    size = np.ceil((points.max(axis=0) + pad - low) / cell).astype(int) + 1
+    index = np.floor((points - low) / cell).astype(int)
+    grid = np.zeros(size, dtype=float)
+    grid[index[:, 0], index[:, 1]] = 1.0
+    return grid, low + cell / 2.0
+
+
+def cells(points: Array, cell: float) -> Array:
+    """The centres of the cells of ``cell`` [m] that hold any of ``points`` (x, y) [m]."""
+    if len(points) == 0:
+        return points
+    grid, low = occupied(points, cell)
+    return np.asarray((np.argwhere(grid) + low + 0.5) * cell, dtype=np.float64)
+
+
+def best_placement(
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+) -> Candidate | None:
+    """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
+    with ``free`` (x, y) [m] the centres of the cells where the surface itself was seen
+    (:func:`cells`)."""
+    found = placements(model, top, free, cell, config)
+    return found[0] if found else None
+
+
+def placements(
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+) -> list[Candidate]:
+    """The best placement of each searched yaw, best score first (see :func:`best_placement`)."""
+    if len(top) == 0:
+        return []
+    half = model.half_extents
+    pad = float(np.hypot(half[0], half[1])) + config.border + cell
+    ring = config.border / cell
+    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
+    free = free[((free >= low) & (free <= high)).all(axis=1)]
+    found: list[Candidate] = []
+    for yaw in _yaws(model, top, cell, config):
+        c, s = math.cos(yaw), math.sin(yaw)
+        turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
+        grid, origin = _grid(turned, cell, pad)
+        seen = _occupancy(free, c, s, origin, grid.shape, cell)
+        if model.round:
+            inner = _disk(half[0] / cell)
+            outer = _disk(half[0] / cell + ring)
+            core = _disk(max(half[0] / cell - 1.0, 0.5))
+            covered = ndimage.correlate(grid, inner, mode="constant")
+            around = ndimage.correlate(grid, outer, mode="constant") - covered
+            surface = ndimage.correlate(seen, core, mode="constant")
+            area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
+        else:
+            size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
+            big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
+            small = (max(1, size[0] - 2), max(1, size[1] - 2))
+            area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
+            core_area = small[0] * small[1]
+            covered = ndimage.uniform_filter(grid, size, mode="constant") * area
+            around = ndimage.uniform_filter(grid, big, mode="constant") * (big[0] * big[1])
+            around -= covered
+            surface = ndimage.uniform_filter(seen, small, mode="constant") * core_area
+        score = (
+            covered / area
+            - config.free_weight * surface / core_area
+            - config.border_weight * around / max(ring_area, 1.0)
+        )
+        i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+        u, v = origin + cell * np.array([i, j], dtype=float)
+        if not model.round:  # an even window's centre is half a cell before its index
+            u -= cell / 2 if size[0] % 2 == 0 else 0.0
+            v -= cell / 2 if size[1] % 2 == 0 else 0.0
+        x, y = c * u - s * v, s * u + c * v
+        coverage = float(covered[i, j] / area)
+        placement = Placement(float(x), float(y), float(yaw))
+        found.append(Candidate(placement, coverage, float(score[i, j])))
+    return sorted(found, key=lambda c: -c.score)
+
+
+#: A cluster whose top covers at most this many times the footprint's area is one object: its
+#: principal axis gives the yaw, and only a few steps around it are searched.
+SINGLE_AREA = 1.3
+#: Search steps on each side of the principal axis for a single object.
+AXIS_STEPS = 2
+
+
+def _yaws(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> list[float]:
+    """The yaws [rad] to search: one for a round model; a few around the principal axis of the
+    points of a single elongated object; else every ``yaw_step`` over the symmetry's period."""
+    if model.round:
+        return [0.0]
+    step = math.radians(config.yaw_step)
+    half = model.half_extents
+    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3:
+        centred = top - top.mean(axis=0)
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+        along = math.atan2(axis[1], axis[0]) - (0.0 if half[0] >= half[1] else math.pi / 2)
+        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)]
+    period = model.yaw_period or 2.0 * math.pi
+    return list(np.arange(0.0, period, step))
+
+
+def _occupancy(
+    points: Array, c: float, s: float, origin: Array, shape: tuple[int, ...], cell: float
+) -> NDArray[np.float64]:
+    """Occupancy of ``points`` (x, y) [m] turned by the yaw (cos ``c``, sin ``s``) in a grid of
+    ``shape`` whose cell (0, 0) is centred at ``origin``."""
+    grid = np.zeros(shape, dtype=float)
+    if len(points) == 0:
+        return grid
+    turned = np.column_stack(
+        [c * points[:, 0] + s * points[:, 1], -s * points[:, 0] + c * points[:, 1]]
+    )
+    index = np.floor((turned - origin) / cell + 0.5).astype(int)
+    keep = (index >= 0).all(axis=1) & (index < shape).all(axis=1)
+    grid[index[keep, 0], index[keep, 1]] = 1.0
+    return grid
+
+
+#: How many distinct first placements a cluster of several objects tries.
+ALTERNATIVES = 3
+#: First placements closer than this in position [m] and yaw [rad] are the same one.
+DISTINCT = (0.015, math.radians(12.0))
+
+
+def search(
+    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+) -> list[Candidate]:
+    """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m]: take the best
+    one covering at least ``min_coverage``, drop the points under it, repeat. A cluster larger
+    than one object tries the :data:`ALTERNATIVES` best distinct first placements and keeps
+    the sequence covering the most (a first placement straddling two touching objects takes
+    both's points and leaves the second unfound). ``free`` (x, y) [m]: the centres of the cells
+    where the surface itself was seen."""
+    firsts = placements(model, top, free, cell, config)
+    firsts = [c for c in firsts if c.coverage >= config.min_coverage]
+    if not firsts:
+        return []
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if area <= SINGLE_AREA * model.footprint_area:
+        return _greedy(model, top, free, cell, config, firsts[0])
+    distinct: list[Candidate] = []
+    for c in firsts:
+        if all(not _same(model, c.placement, d.placement) for d in distinct):
+            distinct.append(c)
+        if len(distinct) == ALTERNATIVES:
+            break
+    runs = [_greedy(model, top, free, cell, config, first) for first in distinct]
+    return max(runs, key=lambda run: sum(c.coverage for c in run))
+
+
+def _same(model: ObjectModel, a: Placement, b: Placement) -> bool:
+    period = model.yaw_period or 2.0 * math.pi
+    turn = abs((a.yaw - b.yaw + period / 2) % period - period / 2)
+    return math.hypot(a.x - b.x, a.y - b.y) < DISTINCT[0] and turn < DISTINCT[1]
+
+
+def _greedy(
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    cell: float,
+    config: MatchConfig,
+    first: Candidate,
+) -> list[Candidate]:
+    """``first``, then greedily the best placement over the points no placement covers yet."""
+    found: list[Candidate] = []
+    remaining = top
+    candidate: Candidate | None = first
+    while candidate is not None and candidate.coverage >= config.min_coverage:
+        found.append(candidate)
+        xyh = np.column_stack([remaining, np.full(len(remaining), model.height)])
+        local = model.local(xyh, candidate.placement)
+        remaining = remaining[~model.inside_footprint(local, config.border)]
+        if len(found) >= config.max_objects or len(remaining) == 0:
+            break
+        candidate = best_placement(model, remaining, free, cell, config)
+    return found

@@ -7,13 +7,14 @@
    from above are no match, and what floats (a held object, the gripper) shows the surface
    through its footprint and is refused.
 3. Per catalogue object, the points at its top face's height are split into clusters and
-   searched for placements of its top face (:mod:`.search`).
+   searched for placements of its top face (:mod:`.search`): on the surface, and on top of
+   any catalogue object (a stack: the top face one object's height higher).
 4. Every match is fitted to its model in 3D (:mod:`.refine`) with the points nearest to it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -52,6 +53,8 @@ class ObjectFinder:
         self.catalogue = catalogue
         self.config = config
         self.models = {oid: ObjectModel(spec) for oid, spec in catalogue.items()}
+        #: The heights [m] an object may rest at: the surface, or on top of a catalogue object.
+        self._bases = (0.0, *sorted({m.height for m in self.models.values()}))
 
     def recognises(self, object_id: int) -> bool:
         """Whether ``object_id`` is 0 (everything), TABLE_SURFACE or a catalogue object."""
@@ -142,13 +145,16 @@ class ObjectFinder:
     def _match(self, models: list[ObjectModel], xyh: Array) -> list[Match]:
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
-        free = cells(xyh[np.abs(xyh[:, 2]) < match_cfg.layer, :2], seg.cell)
-        for model in models:
-            layer = np.abs(xyh[:, 2] - model.height) < match_cfg.layer
-            top = xyh[layer, :2]
-            for group in clusters(top, 2 * seg.cell, seg.min_cluster_points):
-                for candidate in search(model, top[group], free, seg.cell, match_cfg):
-                    matches.append(Match(model, candidate.placement, candidate.coverage))
+        for base in self._bases:
+            # what an object resting at this height would hide: the level it rests on
+            free = cells(xyh[np.abs(xyh[:, 2] - base) < match_cfg.layer, :2], seg.cell)
+            for model in models:
+                layer = np.abs(xyh[:, 2] - base - model.height) < match_cfg.layer
+                top = xyh[layer, :2]
+                for group in clusters(top, 2 * seg.cell, seg.min_cluster_points):
+                    for candidate in search(model, top[group], free, seg.cell, match_cfg):
+                        placement = replace(candidate.placement, base=base)
+                        matches.append(Match(model, placement, candidate.coverage))
         return [m for m in self._fit(matches, xyh) if not self._floating(m, xyh)]
 
     def _floating(self, match: Match, xyh: Array) -> bool:
@@ -171,7 +177,7 @@ class ObjectFinder:
         for k, m in enumerate(matches):
             local = m.model.local(body, m.placement)
             near = m.model.inside_footprint(local, refine_cfg.margin)
-            near &= local[:, 2] < m.model.height / 2 + refine_cfg.margin
+            near &= np.abs(local[:, 2]) < m.model.height / 2 + refine_cfg.margin
             distances[k, near] = np.abs(m.model.signed_distance(local[near]))
         owner = np.argmin(distances, axis=0)
         owned = np.isfinite(distances.min(axis=0))
@@ -189,7 +195,7 @@ class ObjectFinder:
     def _report(self, match: Match, surface: Surface, stamp: float) -> FoundObject:
         p = match.placement
         a, b, c = surface.coefficients
-        z = a * p.x + b * p.y + c + match.model.height / 2
+        z = a * p.x + b * p.y + c + p.base + match.model.height / 2
         pose = tf.yaw_pose(p.x, p.y, float(z), match.model.fold_yaw(p.yaw))
         return FoundObject(
             match.model.spec.id, PoseStamped(pose, self._header(stamp)), match.fit_error

@@ -20,11 +20,14 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Placement:
-    """Where a model rests: centre x, y [m] and yaw [rad] about the surface normal."""
+    """Where a model rests: centre x, y [m], yaw [rad] about the surface normal, and the height
+    [m] of what it rests on above the surface (0: the surface; a stack: the object below's
+    height)."""
 
     x: float
     y: float
     yaw: float
+    base: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,8 @@ class ObjectModel:
         c, s = math.cos(placement.yaw), math.sin(placement.yaw)
         dx = xyh[:, 0] - placement.x
         dy = xyh[:, 1] - placement.y
-        return np.column_stack([c * dx + s * dy, -s * dx + c * dy, xyh[:, 2] - self.height / 2])
+        h = xyh[:, 2] - placement.base - self.height / 2
+        return np.column_stack([c * dx + s * dy, -s * dx + c * dy, h])
 
     def signed_distance(self, local: Array) -> Array:
         """Signed distance [m] of points in the object frame to its surface (< 0 inside)."""

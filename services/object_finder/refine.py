@@ -20,7 +20,7 @@ def refine(
 
     def placement(params: Array) -> Placement:
         yaw = start.yaw if model.round else float(params[2])
-        return Placement(float(params[0]), float(params[1]), yaw)
+        return Placement(float(params[0]), float(params[1]), yaw, start.base)
 
     def residuals(params: Array) -> Array:
         return model.signed_distance(model.local(xyh, placement(params)))

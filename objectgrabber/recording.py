@@ -107,6 +107,23 @@ class RunRecorder:
         return self._recording
 
 
+#: Smallest vertical span of a joint's position panel [rad]: a joint that barely moves (0.8 mrad)
+#: is drawn as the flat line it is, not as a full-height move.
+MIN_POSITION_SPAN = 0.1
+
+
+def position_span(q: list[float], min_span: float = MIN_POSITION_SPAN) -> tuple[float, float]:
+    """The y range [rad] of a position panel: the data with 5 % margins, at least ``min_span``
+    [rad] tall, centred on the data."""
+    lo, hi = min(q), max(q)
+    margin = 0.05 * (hi - lo)
+    lo, hi = lo - margin, hi + margin
+    if hi - lo < min_span:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - 0.5 * min_span, mid + 0.5 * min_span
+    return lo, hi
+
+
 def plot_joints(states: list[JointState], robot: str, path: Path) -> Path:
     """Executed joint positions [rad] and velocities [rad/s] against the limits, one row per
     joint."""
@@ -124,6 +141,7 @@ def plot_joints(states: list[JointState], robot: str, path: Path) -> Path:
         v = [s.velocity[j] for s in states]
         axes[j][0].plot(t, q, color="tab:blue", lw=1.2)
         axes[j][0].set_ylabel(name.replace("_joint", ""), fontsize=8)
+        axes[j][0].set_ylim(*position_span(q))
         axes[j][1].plot(t, v, color="tab:orange", lw=1.2)
         limit = arm.velocity_limits[j]
         for sign in (-1, 1):

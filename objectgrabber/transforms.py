@@ -51,6 +51,11 @@ def from_rpy(xyz: Sequence[float], rpy: Sequence[float]) -> Matrix:
     return x
 
 
+def rpy(x: Matrix) -> NDArray[np.float64]:
+    """A transform's URDF roll-pitch-yaw [rad] (fixed axes x, y, z): :func:`from_rpy`'s inverse."""
+    return np.asarray(pin.rpy.matrixToRpy(np.asarray(x)[:3, :3]), dtype=float)
+
+
 def rotation_z(yaw: float, xyz: Sequence[float] = (0.0, 0.0, 0.0)) -> Matrix:
     """A turn by ``yaw`` [rad] about z, at the translation ``xyz`` [m]."""
     return from_rpy(xyz, (0.0, 0.0, yaw))

@@ -297,9 +297,13 @@ class Catalogue(Mapping[int, EntryT], Generic[EntryT]):
         return len(self._entries)
 
     def by_name(self, name: str) -> EntryT | None:
-        """The entry called ``name`` (case-insensitive), or None."""
-        for entry in self._entries.values():
-            if entry.name.lower() == name.lower():
+        """The entry called ``name`` (case-insensitive), or None: its catalogue name
+        (``TOY_BLOCK_ID``) or its file's stem, which is the name the simulator's models use
+        (``toy_block``)."""
+        wanted = name.lower()
+        for entry_id, entry in self._entries.items():
+            stem = self._sources[entry_id].stem.lower() if entry_id in self._sources else ""
+            if wanted in (entry.name.lower(), stem):
                 return entry
         return None
 
@@ -308,8 +312,14 @@ class Catalogue(Mapping[int, EntryT], Generic[EntryT]):
         return self._sources[entry_id]
 
     def known(self) -> str:
-        """The known entries as ``"1000 TOY_BLOCK_ID, 1001 COKE_CAN_UPRIGHT"``."""
-        return ", ".join(f"{e.id} {e.name}" for e in self._entries.values()) or "none"
+        """The known entries as ``"1000 TOY_BLOCK_ID (toy_block), 1001 …"``."""
+        return (
+            ", ".join(
+                f"{e.id} {e.name}" + (f" ({self._sources[i].stem})" if i in self._sources else "")
+                for i, e in self._entries.items()
+            )
+            or "none"
+        )
 
 
 class Catalogues(NamedTuple):

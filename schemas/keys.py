@@ -72,7 +72,7 @@ def hw_key(fleet: str, operation: str) -> str:
 
 def action_key(action: str, part: str) -> str:
     """``<action>/_action/<part>`` for an action's base key (``send_goal``, ``status``, …)."""
-    return f"{action}/_action/{part}"
+    return f"{action}/{ACTION}/{part}"
 
 
 def feedback_key(action: str, goal_id: str) -> str:
@@ -83,6 +83,27 @@ def feedback_key(action: str, goal_id: str) -> str:
 def supervisor_key(fleet: str, what: str) -> str:
     """``grabber/<fleet>/_supervisor/<what>``: the supervisor's own keys (state, control)."""
     return service_key(fleet, f"{SUPERVISOR}/{what}")
+
+
+def node_info_key(fleet: str, name: str) -> str:
+    """``grabber/<fleet>/_node/<name>``: what service ``name`` declares (a query)."""
+    return service_key(fleet, f"{NODE}/{name}")
+
+
+def node_info_pattern(fleet: str | None = None) -> str:
+    """Every service's node-info key, of one fleet or of all (``grabber/*/_node/*``)."""
+    return f"{fleet_prefix(fleet) if fleet else ROOT + '/*'}/{NODE}/*"
+
+
+def params_key(fleet: str) -> str:
+    """``grabber/<fleet>/params``: a query answers every parameter at once."""
+    return service_key(fleet, PARAMS)
+
+
+def json_mirror_key(fleet: str, topic: str) -> str:
+    """``grabber/<fleet>/json/<topic>``: the publication ``topic`` in JSON, published while
+    something subscribes to it (for Zenoh tools that cannot read msgpack)."""
+    return service_key(fleet, f"{JSON_MIRROR}/{topic}")
 
 
 def resolve(key: str, fleet: str | None) -> str:
@@ -111,6 +132,8 @@ COORDINATOR = "coordinator"
 #: Every action of a fleet.
 ACTIONS = (COORDINATOR, OBJECT_GRABBER, CART_MOVE, FOLLOW_JOINT_TRAJECTORY)
 
+#: The chunk under which an action's parts live (``<action>/_action/<part>``).
+ACTION = "_action"
 # An action's parts (``<action>/_action/<part>``): three calls and two publications.
 SEND_GOAL = "send_goal"
 GET_RESULT = "get_result"
@@ -150,3 +173,11 @@ HW_OPERATIONS = (VACUUM, FINGERS, HW_STATE)
 
 #: The supervisor's keys (``_supervisor/<what>``).
 SUPERVISOR = "_supervisor"
+#: Each service's node info (``_node/<name>``).
+NODE = "_node"
+#: The JSON mirror of a fleet's publications (``json/<topic>``).
+JSON_MIRROR = "json"
+#: Publications whose current value a late subscriber can also ask for with a query on the
+#: same key (as a ROS 2 transient-local topic gives it): an action's status, the gripper
+#: hardware's state.
+LATCHED_SUFFIXES = (f"{ACTION}/{STATUS}", f"{HW}/{HW_STATE}")

@@ -1,4 +1,5 @@
-"""Parameter store messages: ``params/<name>`` (read) and ``params/<name>/set`` (write)."""
+"""Parameter store messages: ``params/<name>`` (read), ``params/<name>/set`` (write) and
+``params`` (every parameter)."""
 
 from __future__ import annotations
 
@@ -21,3 +22,9 @@ class ParamSetRequest(msgspec.Struct, forbid_unknown_fields=True):
     """A new value for a parameter."""
 
     value: ParamValue
+
+
+class ParamTable(msgspec.Struct):
+    """Every parameter of a fleet: the reply to a query on ``grabber/<fleet>/params``."""
+
+    params: dict[str, ParamValue]

@@ -5,8 +5,8 @@
 * ``get_result``: ``{"goal_id"}``, held until the goal ends → ``{"goal_id", "status", "result"}``;
   an unknown id is the error ``unknown_goal``. Results are kept for :data:`RESULT_RETENTION` s.
 * ``cancel_goal``: ``{"goal_id"}`` (``""`` = all) → ``{"return_code", "goals_canceling"}``.
-* ``feedback/<goal_id>`` and ``status`` publications; a liveliness token ``_action/server`` lets
-  clients notice a server that dies mid-goal.
+* ``feedback/<goal_id>`` and ``status`` publications (a query on ``status`` answers every goal
+  kept); a liveliness token ``_action/server`` lets clients notice a server that dies mid-goal.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from schemas.action import (
     StatusMessage,
 )
 from schemas.codes import CancelReturn, ErrorCode, GoalStatus
+from schemas.sim import Empty
 
 log = logging.getLogger(__name__)
 
@@ -169,6 +170,13 @@ class ActionServer(Generic[Goal, Result]):
                 self._cancel,
                 name=f"{self.name}/cancel_goal",
             ),
+            Service(
+                session,
+                keys.action_key(key, keys.STATUS),
+                Empty,
+                lambda _request: self.status(),
+                name=f"{self.name}/status",
+            ),
         ]
         self._result_q = session.declare_queryable(
             keys.action_key(key, keys.GET_RESULT), self._get_result
@@ -284,6 +292,16 @@ class ActionServer(Generic[Goal, Result]):
         with self._lock:
             entries = [GoalStatusEntry(g.goal_id, int(g.status)) for g in self._goals.values()]
         self._status_pub.put(codec.encode(StatusMessage(entries), codec.WireFormat.MSGPACK))
+
+    def status(self) -> StatusMessage:
+        """Every goal kept (running ones and the results of the last
+        :data:`RESULT_RETENTION` s): the answer to a query on ``status``, which a late
+        subscriber asks as a transient-local ROS 2 topic would give it."""
+        with self._lock:
+            self._prune()
+            return StatusMessage(
+                [GoalStatusEntry(g.goal_id, int(g.status)) for g in self._goals.values()]
+            )
 
     def _prune(self) -> None:
         now = time.monotonic()

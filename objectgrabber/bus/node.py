@@ -22,26 +22,51 @@ from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
 from objectgrabber.bus.subscriber import Subscriber
 from schemas import keys
+from schemas.introspection import Endpoint, NodeInfo, type_name
 
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
 
-class Publisher:
-    """A msgpack publisher on a fleet key."""
+def has_subscribers(publisher: zenoh.Publisher) -> bool:
+    """Whether any subscriber matches ``publisher``'s key now (≈ 3 µs)."""
+    status: Any = publisher.matching_status  # a MatchingStatus at run time (the stub says bool)
+    return bool(status.matching)
 
-    def __init__(self, session: zenoh.Session, key: str) -> None:
+
+class Publisher:
+    """A msgpack publisher on a fleet key, with an optional JSON mirror on ``mirror_key``
+    that encodes and publishes only while something subscribes to it."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        message_type: Any = None,
+        mirror_key: str | None = None,
+    ) -> None:
         self.key = key
+        #: The published message type's name (from ``message_type``, else the first message).
+        self.type_name = type_name(message_type)
         self._pub = session.declare_publisher(key, encoding=codec.MSGPACK)
+        self._mirror = (
+            session.declare_publisher(mirror_key, encoding=codec.JSON) if mirror_key else None
+        )
 
     def put(self, message: Any) -> None:
-        """Publish a Struct (msgpack)."""
+        """Publish a Struct (msgpack; JSON on the mirror too while it has a subscriber)."""
+        if not self.type_name:
+            self.type_name = type_name(type(message))
         self._pub.put(codec.encode(message, codec.WireFormat.MSGPACK))
+        if self._mirror is not None and has_subscribers(self._mirror):
+            self._mirror.put(codec.encode(message, codec.WireFormat.JSON))
 
     def close(self) -> None:
-        """Undeclare the publisher."""
+        """Undeclare the publisher (and its mirror)."""
         self._pub.undeclare()
+        if self._mirror is not None:
+            self._mirror.undeclare()
 
 
 class Node:
@@ -57,7 +82,10 @@ class Node:
         self.depends = tuple(depends)
         self._closables: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._info_queryable: zenoh.Queryable[None] | None = None
         self._stop = threading.Event()
+        self._publishers: list[tuple[str, Publisher]] = []
+        self._info = NodeInfo(self.name, self.fleet)
 
     def key(self, relative: str) -> str:
         """``grabber/<fleet>/<relative>``."""
@@ -74,12 +102,20 @@ class Node:
         svc: Service[Any] = Service(
             self.session, self.key(relative), request_type, handler, name=relative, **kwargs
         )
+        self._info.services.append(Endpoint(relative, type_name(request_type)))
         self._closables.append(svc)
         return svc
 
-    def publisher(self, relative: str) -> Publisher:
-        """A msgpack publisher on ``grabber/<fleet>/<relative>``."""
-        pub = Publisher(self.session, self.key(relative))
+    def publisher(self, relative: str, message_type: Any = None) -> Publisher:
+        """A msgpack publisher on ``grabber/<fleet>/<relative>``, mirrored in JSON on
+        ``grabber/<fleet>/json/<relative>`` for as long as something subscribes there."""
+        pub = Publisher(
+            self.session,
+            self.key(relative),
+            message_type,
+            mirror_key=keys.json_mirror_key(self.fleet, relative),
+        )
+        self._publishers.append((relative, pub))
         self._closables.append(pub)
         return pub
 
@@ -91,6 +127,7 @@ class Node:
     ) -> Subscriber[T]:
         """A typed subscriber of ``grabber/<fleet>/<relative>`` (see :class:`Subscriber`)."""
         sub = Subscriber(self.session, self.key(relative), message_type, callback)
+        self._info.subscribers.append(Endpoint(relative, type_name(message_type)))
         self._closables.append(sub)
         return sub
 
@@ -124,6 +161,7 @@ class Node:
             accept=accept,
             code_field=code_field,
         )
+        self._info.actions.append(Endpoint(relative, type_name(goal_type)))
         self._closables.append(server)
         return server
 
@@ -163,8 +201,37 @@ class Node:
         reply = ServiceClient[Any](self.session, keys.param_key(self.fleet, name)).call(None)
         return reply["value"]
 
+    def info(self) -> NodeInfo:
+        """What this service declares (its publishers' types as known so far)."""
+        publishers = [Endpoint(relative, pub.type_name) for relative, pub in self._publishers]
+        return NodeInfo(
+            self.name,
+            self.fleet,
+            list(self._info.services),
+            list(self._info.actions),
+            publishers,
+            list(self._info.subscribers),
+        )
+
+    def _on_info_query(self, query: zenoh.Query) -> None:
+        with query:
+            try:
+                fmt = codec.format_of(query.encoding)
+            except codec.UnsupportedEncodingError:
+                fmt = codec.WireFormat.JSON
+            query.reply(
+                keys.node_info_key(self.fleet, self.name),
+                codec.encode(self.info(), fmt),
+                encoding=fmt.value,
+            )
+
     def ready(self) -> None:
-        """Declare the liveliness token: the supervisor and clients now see this service."""
+        """Declare the liveliness token and the node-info queryable: the supervisor and
+        clients now see this service."""
+        if self._info_queryable is None:
+            self._info_queryable = self.session.declare_queryable(
+                keys.node_info_key(self.fleet, self.name), self._on_info_query
+            )
         if self._token is None:
             self._token = self.session.liveliness().declare_token(
                 keys.liveliness_key(self.fleet, self.name)
@@ -191,6 +258,9 @@ class Node:
         if self._token is not None:
             self._token.undeclare()
             self._token = None
+        if self._info_queryable is not None:
+            self._info_queryable.undeclare()
+            self._info_queryable = None
         for obj in reversed(self._closables):
             try:
                 obj.close()

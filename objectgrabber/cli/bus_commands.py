@@ -1,28 +1,35 @@
-"""CLI commands on the bus: router, list, service call, topic echo, param, interface."""
+"""CLI commands on the bus: router, list, service call|list, interface list|show."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import re
 import signal
-import sys
 import threading
-import time
 from typing import Any
 
+import msgspec
+
+from objectgrabber import discovery
 from objectgrabber.bus import codec
 from objectgrabber.bus.service import ServiceClient
 from objectgrabber.bus.session import default_endpoints, open_router
 from objectgrabber.cli.common import (
     EXIT_NO_SERVICE,
     EXIT_USAGE,
+    KEY_RULE,
     CliExit,
+    add_fleet_argument,
     emit,
+    no_more,
     parse_json_arg,
     session,
+    split_target,
 )
+from objectgrabber.cli.node_commands import list_graph
+from objectgrabber.cli.output import dumps, interface_of_message
 from objectgrabber.fleet_status import live_services
-from schemas import keys, registry
+from schemas import registry
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -44,122 +51,125 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 def cmd_list(args: argparse.Namespace) -> int:
     """List the live services (liveliness tokens) of one fleet or of all."""
+    fleet = args.fleet or args.fleet_option
     with session(args) as s:
-        fleets = live_services(s, args.fleet, timeout=args.timeout)
+        fleets = live_services(s, fleet, timeout=args.timeout)
     if args.json:
         emit(args, fleets)
         return 0
     if not fleets:
-        where = f"fleet {args.fleet!r}" if args.fleet else "any fleet"
+        where = f"fleet {fleet!r}" if fleet else "any fleet"
         print(f"no services of {where} are running")
-        return EXIT_NO_SERVICE if args.fleet else 0
-    for fleet, services in fleets.items():
-        print(f"fleet {fleet}")
-        for name, state in services.items():
-            print(f"  {name:<18} {state}")
+        return EXIT_NO_SERVICE if fleet else 0
+    for name, services in fleets.items():
+        print(f"fleet {name}")
+        for service, state in services.items():
+            print(f"  {service:<18} {state}")
     return 0
 
 
 def cmd_service_call(args: argparse.Namespace) -> int:
     """Call a service with a JSON payload and print its reply."""
-    key = keys.resolve(args.key, args.fleet)
-    payload = parse_json_arg(args.payload)
+    key, rest = split_target(args.words, args.fleet, "service")
+    text = rest[0] if rest else None
+    no_more(rest[1:], "payload")
+    payload = parse_json_arg(text)
     with session(args) as s:
         client: ServiceClient[Any] = ServiceClient(
             s, key, timeout=args.timeout, fmt=codec.WireFormat.JSON
         )
-        reply = client.call(payload if args.payload is not None else None)
-    emit(args, reply)
+        reply = client.call(payload if text is not None else None)
+    emit(args, reply, key)
     return 0
 
 
-def cmd_topic_echo(args: argparse.Namespace) -> int:
-    """Print publications on a key as JSON until ``--count`` messages or ``--timeout``."""
-    key = keys.resolve(args.key, args.fleet)
-    received = 0
-    done = threading.Event()
-    lock = threading.Lock()
-
-    def on_sample(sample: Any) -> None:
-        nonlocal received
-        try:
-            fmt = codec.format_of(sample.encoding)
-            value = codec.decode(sample.payload.to_bytes(), Any, fmt)
-        except Exception:
-            value = {"raw": sample.payload.to_bytes().decode("utf-8", "replace")}
-        with lock:
-            if done.is_set():
-                return
-            received += 1
-            if args.json:
-                print(json.dumps(value, separators=(",", ":")), flush=True)
-            else:
-                print(f"--- {sample.key_expr}\n{json.dumps(value, indent=2)}", flush=True)
-            if args.count and received >= args.count:
-                done.set()
-
-    with session(args) as s:
-        sub = s.declare_subscriber(key, on_sample)
-        try:
-            deadline = time.monotonic() + args.duration if args.duration else None
-            while not done.wait(0.1):
-                if deadline is not None and time.monotonic() > deadline:
-                    break
-        except KeyboardInterrupt:
-            pass
-        finally:
-            done.set()
-            sub.undeclare()
-    if args.count and received < args.count:
-        print(f"grabber: got {received} of {args.count} messages on {key}", file=sys.stderr)
-        return EXIT_NO_SERVICE if received == 0 else 1
-    return 0
+def cmd_service_list(args: argparse.Namespace) -> int:
+    """List the services the running services declare (``ros2 service list``)."""
+    return list_graph(args, discovery.services)
 
 
-def _param_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
+#: ``name [unit]`` or ````name```` ``[unit]`` in a docstring: the unit of a field.
+_UNIT = re.compile(r"`{0,2}(\w+)`{0,2}\s*\[([^\]]+)\]")
+#: Sphinx roles in docstrings, shown as their plain target: :class:`schemas.codes.X` → X.
+_ROLE = re.compile(r":\w+:`(?:[\w.]*\.)?(\w+)`")
 
 
-def cmd_param(args: argparse.Namespace) -> int:
-    """Read or write a parameter of a fleet."""
-    with session(args) as s:
-        if args.param_command == "get":
-            client: ServiceClient[Any] = ServiceClient(
-                s,
-                keys.param_key(args.fleet, args.name),
-                timeout=args.timeout,
-                fmt=codec.WireFormat.JSON,
+def plain_doc(message: type) -> str:
+    """A message's docstring on one line, without Sphinx markup."""
+    return _ROLE.sub(r"\1", " ".join((message.__doc__ or "").split())).replace("``", "")
+
+
+def field_units(message: type) -> dict[str, str]:
+    """Units its docstring gives the fields (``stamp [s, simulated]``, ``positions [rad]``)."""
+    fields = set(getattr(message, "__struct_fields__", ()))
+    units: dict[str, str] = {}
+    for word, unit in _UNIT.findall(message.__doc__ or ""):
+        for name in (word, word.removesuffix("s"), word.removesuffix("ies") + "y"):
+            if name in fields:
+                units.setdefault(name, unit)
+    return units
+
+
+def _field_lines(message: type[msgspec.Struct]) -> list[str]:
+    """One line per field: name, type, unit, default and constraints from the JSON schema,
+    the codes it carries."""
+    schema = msgspec.json.schema(message)
+    defs = schema.get("$defs", {})
+    ref = schema.get("$ref", "")
+    body = defs.get(ref.rsplit("/", 1)[-1], schema) if ref else schema
+    required = set(body.get("required", []))
+    interface = interface_of_message(message.__name__)
+    units = field_units(message)
+    lines = []
+    for name, prop in body.get("properties", {}).items():
+        kind = _type_text(prop)
+        limits = [
+            f"{word} {prop[k]}"
+            for k, word in (
+                ("exclusiveMinimum", ">"),
+                ("minimum", "≥"),
+                ("exclusiveMaximum", "<"),
+                ("maximum", "≤"),
             )
-            reply = client.call(None)
-        else:
-            client = ServiceClient(
-                s,
-                keys.param_set_key(args.fleet, args.name),
-                timeout=args.timeout,
-                fmt=codec.WireFormat.JSON,
-            )
-            reply = client.call({"value": _param_value(args.value)})
-    if args.json:
-        emit(args, reply)
-    else:
-        print(json.dumps(reply["value"]))
-    return 0
+            if k in prop
+        ]
+        default = "" if name in required else f" = {dumps(prop.get('default'), compact=True)}"
+        unit = f" [{units[name]}]" if name in units else ""
+        line = f"  {name}: {kind}{unit}{default}" + (f"  ({', '.join(limits)})" if limits else "")
+        enum = interface.codes.get(name) if interface else None
+        if enum is not None:
+            line += f"\n      {enum.__name__}: " + ", ".join(f"{m.name} {m.value}" for m in enum)
+        lines.append(line)
+    return lines
+
+
+def _type_text(prop: dict[str, Any]) -> str:
+    if "$ref" in prop:
+        return str(prop["$ref"]).rsplit("/", 1)[-1]
+    if "anyOf" in prop:
+        return " | ".join(_type_text(p) for p in prop["anyOf"])
+    kind = prop.get("type", "any")
+    if kind == "array":
+        return f"list[{_type_text(prop.get('items', {}))}]"
+    return "null" if kind == "null" else str(kind)
 
 
 def cmd_interface(args: argparse.Namespace) -> int:
-    """Show a message's JSON schema, or list the messages."""
+    """List the messages, or show one: its fields, units and codes (its schema with --json)."""
     if args.interface_command == "list":
         for name in registry.messages():
             print(name)
         return 0
     try:
-        schema = registry.schema(args.name)
+        message = registry.lookup(args.name)
     except KeyError as exc:
         raise CliExit(EXIT_USAGE, str(exc.args[0])) from exc
-    print(json.dumps(schema, indent=None if args.json else 2))
+    if args.json:
+        print(dumps(registry.schema(args.name), compact=True))
+        return 0
+    doc = plain_doc(message)
+    print(f"{message.__name__}: {doc}" if doc else message.__name__)
+    print("\n".join(_field_lines(message)))
     return 0
 
 
@@ -170,44 +180,31 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--peer", action="append", help="another router to link to (repeatable)")
     p.set_defaults(func=cmd_router)
 
-    p = sub.add_parser("list", parents=[common], help="list running services")
-    p.add_argument("fleet", nargs="?", help="only this fleet")
+    p = sub.add_parser("list", parents=[common], help="list running services and their state")
+    add_fleet_argument(p, optional=True)
     p.set_defaults(func=cmd_list)
 
-    p = sub.add_parser("service", help="call a service")
-    ssub = p.add_subparsers(dest="service_command", required=True)
-    c = ssub.add_parser("call", parents=[common], help="call KEY with a JSON payload")
-    c.add_argument("key", help="key expression, absolute or relative to --fleet")
-    c.add_argument("payload", nargs="?", help="request as JSON (omit for no payload)")
-    c.add_argument("--fleet", help="fleet for a relative KEY")
-    c.set_defaults(func=cmd_service_call)
-
-    p = sub.add_parser("topic", help="watch publications")
-    tsub = p.add_subparsers(dest="topic_command", required=True)
-    e = tsub.add_parser("echo", parents=[common], help="print messages published on KEY")
-    e.add_argument("key", help="key expression, absolute or relative to --fleet")
-    e.add_argument("--fleet", help="fleet for a relative KEY")
-    e.add_argument("--count", type=int, default=0, help="stop after N messages")
-    e.add_argument(
-        "--duration", type=float, default=0.0, help="stop after S seconds (default: Ctrl-C)"
+    p = sub.add_parser("service", help="call services, list them")
+    ssub = p.add_subparsers(dest="service_command", required=True, metavar="VERB")
+    c = ssub.add_parser(
+        "call",
+        parents=[common],
+        help="call a service with a JSON payload",
+        description=f"Call a service, named by {KEY_RULE}, with an optional JSON payload.",
     )
-    e.set_defaults(func=cmd_topic_echo)
-
-    p = sub.add_parser("param", help="read or write parameters")
-    psub = p.add_subparsers(dest="param_command", required=True)
-    g = psub.add_parser("get", parents=[common], help="read FLEET's parameter NAME")
-    g.add_argument("fleet")
-    g.add_argument("name")
-    g.set_defaults(func=cmd_param)
-    s = psub.add_parser("set", parents=[common], help="write FLEET's parameter NAME")
-    s.add_argument("fleet")
-    s.add_argument("name")
-    s.add_argument("value", help="new value (JSON; a bare word is a string)")
-    s.set_defaults(func=cmd_param)
+    c.add_argument("words", nargs="+", metavar="SERVICE [PAYLOAD]", help=f"{KEY_RULE}; JSON")
+    c.add_argument("--fleet", help="fleet of a relative NAME")
+    c.set_defaults(func=cmd_service_call)
+    ls = ssub.add_parser("list", parents=[common], help="list the services being served")
+    ls.add_argument("fleet", nargs="?", help="only this fleet")
+    ls.add_argument("-t", "--show-types", action="store_true", help="show request types")
+    ls.set_defaults(func=cmd_service_list)
 
     p = sub.add_parser("interface", help="show message definitions")
-    isub = p.add_subparsers(dest="interface_command", required=True)
-    sh = isub.add_parser("show", parents=[common], help="print a message's JSON schema")
+    isub = p.add_subparsers(dest="interface_command", required=True, metavar="VERB")
+    sh = isub.add_parser(
+        "show", parents=[common], help="a message's fields, units and codes (--json: its schema)"
+    )
     sh.add_argument("name", help="message name, e.g. ManipQueryRequest")
     sh.set_defaults(func=cmd_interface)
     ls = isub.add_parser("list", parents=[common], help="list message names")

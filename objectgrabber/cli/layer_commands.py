@@ -10,10 +10,19 @@ import argparse
 from enum import IntEnum
 from typing import Any
 
-from objectgrabber.cli.common import EXIT_ERROR_REPLY, EXIT_USAGE, CliExit, emit, session
+from objectgrabber.cli.common import (
+    EXIT_ERROR_REPLY,
+    EXIT_USAGE,
+    CliExit,
+    add_fleet_argument,
+    emit,
+    fleet_of,
+    session,
+)
 from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.manip_query import ManipQueryClient
 from robots.catalogue import load_gripper_catalogue, load_object_catalogue
+from schemas import keys
 from schemas.codes import GripperCommand, QueryCode, Strategy
 from schemas.manip_query import ManipQueryRequest
 
@@ -51,8 +60,8 @@ def cmd_manip(args: argparse.Namespace) -> int:
         resolve_code(args.depart_option, Strategy),
     )
     with session(args) as s:
-        reply = ManipQueryClient(s, args.fleet, timeout=args.timeout).query(request)
-    emit(args, reply)
+        reply = ManipQueryClient(s, fleet_of(args), timeout=args.timeout).query(request)
+    emit(args, reply, keys.MANIP_QUERY)
     return 0
 
 
@@ -60,8 +69,8 @@ def cmd_gripper(args: argparse.Namespace) -> int:
     """Send a generic gripper command by name."""
     code = GripperCommand[args.command_name.upper().replace("-", "_")]
     with session(args) as s:
-        reply = GripperClient(s, args.fleet, timeout=args.timeout).command(code)
-    emit(args, reply)
+        reply = GripperClient(s, fleet_of(args), timeout=args.timeout).command(code)
+    emit(args, reply, keys.GRIPPER)
     return 0 if reply.success or code == GripperCommand.TEST_GRASP else EXIT_ERROR_REPLY
 
 
@@ -70,8 +79,10 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("manip", help="ask manip_query with names instead of numbers")
     msub = p.add_subparsers(dest="manip_command", required=True)
     q = msub.add_parser("query", parents=[common], help="one manip_query question")
-    q.add_argument("fleet")
-    q.add_argument("--object", required=True, help="object ID or name, e.g. TOY_BLOCK_ID")
+    add_fleet_argument(q)
+    q.add_argument(
+        "--object", required=True, help="object ID or name, e.g. 1000, TOY_BLOCK_ID or toy_block"
+    )
     q.add_argument("--gripper", required=True, help="gripper ID or name, e.g. STICKY_FINGERS")
     q.add_argument("--query", default="GRASP_STRATEGY_OPTIONS_QUERY", help="query code or name")
     q.add_argument("--grasp-option", default="0", help="grasp strategy code or name")
@@ -80,6 +91,6 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     q.set_defaults(func=cmd_manip)
 
     g = sub.add_parser("gripper", parents=[common], help="generic gripper commands")
-    g.add_argument("fleet")
+    add_fleet_argument(g)
     g.add_argument("command_name", choices=["test-ping", "grasp", "release", "test-grasp"])
     g.set_defaults(func=cmd_gripper)

@@ -7,7 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-from objectgrabber.cli.common import EXIT_USAGE, CliExit, emit, session, to_plain
+from objectgrabber.cli.common import (
+    EXIT_USAGE,
+    CliExit,
+    add_fleet_argument,
+    emit,
+    fleet_of,
+    session,
+    to_plain,
+)
 from objectgrabber.sdk.sim import SimClient
 from schemas.sim import Snapshot
 
@@ -28,7 +36,7 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
     """Save a PNG picture of a fleet's simulated scene."""
     request = Snapshot(args.width, args.height, _vector(args.eye), _vector(args.target))
     with session(args) as s:
-        png = SimClient(s, args.fleet, timeout=args.timeout).snapshot(request)
+        png = SimClient(s, fleet_of(args), timeout=args.timeout).snapshot(request)
     Path(args.output).write_bytes(png)
     print(f"wrote {args.output} ({len(png)} bytes, {args.width}x{args.height})")
     return 0
@@ -37,7 +45,7 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
 def cmd_models(args: argparse.Namespace) -> int:
     """List the models of the world with their poses."""
     with session(args) as s:
-        sim = SimClient(s, args.fleet, timeout=args.timeout)
+        sim = SimClient(s, fleet_of(args), timeout=args.timeout)
         poses = {name: to_plain(sim.get_model_state(name)) for name in sim.list_models()}
     if args.json:
         emit(args, poses)
@@ -54,8 +62,12 @@ def cmd_models(args: argparse.Namespace) -> int:
 def cmd_reset(args: argparse.Namespace) -> int:
     """Reset the world: models back to their first poses, arm to waiting, gripper open."""
     with session(args) as s:
-        SimClient(s, args.fleet, timeout=args.timeout).reset()
-    print(json.dumps({"reset": args.fleet}) if args.json else f"fleet {args.fleet}: world reset")
+        SimClient(s, fleet_of(args), timeout=args.timeout).reset()
+    print(
+        json.dumps({"reset": fleet_of(args)})
+        if args.json
+        else f"fleet {fleet_of(args)}: world reset"
+    )
     return 0
 
 
@@ -64,7 +76,7 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser("sim", help="the simulated world: pictures, models, reset")
     ssub = p.add_subparsers(dest="sim_command", required=True)
     snap = ssub.add_parser("snapshot", parents=[common], help="save a PNG of the scene")
-    snap.add_argument("fleet")
+    add_fleet_argument(snap)
     snap.add_argument("-o", "--output", default="scene.png", help="PNG file (default scene.png)")
     snap.add_argument("--width", type=int, default=640)
     snap.add_argument("--height", type=int, default=480)
@@ -72,8 +84,8 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     snap.add_argument("--target", help="point the camera looks at x,y,z [m]")
     snap.set_defaults(func=cmd_snapshot)
     models = ssub.add_parser("models", parents=[common], help="list models and their poses")
-    models.add_argument("fleet")
+    add_fleet_argument(models)
     models.set_defaults(func=cmd_models)
     reset = ssub.add_parser("reset", parents=[common], help="reset the world")
-    reset.add_argument("fleet")
+    add_fleet_argument(reset)
     reset.set_defaults(func=cmd_reset)

@@ -124,6 +124,13 @@ class _StatusHandler(tornado.web.RequestHandler):
         self.write(json.dumps(self._status()))
 
 
+class _NoIconHandler(tornado.web.RequestHandler):
+    """``/favicon.ico``: no icon, and no 404 in the log for the browser's automatic request."""
+
+    def get(self) -> None:
+        self.set_status(204)
+
+
 class _StaticHandler(tornado.web.StaticFileHandler):
     def initialize(  # type: ignore[override]
         self, path: str, hosts: frozenset[str]
@@ -202,6 +209,7 @@ class ViewerServer:
                     _StaticHandler,
                     {"path": str(client_dir), "hosts": hosts},
                 ),
+                (r"/favicon\.ico", _NoIconHandler),
                 (r"/ws", _SocketHandler, {"server": self, "hosts": hosts}),
             ],
             websocket_max_message_size=1 << 16,

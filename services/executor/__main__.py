@@ -24,6 +24,7 @@ from schemas.codes import ErrorCode, TrajectoryError
 from schemas.sim import (
     Empty,
     FingersCommand,
+    HardwareState,
     ModelList,
     ModelName,
     ModelState,
@@ -37,6 +38,7 @@ from schemas.trajectory import (
     Clock,
     FollowJointTrajectoryGoal,
     FollowJointTrajectoryResult,
+    JointState,
 )
 from services.executor.errors import (
     ArmBusyError,
@@ -108,9 +110,9 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the world, serve everything, start the simulation thread."""
     world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui)
     node.add_closable(world)
-    joint_states = node.publisher(keys.JOINT_STATES)
-    clock = node.publisher(keys.CLOCK)
-    hw_state = node.publisher(keys.hw(keys.HW_STATE))
+    joint_states = node.publisher(keys.JOINT_STATES, JointState)
+    clock = node.publisher(keys.CLOCK, Clock)
+    hw_state = node.publisher(keys.hw(keys.HW_STATE), HardwareState)
 
     def publish_state() -> None:
         with world.lock:  # a state published after a reset is never the older one

@@ -1,7 +1,9 @@
 """The frames service: ``python -m services.frames --fleet F``.
 
-Serves the static frame tree of the fleet's robot (``robots/<robot>/robot.toml``):
-``{"target_frame", "source_frame"}`` → the pose of ``source_frame`` in ``target_frame``.
+Serves the frame tree of the fleet's robot: its static frames (``robots/<robot>/robot.toml``)
+and every link of its URDF, moved by the latest ``joint_states`` (as robot_state_publisher
+feeds tf2): ``{"target_frame", "source_frame"}`` → the pose of ``source_frame`` in
+``target_frame``, stamped with the joint states' time [s] when a moving frame is involved.
 """
 
 from __future__ import annotations
@@ -18,29 +20,39 @@ from schemas import keys
 from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, TransformStamped
+from schemas.trajectory import JointState
+from services.frames.moving import LinkPoses, NoJointStatesError, kinematic_urdf
 from services.frames.tree import FrameTree, NotConnectedError, UnknownFrameError
 from services.runtime import run_node
 
 
-def handle(tree: FrameTree, request: FrameRequest) -> TransformStamped:
+def handle(
+    tree: FrameTree, request: FrameRequest, links: LinkPoses | None = None
+) -> TransformStamped:
     """Look a transform up, mapping tree errors onto the wire's error codes."""
     try:
         t = tree.lookup(request.target_frame, request.source_frame)
     except UnknownFrameError as exc:
         raise ServiceError(ErrorCode.UNKNOWN_FRAME, str(exc)) from exc
-    except NotConnectedError as exc:
+    except (NotConnectedError, NoJointStatesError) as exc:
         raise ServiceError(ErrorCode.NOT_CONNECTED, str(exc)) from exc
+    stamp = links.stamp if links is not None and links.stamp is not None else 0.0
     return TransformStamped(
-        header=Header(frame_id=request.target_frame),
+        header=Header(frame_id=request.target_frame, stamp=stamp),
         child_frame_id=request.source_frame,
         transform=tf.to_transform(t),
     )
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
-    """Serve the robot's static frames."""
-    tree = FrameTree(load_robot(fleet.robot).frames)
-    node.service(keys.FRAMES, FrameRequest, lambda req: handle(tree, req))
+    """Serve the robot's frames: static ones, and its links moved by the joint states."""
+    spec = load_robot(fleet.robot)
+    links = LinkPoses(kinematic_urdf(spec))
+    tree = FrameTree(spec.frames, links=links)
+    node.subscriber(
+        keys.JOINT_STATES, JointState, lambda m: links.update(m.stamp, m.name, m.position)
+    )
+    node.service(keys.FRAMES, FrameRequest, lambda req: handle(tree, req, links))
 
 
 def main() -> int:

@@ -17,7 +17,7 @@ from objectgrabber.bus.node import Node
 from schemas import keys
 from schemas.codes import GrabberReturn, GripperCommand
 from schemas.object_grabber import ObjectGrabberGoal, ObjectGrabberResult
-from schemas.viewer import KEY_POSES
+from schemas.viewer import KEY_POSES, GoalKeyPoses
 from services.object_grabber.layers import Layers
 from services.object_grabber.tasks import Grabber
 from services.runtime import run_node
@@ -32,7 +32,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     layers = Layers(node.session, node.fleet, gripper_id)
     holding = layers.gripper(GripperCommand.TEST_GRASP).holding
     log.info("gripper %d is %s", gripper_id, "holding an object" if holding else "empty")
-    key_poses = node.publisher(KEY_POSES)
+    key_poses = node.publisher(KEY_POSES, GoalKeyPoses)
     grabber = Grabber(layers, key_poses.put)
     node.action_server(
         keys.OBJECT_GRABBER,

@@ -1,7 +1,8 @@
 """The parameter store: ``python -m services.params --fleet F``.
 
 Values come from the fleet file's ``[params]`` table. ``params/<name>`` (no payload) reads one;
-``params/<name>/set`` with ``{"value"}`` writes one (the type must match the current value's).
+``params/<name>/set`` with ``{"value"}`` writes one (the type must match the current value's);
+``params`` alone answers every parameter (``{"params": {name: value}}``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
 from schemas import keys
 from schemas.codes import ErrorCode
-from schemas.params import ParamSetRequest, ParamValueReply
+from schemas.params import ParamSetRequest, ParamTable, ParamValueReply
 from services.runtime import run_node
 
 
@@ -33,6 +34,11 @@ class ParamStore:
         """The known parameter names."""
         with self._lock:
             return sorted(self._values)
+
+    def table(self) -> dict[str, Any]:
+        """Every parameter and its value."""
+        with self._lock:
+            return dict(sorted(self._values.items()))
 
     def get(self, name: str) -> Any:
         """The value of ``name``; ServiceError ``unknown_param`` listing the known names."""
@@ -63,9 +69,12 @@ class ParamStore:
         return value
 
 
-def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValueReply:
-    """Answer a query on ``<prefix>/<name>`` (read) or ``<prefix>/<name>/set`` (write)."""
+def handle(store: ParamStore, prefix: str, key: str, request: Any) -> ParamValueReply | ParamTable:
+    """Answer a query on ``<prefix>/<name>`` (read), ``<prefix>/<name>/set`` (write) or
+    ``<prefix>`` (every parameter)."""
     rest = key[len(prefix) :].strip("/")
+    if not rest:
+        return ParamTable(store.table())
     parts = rest.split("/")
     if len(parts) == 1 and parts[0]:
         return ParamValueReply(parts[0], store.get(parts[0]))

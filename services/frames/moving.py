@@ -1,0 +1,82 @@
+"""The arm's moving frames from its joint states, as robot_state_publisher feeds tf2.
+
+:class:`LinkPoses` holds the robot's kinematic tree (pinocchio, from the derived URDF with its
+visual and collision elements dropped: no mesh is parsed, so it loads in milliseconds) and the
+latest joint positions; :meth:`LinkPoses.pose` is a link's pose in the URDF's root link, which
+the static tree connects to ``world``.
+"""
+
+from __future__ import annotations
+
+import threading
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from objectgrabber import transforms as tf
+from robots.spec import RobotSpec
+from robots.urdf import derived_urdf_text
+
+
+class NoJointStatesError(Exception):
+    """A moving frame was asked for before any joint state arrived."""
+
+
+def kinematic_urdf(spec: RobotSpec) -> str:
+    """The robot's derived URDF without visual and collision elements (links, joints,
+    inertias only)."""
+    robot = ET.fromstring(derived_urdf_text(spec))
+    for link in robot.iter("link"):
+        for child in [c for c in link if c.tag in ("visual", "collision")]:
+            link.remove(child)
+    return ET.tostring(robot, encoding="unicode")
+
+
+class LinkPoses:
+    """Every URDF link's pose in the root link, at the latest joint positions; thread-safe."""
+
+    def __init__(self, urdf_text: str) -> None:
+        self._model = pin.buildModelFromXML(urdf_text)
+        self._data = self._model.createData()
+        self.root = str(self._model.frames[1].name) if len(self._model.frames) > 1 else ""
+        self.links = sorted(str(f.name) for f in self._model.frames if f.type == pin.FrameType.BODY)
+        self._q = pin.neutral(self._model)
+        self._stamp: float | None = None
+        self._dirty = False
+        self._lock = threading.Lock()
+
+    @property
+    def stamp(self) -> float | None:
+        """Simulated time [s] of the joint positions used, None before the first."""
+        return self._stamp
+
+    def update(self, stamp: float, names: Sequence[str], positions: Sequence[float]) -> None:
+        """New joint positions [rad or m] by joint name (names the model lacks are ignored);
+        cheap: the forward kinematics waits for the next :meth:`pose`."""
+        with self._lock:
+            for name, value in zip(names, positions, strict=False):
+                if not self._model.existJointName(name):
+                    continue
+                joint = self._model.joints[self._model.getJointId(name)]
+                if joint.nq == 2:  # a continuous joint: (cos, sin)
+                    self._q[joint.idx_q : joint.idx_q + 2] = (np.cos(value), np.sin(value))
+                elif joint.nq == 1:
+                    self._q[joint.idx_q] = value
+            self._stamp = stamp
+            self._dirty = True
+
+    def pose(self, link: str) -> tf.Matrix:
+        """The pose of ``link`` in :attr:`root` (4×4) at the latest joint positions."""
+        with self._lock:
+            if self._stamp is None:
+                raise NoJointStatesError(
+                    f"{link!r} moves with the arm and no joint_states arrived yet (is the "
+                    "executor running?)"
+                )
+            if self._dirty:  # forward kinematics only when asked, not per message
+                pin.framesForwardKinematics(self._model, self._data, self._q)
+                self._dirty = False
+            placement = self._data.oMf[self._model.getFrameId(link, pin.FrameType.BODY)]
+            return np.asarray(placement.homogeneous, dtype=float)

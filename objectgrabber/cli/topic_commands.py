@@ -48,6 +48,12 @@ def latched(key: str) -> bool:
     return "*" not in key and key.endswith(keys.LATCHED_SUFFIXES)
 
 
+def is_mirror(key: str) -> bool:
+    """Whether ``key`` is under a fleet's JSON mirror (``grabber/<fleet>/json/…``)."""
+    chunks = key.split("/")
+    return len(chunks) > 2 and chunks[2] == keys.JSON_MIRROR
+
+
 def current_value(s: zenoh.Session, key: str, timeout: float) -> list[tuple[str, Any]]:
     """The current value of a latched key, asked with a query (nothing if no one answers)."""
     found = []
@@ -78,8 +84,15 @@ def cmd_echo(args: argparse.Namespace) -> int:
             if args.count and received >= args.count:
                 done.set()
 
+    mirrors = is_mirror(key)
+
+    def on_sample(sample: Any) -> None:
+        where = str(sample.key_expr)
+        if mirrors or not is_mirror(where):  # a wildcard shows each message once
+            show(where, _decoded(sample))
+
     with session(args) as s:
-        sub = s.declare_subscriber(key, lambda sample: show(str(sample.key_expr), _decoded(sample)))
+        sub = s.declare_subscriber(key, on_sample)
         try:
             if latched(key):
                 for where, value in current_value(s, key, args.timeout):

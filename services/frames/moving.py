@@ -2,8 +2,8 @@
 
 :class:`LinkPoses` holds the robot's kinematic tree (pinocchio, from the derived URDF with its
 visual and collision elements dropped: no mesh is parsed, so it loads in milliseconds) and the
-latest joint positions; :meth:`LinkPoses.pose` is a link's pose in the URDF's root link, which
-the static tree connects to ``world``.
+latest joint positions; :meth:`LinkPoses.pose` is a link's pose relative to another link (the
+one the static frame tree places in ``world``, e.g. the UR10's ``base_link``).
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ class LinkPoses:
     def __init__(self, urdf_text: str) -> None:
         self._model = pin.buildModelFromXML(urdf_text)
         self._data = self._model.createData()
-        self.root = str(self._model.frames[1].name) if len(self._model.frames) > 1 else ""
         self.links = sorted(str(f.name) for f in self._model.frames if f.type == pin.FrameType.BODY)
         self._q = pin.neutral(self._model)
         self._stamp: float | None = None
@@ -67,8 +66,8 @@ class LinkPoses:
             self._stamp = stamp
             self._dirty = True
 
-    def pose(self, link: str) -> tf.Matrix:
-        """The pose of ``link`` in :attr:`root` (4×4) at the latest joint positions."""
+    def pose(self, link: str, anchor: str) -> tf.Matrix:
+        """The pose of ``link`` in link ``anchor`` (4×4) at the latest joint positions."""
         with self._lock:
             if self._stamp is None:
                 raise NoJointStatesError(
@@ -78,5 +77,9 @@ class LinkPoses:
             if self._dirty:  # forward kinematics only when asked, not per message
                 pin.framesForwardKinematics(self._model, self._data, self._q)
                 self._dirty = False
-            placement = self._data.oMf[self._model.getFrameId(link, pin.FrameType.BODY)]
+            frames = self._data.oMf
+            body = pin.FrameType.BODY
+            placement = frames[self._model.getFrameId(anchor, body)].actInv(
+                frames[self._model.getFrameId(link, body)]
+            )
             return np.asarray(placement.homogeneous, dtype=float)

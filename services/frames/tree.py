@@ -30,11 +30,10 @@ class NotConnectedError(FrameTreeError):
 class MovingLinks(Protocol):
     """The robot's links at its current joints (:class:`services.frames.moving.LinkPoses`)."""
 
-    root: str
     links: list[str]
 
-    def pose(self, link: str) -> tf.Matrix:
-        """The pose of ``link`` in :attr:`root`."""
+    def pose(self, link: str, anchor: str) -> tf.Matrix:
+        """The pose of ``link`` in link ``anchor``."""
         ...
 
 
@@ -51,8 +50,12 @@ class FrameTree:
         for frame in frames:
             self._parent[frame.name] = (frame.parent, tf.make(frame.xyz, frame.quaternion))
         self._known = {root, *self._parent, *(p for p, _ in self._parent.values())}
+        #: The robot link the static frames place (the UR10's base_link): the others hang
+        #: off it through the joints.
+        self._anchor = ""
         if links is not None:
             self._known.update(links.links)
+            self._anchor = next((name for name in links.links if name in self._parent), "")
 
     def known(self) -> list[str]:
         """All frame names, sorted."""
@@ -72,7 +75,7 @@ class FrameTree:
                 parent, t_parent_name = self._parent[name]
             else:
                 assert self._links is not None
-                parent, t_parent_name = self._links.root, self._links.pose(name)
+                parent, t_parent_name = self._anchor, self._links.pose(name, self._anchor)
             pose = t_parent_name @ pose
             if parent in seen:
                 raise FrameTreeError(f"frame cycle through {parent!r}")
@@ -81,8 +84,13 @@ class FrameTree:
         return name, pose
 
     def _moves(self, name: str) -> bool:
-        """Whether ``name`` is a robot link below the root link (connected by the joints)."""
-        return self._links is not None and name != self._links.root and name in self._links.links
+        """Whether ``name`` is a robot link the joints connect to the anchor link."""
+        return (
+            self._links is not None
+            and bool(self._anchor)
+            and name not in (self._anchor, self.root)
+            and name in self._links.links
+        )
 
     def lookup(self, target: str, source: str) -> tf.Matrix:
         """The pose of ``source`` in ``target`` (4×4)."""

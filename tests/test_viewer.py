@@ -158,6 +158,7 @@ def test_web_server_serves_loopback_only_and_refuses_other_hosts() -> None:
         status, body = _get(server.port, "/static/main.min.js")
         assert status == 200 and b"MeshCat" in body[:2_000_000]
         assert json.loads(_get(server.port, "/status.json")[1]) == {"text": "ok"}
+        assert _get(server.port, "/favicon.ico") == (204, b"")  # no 404 in the log
         assert _get(server.port, "/", host="attacker.example")[0] == 403  # DNS rebinding
         assert _get(server.port, "/ws", host="attacker.example")[0] == 403
         upgrade = {

@@ -23,6 +23,7 @@ from schemas.action import (
 )
 from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import ActionCode, CartCommand, GoalStatus, GripperId, ObjectId, QueryCode
+from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal, CoordinatorResult
 from schemas.errors import ErrorReply
 from schemas.frames import FrameRequest
 from schemas.geometry import (
@@ -35,9 +36,11 @@ from schemas.geometry import (
     TransformStamped,
 )
 from schemas.gripper import GripperReply, GripperRequest
+from schemas.introspection import Endpoint, NodeInfo
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
+from schemas.object_finder import FindReply, FindRequest, FoundObject
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
-from schemas.params import ParamSetRequest, ParamValueReply
+from schemas.params import ParamSetRequest, ParamTable, ParamValueReply
 from schemas.sim import (
     Empty,
     FingersCommand,
@@ -120,6 +123,17 @@ EXAMPLES: dict[str, Any] = {
     "FingersState": FingersState(0.035, True, 0.0, False),
     "HardwareState": HardwareState(VacuumState(False), None),
     "GoalKeyPoses": GoalKeyPoses(GID, 101, 1000, STAMPED, STAMPED, STAMPED, STAMPED),
+    "ParamTable": ParamTable({"gripper_id": 1, "name": "x"}),
+    "Endpoint": Endpoint("joint_states", "JointState"),
+    "NodeInfo": NodeInfo(
+        "executor", "ur10", [Endpoint("sim/reset", "Empty")], [], [Endpoint("clock", "Clock")]
+    ),
+    "CoordinatorGoal": CoordinatorGoal(5, 1000, dropoff_frame=STAMPED, stack_on=1000),
+    "CoordinatorResult": CoordinatorResult(0, 0, 1, STAMPED, None, "ok"),
+    "CoordinatorFeedback": CoordinatorFeedback(3, "grab", 0.5, "grasp"),
+    "FindRequest": FindRequest(1000, 0.775),
+    "FoundObject": FoundObject(1000, STAMPED, 0.001),
+    "FindReply": FindReply(1, STAMPED, [FoundObject(1000, STAMPED, 0.001)], 0.775, ""),
 }
 
 

@@ -47,6 +47,10 @@ class CommandParser(argparse.ArgumentParser):
     ) -> tuple[argparse.Namespace, list[str]]:
         parsed, extras = super().parse_known_args(args, namespace)
         if extras and self._subparsers is None:
+            words = getattr(parsed, "words", None)
+            if isinstance(words, list) and not any(e.startswith("-") for e in extras):
+                words += extras  # `call ur10 frames --json '{…}'`: options between the words
+                return parsed, []
             self.error(f"unexpected arguments: {' '.join(extras)}")
         return parsed, extras
 

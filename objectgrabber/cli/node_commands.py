@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from objectgrabber import discovery
-from objectgrabber.cli.common import EXIT_NO_SERVICE, CliExit, emit, session
+from objectgrabber.cli.common import EXIT_NO_SERVICE, EXIT_USAGE, CliExit, emit, session
 from objectgrabber.fleet_status import live_services
 from schemas import keys
 from schemas.introspection import Endpoint, NodeInfo
@@ -63,7 +63,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     elif args.name is not None:
         fleet, name = args.node, args.name
     else:
-        raise CliExit(2, f"name the node as grabber/FLEET/NAME or FLEET NAME, not {args.node!r}")
+        raise CliExit(
+            EXIT_USAGE, f"name the node as {keys.ROOT}/FLEET/NAME or FLEET NAME, not {args.node!r}"
+        )
     with session(args) as s:
         infos = [i for i in discovery.node_infos(s, fleet, args.timeout) if i.name == name]
     if not infos:

@@ -46,6 +46,7 @@ def main() -> int:
     n = ["--n", "500"] if args.quick else ["--n", "2000"]
     run("bus: service vs bare Zenoh, action overhead, fleet start-up", ["bus.py", *n], results)
     run("manip_query latency", ["manip_query.py", *n], results)
+    run("JSON mirror and moving frames", ["introspection.py", *n], results)
     run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
     run(
         "pick-and-place cycle, simulation speed, random poses",

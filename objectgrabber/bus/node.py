@@ -59,8 +59,13 @@ class Publisher:
         if not self.type_name:
             self.type_name = type_name(type(message))
         self._pub.put(codec.encode(message, codec.WireFormat.MSGPACK))
-        if self._mirror is not None and has_subscribers(self._mirror):
+        if self._mirror is not None and self.mirror_watched:
             self._mirror.put(codec.encode(message, codec.WireFormat.JSON))
+
+    @property
+    def mirror_watched(self) -> bool:
+        """Whether something subscribes to the JSON mirror now."""
+        return self._mirror is not None and has_subscribers(self._mirror)
 
     def close(self) -> None:
         """Undeclare the publisher (and its mirror)."""

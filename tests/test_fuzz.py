@@ -493,8 +493,9 @@ def test_wildcard_queries_run_nothing(fz: FuzzFleet) -> None:
             )
             assert replies, relative
             for reply in replies:
-                if reply.ok is not None:  # only the supervisor's state answers wildcards
-                    assert str(reply.ok.key_expr).endswith("/_supervisor/state"), reply.ok
+                if reply.ok is not None:  # only read-only state answers wildcards
+                    where = str(reply.ok.key_expr)
+                    assert where.endswith("/_supervisor/state") or "/_node/" in where, where
                     continue
                 assert reply.err is not None
                 err = RawReply("err", reply.err.payload.to_bytes(), str(reply.err.encoding), 0)

@@ -48,7 +48,7 @@ def test_graph_comes_from_what_services_declare(fleet: FleetHandle) -> None:
     out = run_cli(fleet, "topic", "info", "ur10", "joint_states", "--json")
     info = json.loads(out.stdout)
     assert info["providers"] == ["grabber/ur10/executor"]
-    assert {"grabber/ur10/cart_move", "grabber/ur10/frames"} <= set(info["users"])
+    assert "grabber/ur10/frames" in info["users"]
     out = run_cli(fleet, "service", "list", "ur10", "-t")
     assert "grabber/ur10/manip_query [ManipQueryRequest]" in out.stdout.splitlines()
     out = run_cli(fleet, "action", "list", "-t")

@@ -32,6 +32,7 @@ from schemas.codes import (
     ObjectId,
     QueryCode,
 )
+from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal, CoordinatorResult
 from schemas.errors import ErrorReply
 from schemas.frames import FrameRequest
 from schemas.geometry import (
@@ -44,10 +45,11 @@ from schemas.geometry import (
     TransformStamped,
 )
 from schemas.gripper import GripperReply, GripperRequest
+from schemas.introspection import Endpoint, NodeInfo
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
 from schemas.object_finder import FindReply, FindRequest, FoundObject
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal, ObjectGrabberResult
-from schemas.params import ParamSetRequest, ParamValueReply
+from schemas.params import ParamSetRequest, ParamTable, ParamValueReply
 from schemas.sim import (
     Empty,
     FingersCommand,
@@ -138,6 +140,14 @@ EXAMPLES: dict[str, Any] = {
     "FindRequest": FindRequest(1000, 0.775),
     "FoundObject": FoundObject(1000, STAMPED, 0.0012),
     "FindReply": FindReply(1, STAMPED, [FoundObject(1000, STAMPED, 0.0012)], 0.775, "found"),
+    "ParamTable": ParamTable({"gripper_id": 1, "name": "x"}),
+    "Endpoint": Endpoint("joint_states", "JointState"),
+    "NodeInfo": NodeInfo(
+        "executor", "ur10", [Endpoint("sim/reset", "Empty")], [], [Endpoint("clock", "Clock")]
+    ),
+    "CoordinatorGoal": CoordinatorGoal(5, 1000, dropoff_frame=STAMPED, stack_on=1000),
+    "CoordinatorResult": CoordinatorResult(0, 0, 1, STAMPED, None, "ok"),
+    "CoordinatorFeedback": CoordinatorFeedback(3, "grab", 0.5, "grasp"),
 }
 
 

@@ -297,6 +297,17 @@ def goals(v: Values) -> dict[str, st.SearchStrategy[dict[str, Any]]]:
     )
     joints = st.just(list(UR10_JOINTS)) | st.lists(v.name(*UR10_JOINTS), max_size=7)
     return {
+        "coordinator": st.fixed_dictionaries(
+            {
+                "action_code": v.one(1, 2, 3, 4, 5, 7, 8, 9, 6),
+                "object_code": v.one(1000, 1001, 1002, 0, 7),
+                "perception_source": v.one(1, 2, 3),
+                "pickup_frame": v.pose_stamped() | st.none(),
+                "dropoff_frame": v.pose_stamped() | st.none(),
+                "stack_on": v.one(0, 1000, 7),
+                "speed_factor": v.num(0.5, 4.0),
+            }
+        ),
         "object_grabber": st.fixed_dictionaries(
             {
                 "action_code": v.one(0, 1, 10, 11, 15, 101, 102, 103),
@@ -493,8 +504,9 @@ def test_wildcard_queries_run_nothing(fz: FuzzFleet) -> None:
             )
             assert replies, relative
             for reply in replies:
-                if reply.ok is not None:  # only the supervisor's state answers wildcards
-                    assert str(reply.ok.key_expr).endswith("/_supervisor/state"), reply.ok
+                if reply.ok is not None:  # only read-only state answers wildcards
+                    where = str(reply.ok.key_expr)
+                    assert where.endswith("/_supervisor/state") or "/_node/" in where, where
                     continue
                 assert reply.err is not None
                 err = RawReply("err", reply.err.payload.to_bytes(), str(reply.err.encoding), 0)

@@ -344,7 +344,9 @@ class ActionServer(Generic[Goal, Result]):
         self._status_pub.put(codec.encode(StatusMessage(entries), codec.WireFormat.MSGPACK))
 
     def status(self) -> StatusMessage:
-        """Every goal kept (running ones and results of the last :data:`RESULT_RETENTION` s)."""
+        """Every goal kept (running ones and the results of the last
+        :data:`RESULT_RETENTION` s): the answer to a query on ``status``, which a late
+        subscriber asks as a transient-local ROS 2 topic would give it."""
         with self._lock:
             self._prune()
             return StatusMessage(

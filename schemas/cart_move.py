@@ -20,6 +20,12 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     ``arm_dp`` is a Cartesian displacement [m]; ``q_goal`` / ``q_start`` are arm joints [rad]
     (``q_start`` plans from these joints instead of the current ones). EXECUTE_PLANNED_PATH
     runs ``plan_id`` (empty: the latest plan), or the plans ``"a+b+…"`` back to back.
+
+    ``planning_budget`` [s] bounds the search around obstacles of a joint-space plan (ends
+    NOT_FINISHED_BEFORE_TIMEOUT when it runs out). ``object_pose`` is the pose of the object the
+    motion grasps or places: only the model found there may touch the gripper (and, held, the
+    surface it is put on); without it any movable model may touch the gripper near a straight
+    line's ends.
     """
 
     command_code: int
@@ -30,6 +36,8 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     time_scale_stretch_factor: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
     speed_factor: SpeedFactor = 1.0
     plan_id: str = ""
+    planning_budget: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 1.0
+    object_pose: PoseStamped | None = None
 
 
 class CartMoveResult(msgspec.Struct):

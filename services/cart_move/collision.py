@@ -26,7 +26,7 @@ import os
 import sys
 import threading
 import tomllib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -501,9 +501,7 @@ class CollisionChecker:
                     if rules.near_end and np.linalg.norm(tool - end_pos) <= rules.zone:
                         permitted = permitted | near_end
                 for contact in contacts:
-                    names = frozenset((contact.a, contact.b))
-                    models = frozenset((model_of(contact.a), model_of(contact.b)))
-                    if names in permitted or models in permitted:
+                    if _permitted(contact, permitted):
                         continue
                     fraction = index / max(1, len(qs) - 1)
                     raise CollisionError(
@@ -515,6 +513,23 @@ class CollisionChecker:
                         sample=index,
                         pair=(contact.a, contact.b),
                     )
+
+    def validity(
+        self, attached: AttachedObject | None = None, allowed: AllowedContacts | None = None
+    ) -> Callable[[FloatArray], bool]:
+        """A test of single configurations for a path search: True when the arm at joints q
+        [rad] (holding ``attached``) touches nothing but what ``allowed.always`` permits."""
+        rules = allowed or AllowedContacts()
+        with self._lock:
+            permitted = self._expand(rules.always, attached)
+
+        def valid(q: FloatArray) -> bool:
+            with self._lock:
+                self._set_attached(attached)
+                contacts = self._contacts(q, attached)
+            return all(_permitted(contact, permitted) for contact in contacts)
+
+        return valid
 
     def close(self) -> None:
         """Disconnect the private PyBullet client."""
@@ -533,6 +548,12 @@ def _listed_pairs(robot: str) -> tuple[tuple[str, str], ...]:
         if len(entry) != 2:
             raise MotionError(f"{_PAIRS_FILE.name} [{robot}]: expected pairs of links, got {entry}")
     return tuple((str(a), str(b)) for a, b in entries)
+
+
+def _permitted(contact: Contact, permitted: set[frozenset[str]]) -> bool:
+    """Whether ``contact`` is one of the ``permitted`` pairs (by link, part or model name)."""
+    names = frozenset((contact.a, contact.b))
+    return names in permitted or frozenset((model_of(contact.a), model_of(contact.b))) in permitted
 
 
 def _descends(link: int, ancestor: int, parent: Mapping[int, int]) -> bool:

@@ -42,3 +42,16 @@ class CollisionError(MotionError):
 
 class TimingError(MotionError):
     """The time parametrisation failed (ruckig refused the limits or the states)."""
+
+
+class NoPathError(CollisionError):
+    """No collision-free joint path can exist: the start or every goal configuration collides."""
+
+
+class PlanningTimeoutError(MotionError):
+    """The search for a path around obstacles found none within its time budget."""
+
+    def __init__(self, message: str, budget: float) -> None:
+        super().__init__(message)
+        #: The budget that ran out [s].
+        self.budget = budget

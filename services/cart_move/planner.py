@@ -3,9 +3,11 @@
 A :class:`MotionPlanner` ties the pieces together: IK (:mod:`.kinematics`), straight-line paths
 (:mod:`.cartesian_path`), ruckig timing (:mod:`.timing`) and, when it has a
 :class:`~services.cart_move.collision.CollisionChecker`, a collision check of every plan against
-the checker's world. Every plan starts at a given ``q_start`` (the caller passes the current
-joints or a plan's end) and is a :class:`Plan`: sampled times, positions, velocities and
-accelerations at a uniform step ≤ ``dt``.
+the checker's world. A joint move whose direct profile collides for every goal configuration is
+planned around the obstacles (:mod:`.detour`: OMPL's RRTConnect, simplified, timed segment by
+segment and checked again); straight lines stay straight and fail when they collide. Every plan
+starts at a given ``q_start`` (the caller passes the current joints or a plan's end) and is a
+:class:`Plan`: sampled times, positions, velocities and accelerations at a uniform step ≤ ``dt``.
 
 Tool poses are poses of ``generic_gripper_frame`` in ``world`` (= ``system_ref_frame``), 4×4.
 """
@@ -13,6 +15,8 @@ Tool poses are poses of ``generic_gripper_frame`` in ``world`` (= ``system_ref_f
 from __future__ import annotations
 
 import enum
+import itertools
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -21,12 +25,19 @@ from numpy.typing import NDArray
 
 from services.cart_move.cartesian_path import CartesianPath, plan_line
 from services.cart_move.collision import AllowedContacts, CollisionChecker
-from services.cart_move.errors import CollisionError, MotionError
+from services.cart_move.detour import Detour, find_detour
+from services.cart_move.errors import (
+    CollisionError,
+    MotionError,
+    NoPathError,
+    PlanningTimeoutError,
+)
 from services.cart_move.kinematics import ArmKinematics, Joints
 from services.cart_move.poses import Pose
 from services.cart_move.timing import (
     DEFAULT_DT,
     Limits,
+    PathDerivatives,
     Trajectory,
     check_speed_factor,
     joint_minimum_times,
@@ -46,6 +57,10 @@ FloatArray = NDArray[np.float64]
 #: and elbow on a vertical line, 0.571 / 0.568 s) their rates trade off along the line and the
 #: tool travel times it faster (0.591 s against 0.617 s by either joint).
 CLEAR_LEAD = 0.95
+#: Default time budget of a search around obstacles [s].
+DEFAULT_PLANNING_BUDGET = 1.0
+#: The planner name of a plan that moves directly (no search).
+DIRECT = "direct"
 
 
 class PlanKind(enum.StrEnum):
@@ -88,6 +103,10 @@ class Plan:
     bound: float
     speed_factor: float = 1.0
     goal_pose: Pose | None = None
+    #: Which planner made the path (:data:`DIRECT` or OMPL's planner) and how long its search
+    #: and simplification took [s].
+    planner: str = DIRECT
+    planning_time: float = 0.0
 
     @property
     def duration(self) -> float:
@@ -136,8 +155,11 @@ class MotionPlanner:
         dt: float = DEFAULT_DT,
         ik_restarts: int = 8,
         collision_resolution: float = 0.02,
+        planning_budget: float = DEFAULT_PLANNING_BUDGET,
     ) -> None:
-        """``dt`` [s] sampling step; ``collision_resolution`` [rad] between checked configs."""
+        """``dt`` [s] sampling step; ``collision_resolution`` [rad] between checked configs;
+        ``planning_budget`` [s] the default time a search around obstacles may take."""
+        self.planning_budget = planning_budget
         self.kin = kinematics
         self.checker = checker
         self.dt = dt
@@ -158,10 +180,14 @@ class MotionPlanner:
 
     # ------------------------------------------------------------------ checks
 
+    @staticmethod
+    def _query(source: CollisionSource) -> CollisionQuery:
+        return source() if callable(source) else (source or CollisionQuery())
+
     def _check(self, positions: FloatArray, source: CollisionSource, what: str) -> None:
         if self.checker is None:
             return
-        q = source() if callable(source) else (source or CollisionQuery())
+        q = self._query(source)
         try:
             self.checker.check_path(
                 positions, q.attached, q.allowed, resolution=self.collision_resolution
@@ -199,28 +225,106 @@ class MotionPlanner:
         speed_factor: float = 1.0,
         collision: CollisionSource = None,
         kind: PlanKind = PlanKind.JOINT,
+        budget: float | None = None,
     ) -> Plan:
-        """Jerk-limited, time-synchronised joint move ``q_start`` → ``q_goal`` [rad]."""
+        """Jerk-limited, time-synchronised joint move ``q_start`` → ``q_goal`` [rad]; around
+        the obstacles when the direct move collides (search within ``budget`` [s], default
+        :attr:`planning_budget`)."""
         check_speed_factor(speed_factor)
         q0 = self.kin.check_joints(q_start, "q_start")
         q1 = self.kin.check_joints(q_goal, "q_goal")
+        return self._joint_move(q0, [q1], speed_factor, collision, kind, budget)
+
+    def _joint_move(
+        self,
+        q0: Joints,
+        goals: Sequence[Joints],
+        speed_factor: float,
+        collision: CollisionSource,
+        kind: PlanKind,
+        budget: float | None,
+    ) -> Plan:
+        """The direct move to the first of ``goals`` it reaches without collision, else a
+        path around the obstacles to any of them."""
         limits = self.limits.scaled(speed_factor)
-        if np.allclose(q0, q1, rtol=0.0, atol=1e-12):
-            trajectory = _stationary(q1, self.dt)
-        else:
-            trajectory = joint_profile(q0, q1, limits, self.dt)
-        self._check(trajectory.positions, collision, f"joint move to {np.round(q1, 4).tolist()}")
-        return self._plan(kind, trajectory, q0, q1, limits, speed_factor)
+        failures: list[CollisionError] = []
+        for q1 in goals:
+            if np.allclose(q0, q1, rtol=0.0, atol=1e-12):
+                trajectory = _stationary(q1, self.dt)
+            else:
+                trajectory = joint_profile(q0, q1, limits, self.dt)
+            try:
+                self._check(trajectory.positions, collision, _joint_move_name(q1))
+            except CollisionError as exc:
+                failures.append(exc)
+                continue
+            return self._plan(kind, trajectory, q0, q1, limits, speed_factor)
+        if self.checker is None or not failures:
+            raise MotionError("no goal configuration to move to")
+        return self._detour(q0, goals, speed_factor, collision, kind, budget, failures[0])
+
+    def _detour(
+        self,
+        q0: Joints,
+        goals: Sequence[Joints],
+        speed_factor: float,
+        collision: CollisionSource,
+        kind: PlanKind,
+        budget: float | None,
+        direct: CollisionError,
+    ) -> Plan:
+        """A path around the obstacles (see :mod:`.detour`), timed and checked again."""
+        assert self.checker is not None
+        started = time.perf_counter()
+        deadline = started + (self.planning_budget if budget is None else budget)
+        query = self._query(collision)
+        valid = self.checker.validity(query.attached, query.allowed)
+        limits = self.limits.scaled(speed_factor)
+        targets = [np.asarray(g, dtype=float) for g in goals]
+        while True:
+            remaining = deadline - time.perf_counter()
+            try:
+                detour = find_detour(
+                    valid, q0, targets, self.kin.lower, self.kin.upper, max(0.0, remaining)
+                )
+            except NoPathError as exc:
+                raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
+            try:
+                trajectory = self._time_detour(detour, limits, query)
+                break
+            except CollisionError as exc:
+                # the search checks more coarsely than the final check: search again
+                if time.perf_counter() >= deadline:
+                    raise PlanningTimeoutError(
+                        f"the paths found around the obstacles touch them when checked "
+                        f"finely ({exc}), and the planning budget is spent",
+                        deadline - started,
+                    ) from exc
+        q1 = detour.waypoints[-1]
+        plan = self._plan(kind, trajectory, q0, q1, limits, speed_factor)
+        return replace(plan, planner=detour.planner, planning_time=time.perf_counter() - started)
+
+    def _time_detour(self, detour: Detour, limits: Limits, query: CollisionQuery) -> Trajectory:
+        """Time the detour segment by segment, each straight in joint space and rest to rest
+        at its time-optimal bound, and check it again at the collision resolution."""
+        segments = [
+            _segment_profile(a, b, limits, self.dt) for a, b in itertools.pairwise(detour.waypoints)
+        ]
+        trajectory = _chain(segments, self.dt)
+        what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
+        self._check(trajectory.positions, query, what)
+        return trajectory
 
     def plan_waiting(
         self,
         q_start: Sequence[float] | Joints,
         speed_factor: float = 1.0,
         collision: CollisionSource = None,
+        budget: float | None = None,
     ) -> Plan:
         """Joint move to the robot's waiting pose."""
         return self.plan_joint(
-            q_start, self.kin.waiting_pose, speed_factor, collision, PlanKind.WAITING
+            q_start, self.kin.waiting_pose, speed_factor, collision, PlanKind.WAITING, budget
         )
 
     def plan_joint_to_pose(
@@ -229,24 +333,26 @@ class MotionPlanner:
         goal: Pose,
         speed_factor: float = 1.0,
         collision: CollisionSource = None,
+        budget: float | None = None,
     ) -> Plan:
-        """IK for tool pose ``goal`` (world), then a joint move; the nearest collision-free
-        IK solution (weighted joint distance from ``q_start``) wins."""
+        """IK for tool pose ``goal`` (world), then a joint move; the nearest IK solution
+        (weighted joint distance from ``q_start``) whose direct move is collision-free wins,
+        else a path around the obstacles to any solution (search within ``budget`` [s])."""
         check_speed_factor(speed_factor)
         q0 = self.kin.check_joints(q_start, "q_start")
         solutions = self.kin.ik_solutions(goal, q0, restarts=self.ik_restarts, rng=self._rng)
-        failures: list[str] = []
-        for solution in solutions:
-            try:
-                plan = self.plan_joint(q0, solution.q, speed_factor, collision)
-            except CollisionError as exc:
-                failures.append(str(exc))
-                continue
-            return replace(plan, kind=PlanKind.JOINT_TO_POSE, goal_pose=np.array(goal))
-        raise CollisionError(
-            f"every joint move to the tool pose collides ({len(solutions)} IK solutions "
-            f"tried); nearest: {failures[0]}"
-        )
+        try:
+            plan = self._joint_move(
+                q0, [s.q for s in solutions], speed_factor, collision, PlanKind.JOINT, budget
+            )
+        except NoPathError as exc:
+            raise NoPathError(
+                f"every joint move to the tool pose collides ({len(solutions)} IK solutions "
+                f"tried) and no path around the obstacles exists: {exc}",
+                exc.sample,
+                exc.pair,
+            ) from exc
+        return replace(plan, kind=PlanKind.JOINT_TO_POSE, goal_pose=np.array(goal))
 
     # ---------------------------------------------------------- straight lines
 
@@ -304,3 +410,50 @@ class MotionPlanner:
         """``plan`` slowed down by ``stretch`` (> 1 slower); faster only within the limits."""
         trajectory = time_rescale(plan.trajectory, stretch, self.limits)
         return replace(plan, trajectory=trajectory)
+
+
+def _joint_move_name(q: Joints) -> str:
+    return f"joint move to {np.round(q, 4).tolist()}"
+
+
+def _segment_profile(a: Joints, b: Joints, limits: Limits, dt: float) -> Trajectory:
+    """A rest-to-rest move along the straight joint segment ``a`` → ``b`` [rad]."""
+    length = float(np.linalg.norm(b - a))
+    if length <= 1e-12:
+        return _stationary(b, dt)
+    direction = (b - a) / length
+
+    def at(s: FloatArray, derivative: int = 0) -> FloatArray:
+        s = np.asarray(s, dtype=float)
+        if derivative == 0:
+            return a + s[:, None] * direction
+        if derivative == 1:
+            return np.tile(direction, (s.size, 1))
+        return np.zeros((s.size, direction.size))
+
+    ends = np.array([0.0, length])
+    deriv = PathDerivatives(ends, at(ends, 1), at(ends, 2), at(ends, 3))
+    return path_profile(at, deriv, length, limits, dt)
+
+
+def _chain(parts: Sequence[Trajectory], dt: float) -> Trajectory:
+    """Trajectories run one after the other as one (each at rest where the next starts)."""
+    durations = np.array([p.duration for p in parts])
+    starts = np.concatenate(([0.0], np.cumsum(durations)))
+
+    def evaluate(times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        index = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(parts) - 1)
+        dof = parts[0].positions.shape[1]
+        q, qd, qdd = (
+            np.empty((times.size, dof)),
+            np.empty((times.size, dof)),
+            np.empty((times.size, dof)),
+        )
+        for k, part in enumerate(parts):
+            mine = index == k
+            if np.any(mine):
+                local = np.clip(times[mine] - starts[k], 0.0, part.base_duration)
+                q[mine], qd[mine], qdd[mine] = part.evaluate(local)
+        return q, qd, qdd
+
+    return sample(evaluate, float(starts[-1]), 1.0, dt)

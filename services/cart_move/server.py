@@ -39,7 +39,7 @@ from schemas.trajectory import (
     JointTrajectory,
     TrajectoryPoint,
 )
-from services.cart_move.errors import MotionError
+from services.cart_move.errors import MotionError, PlanningTimeoutError
 from services.cart_move.planner import CollisionQuery, CollisionSource, MotionPlanner, Plan
 from services.cart_move.scene import Scene
 
@@ -199,6 +199,10 @@ class CartMoveServer:
             return self.query_or_plan(code, goal)
         except CommandFailed as exc:
             return CartMoveResult(int(exc.code), exc.message, goal.plan_id)
+        except PlanningTimeoutError as exc:
+            return CartMoveResult(
+                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT), str(exc), goal.plan_id
+            )
         except MotionError as exc:
             return CartMoveResult(int(CartReturn.PATH_NOT_VALID), str(exc), goal.plan_id)
 
@@ -279,10 +283,16 @@ class CartMoveServer:
                         )
                 return self.scene.query(state, tool_now, line)
 
+            started = time.perf_counter()
             plan = self._make_plan(code, goal, q0, target, f, collision)
+            took = time.perf_counter() - started
             plan_id = goal.plan_id or f"plan-{next(self._ids)}"
             self._store(plan_id, plan)
-        return self._plan_result(plan_id, plan, f"{plan.kind} planned")
+        return self._plan_result(
+            plan_id,
+            plan,
+            f"{plan.kind} planned by {plan.planner} in {took * 1e3:.0f} ms",
+        )
 
     def _make_plan(
         self,
@@ -294,18 +304,19 @@ class CartMoveServer:
         query: CollisionSource,
     ) -> Plan:
         p = self.planner
+        budget = goal.planning_budget
         if code == CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE:
-            return p.plan_waiting(q0, f, query)
+            return p.plan_waiting(q0, f, query, budget)
         if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE:
             assert target is not None
-            return p.plan_joint_to_pose(q0, target, f, query)
+            return p.plan_joint_to_pose(q0, target, f, query, budget)
         if code == CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE:
             assert target is not None
             return p.plan_line(q0, target, f, query)
         if code == CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ:
             return p.plan_line_dp(q0, goal.arm_dp, f, query)
         if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_QGOAL:
-            return p.plan_joint(q0, goal.q_goal, f, query)
+            return p.plan_joint(q0, goal.q_goal, f, query, budget=budget)
         raise CommandFailed(CartReturn.COMMAND_CODE_NOT_RECOGNIZED, f"{code.name} is not a plan")
 
     def _store(self, plan_id: str, plan: Plan) -> None:

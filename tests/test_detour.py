@@ -1,0 +1,106 @@
+"""Joint-space planning around obstacles (OMPL's RRTConnect) in cart_move's planner, no processes.
+
+Both robots: a bar across the way from the waiting pose to the example approach pose blocks the
+direct move of every IK solution; the planner goes around it, the timed trajectory is
+collision-free at the checker's resolution and within the limits. A straight line through the
+bar still fails naming it; a goal the search cannot reach ends within its budget.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from services.cart_move.collision import CollisionChecker
+from services.cart_move.detour import PLANNER_NAME, find_detour
+from services.cart_move.errors import CollisionError, NoPathError, PlanningTimeoutError
+from services.cart_move.kinematics import arm_kinematics
+from services.cart_move.planner import DIRECT, MotionPlanner
+from services.cart_move.poses import Pose, inverse, make_pose, translation
+from services.cart_move.timing import joint_profile
+from services.cart_move.world import Obstacle, obstacles_from_world
+
+TABLE = obstacles_from_world(exclude=("toy_block",))
+GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
+#: A crossbar on two posts across the table, where it blocks each arm's direct approach.
+CROSSBAR = {"ur10": (-0.4, 1.1), "baxter": (-0.5, 1.1)}
+
+
+def crossbar(y: float, z: float, x: float = 0.45) -> list[Obstacle]:
+    """A 0.7 m bar along x at (x, y, z) on two posts standing on the table top [m]."""
+    h = z - 0.775
+    return [
+        Obstacle("bar", "box", (0.7, 0.04, 0.04), translation(x, y, z)),
+        Obstacle("post_a", "cylinder", (0.04, h), translation(x - 0.33, y, 0.775 + h / 2)),
+        Obstacle("post_b", "cylinder", (0.04, h), translation(x + 0.33, y, 0.775 + h / 2)),
+    ]
+
+
+def approach_pose(robot: str, yaw: float = 2.0011) -> Pose:
+    obj = make_pose((0.5, -0.35, 0.7921), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+    grip = make_pose((0.0, 0.0, GRIP_OFFSET[robot]), (0.0, 1.0, 0.0, 0.0))
+    return obj @ inverse(grip) @ translation(0.0, 0.0, -0.1)
+
+
+@pytest.mark.parametrize("robot", ["ur10", "baxter"])
+def test_a_blocked_approach_is_planned_around_the_obstacle(robot: str) -> None:
+    kin = arm_kinematics(robot)
+    checker = CollisionChecker(kin.spec)
+    planner = MotionPlanner(kin, checker)
+    checker.set_world([*TABLE, *crossbar(*CROSSBAR[robot])])
+    goal = approach_pose(robot)
+    plan = planner.plan_joint_to_pose(kin.waiting_pose, goal)
+    assert plan.planner == PLANNER_NAME
+    assert 0.0 < plan.planning_time < planner.planning_budget
+    # it ends at the pose, never touches anything and stays within the limits
+    assert np.allclose(kin.fk(plan.q_end), goal, atol=1e-4)
+    checker.check_path(plan.positions, resolution=0.01)
+    h = float(plan.times[1] - plan.times[0])
+    assert np.all(np.abs(plan.velocities) <= planner.limits.velocity * 1.001)
+    assert np.all(np.abs(np.diff(plan.positions, axis=0)) / h <= planner.limits.velocity * 1.02)
+    assert np.allclose(plan.velocities[[0, -1]], 0.0, atol=1e-9)
+    assert plan.duration >= plan.bound
+    # the direct move to the configuration it reached collides (it had to go around)
+    with pytest.raises(CollisionError):
+        checker.check_path(joint_profile(kin.waiting_pose, plan.q_end, planner.limits).positions)
+    # without the bar the direct move is taken
+    checker.set_world(TABLE)
+    assert planner.plan_joint_to_pose(kin.waiting_pose, goal).planner == DIRECT
+    checker.close()
+
+
+def test_a_straight_line_through_an_obstacle_fails_naming_it() -> None:
+    kin = arm_kinematics("ur10")
+    checker = CollisionChecker(kin.spec)
+    planner = MotionPlanner(kin, checker)
+    start = planner.plan_joint_to_pose(kin.waiting_pose, approach_pose("ur10")).q_end
+    checker.set_world(
+        [*TABLE, Obstacle("post", "cylinder", (0.04, 0.3), translation(0.5, -0.2, 0.92))]
+    )
+    with pytest.raises(CollisionError, match="post") as info:
+        planner.plan_line_dp(start, [0.0, 0.3, 0.0])
+    assert "post" in info.value.pair
+    checker.close()
+
+
+def test_an_enclosed_goal_ends_within_the_budget() -> None:
+    """Three joints; the goal sits inside a closed shell of invalid configurations."""
+    goal = np.array([1.0, 1.0, 1.0])
+
+    def valid(q: np.ndarray) -> bool:
+        return not 0.3 <= float(np.linalg.norm(q - goal)) <= 0.4
+
+    lower, upper = np.full(3, -2.0), np.full(3, 2.0)
+    started = time.perf_counter()
+    with pytest.raises(PlanningTimeoutError, match=r"within 0\.30 s"):
+        find_detour(valid, np.zeros(3), [goal], lower, upper, budget=0.3)
+    assert time.perf_counter() - started < 0.3 + 0.2
+    with pytest.raises(NoPathError, match="every goal configuration"):
+        inside = goal + np.array([0.35, 0.0, 0.0])
+        find_detour(valid, np.zeros(3), [inside], lower, upper, budget=0.3)
+    # an open shell is passed
+    detour = find_detour(lambda q: True, np.zeros(3), [goal], lower, upper, budget=0.3)
+    assert np.allclose(detour.waypoints[[0, -1]], [np.zeros(3), goal])

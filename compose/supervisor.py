@@ -433,6 +433,7 @@ class Supervisor:
             sys.executable, "-m", svc.spec.module,
             "--fleet", self.name,
             "--fleet-file", self.spec.path,
+            "--world", self.spec.world,
         ]  # fmt: skip
         for ep in self.endpoints:
             argv += ["--connect", ep]

@@ -155,5 +155,6 @@ class ErrorCode:
     UNKNOWN_PARAM = "unknown_param"
     UNKNOWN_MODEL = "unknown_model"
     UNKNOWN_GOAL = "unknown_goal"
+    MODEL_OVERLAP = "model_overlap"
     INTERNAL = "internal_error"
     UNAVAILABLE = "unavailable"

@@ -12,7 +12,11 @@ import msgspec
 from schemas.geometry import Finite, Pose
 
 Unit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
-Positive = Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
+#: Largest size of a spawned model along any axis [m] (the floor the world has is 20 m wide).
+MAX_SPAWN_SIZE = 10.0
+#: Deepest a spawned model may interpenetrate another body [m] (touching is allowed).
+MAX_SPAWN_PENETRATION = 0.001
+SpawnSize = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_SPAWN_SIZE)]
 
 
 class ModelName(msgspec.Struct, forbid_unknown_fields=True):
@@ -32,18 +36,40 @@ class Empty(msgspec.Struct, forbid_unknown_fields=True):
     """A request with no fields (``list_models``, ``reset``)."""
 
 
+class ListModels(msgspec.Struct, forbid_unknown_fields=True):
+    """``list_models`` request: with ``details``, the shapes of every box / cylinder model too."""
+
+    details: bool = False
+
+
+class ModelPart(msgspec.Struct):
+    """One box (size [x, y, z] m) or cylinder (size [diameter, height] m, along its z) of a
+    model at ``pose`` in ``world``: a single-shape model by its name, a composite model's
+    shapes as ``<model>/<part>`` (e.g. ``table/top``); ``mass`` [kg] is the whole model's
+    (0: static)."""
+
+    model_name: str
+    shape: str
+    size: list[float]
+    mass: float
+    pose: Pose
+
+
 class ModelList(msgspec.Struct):
-    """``list_models`` reply."""
+    """``list_models`` reply; ``details`` only when asked for (the robot is not in them)."""
 
     models: list[str]
+    details: list[ModelPart] = []
 
 
 class SpawnModel(msgspec.Struct, forbid_unknown_fields=True):
-    """Spawn a box (size [x, y, z] m) or cylinder (size [diameter, height] m) of ``mass`` [kg]."""
+    """Spawn a box (size [x, y, z] m) or cylinder (size [diameter, height] m) of ``mass`` [kg];
+    refused (``model_overlap``) where it would sink more than :data:`MAX_SPAWN_PENETRATION`
+    into another body."""
 
     model_name: str
     shape: Literal["box", "cylinder"]
-    size: list[Positive]
+    size: list[SpawnSize]
     mass: Annotated[float, msgspec.Meta(ge=0.0, le=1000.0)]
     pose: Pose
     color: tuple[Unit, Unit, Unit, Unit] = (0.8, 0.3, 0.2, 1.0)

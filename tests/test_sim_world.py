@@ -29,6 +29,7 @@ from services.executor.errors import (
     InvalidModelError,
     InvalidTrajectoryError,
     ModelExistsError,
+    ModelOverlapError,
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
@@ -239,6 +240,31 @@ def test_set_spawn_delete(world: SimWorld) -> None:
     assert "can" in world.list_models()
     world.delete_model("can")
     assert "can" not in world.list_models()
+
+
+def test_model_parts_list_every_shape_at_its_live_pose(world: SimWorld) -> None:
+    world.spawn_model("post", "cylinder", [0.04, 0.3], 2.0, pose(0.9, 0.3, 0.925))
+    parts = {part.model_name: part for part in world.model_parts()}
+    assert set(parts) == {"table/top", "table/column", "table/foot", "toy_block", "post"}
+    top = parts["table/top"]
+    assert (top.shape, top.size, top.mass) == ("box", [0.913, 0.913, 0.03], 0.0)
+    assert top.pose.position.as_list() == pytest.approx([0.85, 0.0, 0.76])
+    assert parts["post"].size == [0.04, 0.3] and parts["post"].mass == 2.0
+    assert parts["toy_block"].pose.position.as_list() == pytest.approx(BLOCK_REST, abs=1e-3)
+    world.delete_model("post")
+
+
+def test_a_spawn_sinking_into_another_body_is_refused(world: SimWorld) -> None:
+    # 5 mm into the table top, and through the arm at its waiting pose: refused
+    with pytest.raises(ModelOverlapError, match=r"5\.0 mm into 'table'"):
+        world.spawn_model("slab", "box", [0.2, 0.2, 0.05], 1.0, pose(0.9, 0.2, 0.795))
+    tool = world.link_pose(TOOL).position
+    with pytest.raises(ModelOverlapError, match=world.robot_name):
+        world.spawn_model("ball", "box", [0.1, 0.1, 0.1], 1.0, pose(tool.x, tool.y, tool.z))
+    assert "slab" not in world.list_models() and "ball" not in world.list_models()
+    # resting on the top (touching) is allowed
+    world.spawn_model("slab", "box", [0.2, 0.2, 0.05], 1.0, pose(0.9, 0.2, 0.8))
+    world.delete_model("slab")
 
 
 def test_reset_restores_the_world(world: SimWorld) -> None:

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import msgspec
 import zenoh
 
 from compose.fleet import FleetError, FleetSpec, load_fleet
@@ -195,7 +196,8 @@ class Node:
 
 
 def service_argparser(name: str, description: str = "") -> argparse.ArgumentParser:
-    """The arguments every service takes: ``--fleet``, ``--fleet-file``, ``--connect``."""
+    """The arguments every service takes: ``--fleet``, ``--fleet-file``, ``--connect``,
+    ``--world``."""
     parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
     parser.add_argument("--fleet", required=True, help="fleet name: keys live under grabber/FLEET/")
     parser.add_argument(
@@ -206,6 +208,11 @@ def service_argparser(name: str, description: str = "") -> argparse.ArgumentPars
         "--connect",
         action="append",
         help="router endpoint (repeatable; default $GRABBER_ZENOH_CONNECT or tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument(
+        "--world",
+        help="world file name (robots/worlds/WORLD.toml) or path; default: the fleet file's "
+        "`world` (the supervisor passes the same to every service)",
     )
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return parser
@@ -232,6 +239,8 @@ def run_node(
     )
     try:
         fleet = load_fleet(args.fleet_file or args.fleet)
+        if args.world:
+            fleet = msgspec.structs.replace(fleet, world=args.world)
         session = open_client(args.connect or default_endpoints())
     except (FleetError, RobotSpecError, BusError) as exc:
         print(f"{name}: {exc}", file=sys.stderr)

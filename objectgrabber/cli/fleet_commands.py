@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from compose.control import DEFAULT_WAIT, stop_fleet
 from compose.errors import NotRunningError, OverrideError, SupervisorError
 from compose.fleet import FleetError, FleetSpec, load_fleet
@@ -30,14 +32,19 @@ from compose.supervisor import DEFAULT_GRACE, DEFAULT_LEASE, Supervisor
 from objectgrabber.bus.session import ENDPOINT_ENV, default_endpoints
 from objectgrabber.cli.common import EXIT_ERROR_REPLY, EXIT_NO_SERVICE, EXIT_USAGE, CliExit
 from schemas import keys
+from services.executor.errors import WorldFileError
+from services.executor.world_file import load_world
 
 
 def _load(args: argparse.Namespace) -> tuple[FleetSpec, str]:
     try:
         spec = load_fleet(args.fleet)
         name = keys.check_name(args.name or spec.name)
+        if getattr(args, "world", None):
+            load_world(args.world)  # a clear error now rather than from every service
+            spec = msgspec.structs.replace(spec, world=args.world)
         return apply_overrides(spec, args.set or []), name
-    except (FleetError, ValueError) as exc:
+    except (FleetError, WorldFileError, ValueError) as exc:
         raise CliExit(EXIT_USAGE, str(exc)) from exc
 
 
@@ -76,6 +83,8 @@ def _detach(
         argv += ["--connect", ep]
     for item in args.set or []:
         argv += ["--set", item]
+    if args.world:
+        argv += ["--world", args.world]
     out_path = fleet_dir(name, root) / DETACHED_OUT
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with out_path.open("wb") as out:
@@ -195,6 +204,11 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
         action="append",
         metavar="SERVICE.OPTION=VALUE",
         help="override a service argument for this run, e.g. executor.rate=max (repeatable)",
+    )
+    p.add_argument(
+        "--world",
+        help="world file for every service of the fleet: a name in robots/worlds (e.g. "
+        "cafe_table_posts) or a path (default: the fleet file's `world`)",
     )
     p.add_argument(
         "--lease",

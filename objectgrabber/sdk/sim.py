@@ -16,8 +16,10 @@ from schemas.sim import (
     FingersCommand,
     FingersState,
     HardwareState,
+    ListModels,
     ModelList,
     ModelName,
+    ModelPart,
     ModelState,
     Ok,
     Snapshot,
@@ -77,6 +79,16 @@ class SimClient:
         """The names of the models in the world."""
         reply: ModelList = self._client("list_models", ModelList).call({})
         return reply.models
+
+    def model_parts(self) -> list[ModelPart]:
+        """The shapes of every model but the robot at their live poses (``list_models``
+        details): boxes and cylinders, a composite model's by part (``table/top``)."""
+        return self.request_model_parts()()
+
+    def request_model_parts(self) -> Callable[[], list[ModelPart]]:
+        """Ask for :meth:`model_parts` now and return at once; the returned function waits."""
+        pending = self._client("list_models", ModelList).request(ListModels(details=True))
+        return lambda: list(pending.result().details)
 
     def spawn_model(self, request: SpawnModel) -> None:
         """Add a box or cylinder to the world."""

@@ -1,28 +1,32 @@
 """The live scene a plan is checked against: obstacles from the simulator, the held object and
-the intended contacts (DESIGN §6).
+the intended contacts (docs/interfaces.md, cart_move).
 
-* Obstacles are the world file's models at their live poses (``sim/get_model_state``) and the
-  floor. Models spawned at run time are not known by shape here and are not checked.
+* Obstacles are every model in the simulator but the robot, spawned ones included, by part at
+  their live poses (``sim/list_models`` details, asked for every plan), and the world file's
+  floor. What the gripper holds moves with the tool instead.
 * The held object comes from the gripper hardware (the vacuum names it; stalled fingers hold the
-  movable model nearest the tool) and moves with the tool.
-* Straight lines may touch: the gripper with a movable model near their start or end (the
-  target object from approach to grasp and from place to depart), and the held object with the
-  table near their start or end (lifting it off, putting it down). Joint moves may touch nothing.
+  movable model nearest the tool).
+* Straight lines may touch near their start or end: with a goal's ``object_pose``, the gripper
+  the model at that pose and the held object what it rests on there (:mod:`.targets`); without
+  it, the gripper any movable model and the held object any static one. Joint moves may touch
+  nothing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from objectgrabber import transforms as tf
 from objectgrabber.sdk.sim import HardwareClient, SimClient
-from schemas.sim import HardwareState
+from schemas.sim import HardwareState, ModelPart
 from services.cart_move.collision import ATTACHED, GRIPPER, AllowedContacts, pair
 from services.cart_move.planner import CollisionQuery
-from services.cart_move.world import AttachedObject, obstacles_from_world
+from services.cart_move.targets import supports, target_model
+from services.cart_move.world import AttachedObject, Obstacle, Shape, ground_slab, model_of
 from services.executor.world_file import WorldSpec, load_world
 
 #: Farthest a stalled gripper's held object may be from the tool [m].
@@ -33,10 +37,22 @@ CONTACT_ZONE = 0.012
 
 @dataclass(frozen=True)
 class SceneState:
-    """What the scene was at one moment: live poses [4×4 world] and the held model's name."""
+    """What the scene was at one moment: every model's parts (live poses, world), each model's
+    mass [kg] and the held model's name."""
 
-    poses: dict[str, np.ndarray]
+    parts: list[Obstacle]
+    masses: dict[str, float]
     held: str
+
+    @property
+    def movable(self) -> set[str]:
+        """Models with mass."""
+        return {name for name, mass in self.masses.items() if mass > 0.0}
+
+    @property
+    def static(self) -> set[str]:
+        """Models without mass."""
+        return {name for name, mass in self.masses.items() if mass == 0.0}
 
 
 class Scene:
@@ -47,65 +63,90 @@ class Scene:
         self._sim = sim
         self._hw = hw
         self._robot = robot
-        self.movable = [m.name for m in self.spec.models if m.mass > 0]
-        self.static = [m.name for m in self.spec.models if m.mass == 0]
 
     def state(self, tool: np.ndarray) -> SceneState:
-        """Live poses of the world file's models and what the gripper holds (tool pose 4×4);
-        all asked at once. A model deleted from the simulation is left out (its file pose is
-        used for collisions)."""
+        """Every model's parts and what the gripper holds (tool pose 4×4); asked at once."""
         return self.request_state(tool)()
 
     def request_state(self, tool: np.ndarray) -> Callable[[], SceneState]:
         """Ask for :meth:`state` now and return at once; the returned function waits for the
         answers (a plan computes its path meanwhile)."""
         hardware = self._hw.request_state()
-        live = self._sim.request_model_states([model.name for model in self.spec.models])
+        parts = self._sim.request_model_parts()
 
         def state() -> SceneState:
-            poses = {name: tf.from_pose(pose) for name, pose in live().items()}
-            return SceneState(poses, self._held(poses, tool, hardware.result()))
+            raw = parts()
+            found = [_obstacle(part) for part in raw]
+            masses = {model_of(part.model_name): part.mass for part in raw}
+            return SceneState(found, masses, self._held(found, masses, tool, hardware.result()))
 
         return state
 
-    def _held(self, poses: dict[str, np.ndarray], tool: np.ndarray, state: HardwareState) -> str:
+    def _held(
+        self,
+        parts: list[Obstacle],
+        masses: dict[str, float],
+        tool: np.ndarray,
+        state: HardwareState,
+    ) -> str:
         if state.vacuum is not None:
             return state.vacuum.holding
         fingers = state.fingers
         if fingers is None or not fingers.stalled:
             return ""
         near = [
-            (float(np.linalg.norm(poses[m][:3, 3] - tool[:3, 3])), m)
-            for m in self.movable
-            if m in poses
+            (float(np.linalg.norm(part.pose[:3, 3] - tool[:3, 3])), model_of(part.name))
+            for part in parts
+            if masses.get(model_of(part.name), 0.0) > 0.0
         ]
         near = [n for n in near if n[0] < HOLD_RADIUS]
         return min(near)[1] if near else ""
 
-    def obstacles(self, state: SceneState) -> list:
+    def obstacles(self, state: SceneState) -> list[Obstacle]:
         """Every obstacle but the held object."""
-        exclude = (state.held,) if state.held else ()
-        return obstacles_from_world(self.spec, state.poses, exclude)
+        out = [p for p in state.parts if model_of(p.name) != state.held]
+        if self.spec.physics.ground:
+            out.append(ground_slab())
+        return out
 
     def attached(self, state: SceneState, tool: np.ndarray) -> AttachedObject | None:
-        """The held object as a body fixed to the tool (shape from the world file)."""
-        if not state.held or state.held not in state.poses:
+        """The held object as a body fixed to the tool (its first part's shape)."""
+        if not state.held:
             return None
-        model = next(m for m in self.spec.models if m.name == state.held)
-        shape = model.shapes[0]
-        return AttachedObject(
-            state.held, shape.shape, tuple(shape.size), tf.inverse(tool) @ state.poses[state.held]
-        )
+        part = next((p for p in state.parts if model_of(p.name) == state.held), None)
+        if part is None:
+            return None
+        return AttachedObject(state.held, part.shape, part.size, tf.inverse(tool) @ part.pose)
 
-    def query(self, state: SceneState, tool: np.ndarray, line: bool) -> CollisionQuery:
-        """The collision query of one plan (``line``: a straight-line move)."""
+    def query(
+        self,
+        state: SceneState,
+        tool: np.ndarray,
+        line: bool,
+        object_pose: np.ndarray | None = None,
+    ) -> CollisionQuery:
+        """The collision query of one plan (``line``: a straight-line move; ``object_pose``:
+        the pose of the object grasped or placed, 4×4 world, when the caller names it)."""
         attached = self.attached(state, tool)
         # the held object sits in the gripper (fingers squeeze it by a millimetre)
         always = frozenset([pair(GRIPPER, ATTACHED)] if attached is not None else [])
         if not line:
             return CollisionQuery(attached, AllowedContacts(always))
-        ends = frozenset(
-            [pair(GRIPPER, m) for m in self.movable if m != state.held]
-            + [pair(ATTACHED, s) for s in self.static]
-        )
+        if object_pose is None:
+            ends = frozenset(
+                [pair(GRIPPER, m) for m in state.movable if m != state.held]
+                + [pair(ATTACHED, s) for s in state.static]
+            )
+        elif attached is not None:
+            ends = frozenset(
+                pair(ATTACHED, m) for m in supports(state.parts, object_pose, state.held)
+            )
+        else:
+            target = target_model(state.parts, state.movable, object_pose)
+            ends = frozenset([pair(GRIPPER, target)] if target else [])
         return CollisionQuery(attached, AllowedContacts(always, ends, ends, CONTACT_ZONE))
+
+
+def _obstacle(part: ModelPart) -> Obstacle:
+    shape = cast(Shape, part.shape)  # checked by Obstacle
+    return Obstacle(part.model_name, shape, tuple(part.size), tf.from_pose(part.pose))

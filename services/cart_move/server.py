@@ -265,6 +265,12 @@ class CartMoveServer:
             CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE,
             CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ,
         )
+        object_pose = (
+            None
+            if goal.object_pose is None
+            else self.world_from(goal.object_pose.header.frame_id)
+            @ tf.from_pose(goal.object_pose.pose)
+        )
         q_now, other = self.current()
         f = goal.speed_factor
         with self._plan_lock:
@@ -281,7 +287,7 @@ class CartMoveServer:
                         checker.set_other_joints(
                             {k: v for k, v in other.items() if k in checker.known_joints}
                         )
-                return self.scene.query(state, tool_now, line)
+                return self.scene.query(state, tool_now, line, object_pose)
 
             started = time.perf_counter()
             plan = self._make_plan(code, goal, q0, target, f, collision)

@@ -16,7 +16,7 @@ import numpy as np
 
 from services.cart_move.errors import MotionError
 from services.cart_move.poses import Pose, pose_from_rpy, translation
-from services.executor.world_file import WorldSpec, load_world
+from services.executor.world_file import WorldSpec, load_world, part_names
 
 Shape = Literal["box", "cylinder"]
 
@@ -72,8 +72,9 @@ def obstacles_from_world(
 
     ``poses`` [4×4, world] override the file's first poses (e.g. live poses from the simulator's
     ``get_model_state``); models named in ``exclude`` are left out (e.g. a held object). A
-    single-shape model keeps its name; the shapes of a compound model are ``<model>/<i>``, which
-    contact rules naming ``<model>`` cover. The floor plane, when the world has one, is a slab
+    single-shape model keeps its name; the shapes of a compound model are ``<model>/<part>``
+    (:func:`~services.executor.world_file.part_names`), which contact rules naming ``<model>``
+    cover. The floor plane, when the world has one, is a slab
     named ``ground`` whose top face is z = 0.
     """
     spec = load_world(world) if isinstance(world, str) else world
@@ -85,14 +86,18 @@ def obstacles_from_world(
         T_world_model = live.get(model.name)
         if T_world_model is None:
             T_world_model = pose_from_rpy(model.pose.xyz, model.pose.rpy)
-        for index, shape in enumerate(model.shapes):
-            name = model.name if len(model.shapes) == 1 else f"{model.name}/{index}"
+        for name, shape in zip(part_names(model), model.shapes, strict=True):
             pose = T_world_model @ pose_from_rpy(shape.xyz, shape.rpy)
             out.append(Obstacle(name, shape.shape, tuple(shape.size), pose))
     if spec.physics.ground and "ground" not in exclude:
-        size = (GROUND_SIZE, GROUND_SIZE, GROUND_THICKNESS)
-        out.append(Obstacle("ground", "box", size, translation(0.0, 0.0, -GROUND_THICKNESS / 2)))
+        out.append(ground_slab())
     return out
+
+
+def ground_slab() -> Obstacle:
+    """The slab named ``ground`` standing in for the floor plane (top face at z = 0)."""
+    size = (GROUND_SIZE, GROUND_SIZE, GROUND_THICKNESS)
+    return Obstacle("ground", "box", size, translation(0.0, 0.0, -GROUND_THICKNESS / 2))
 
 
 def model_of(name: str) -> str:

@@ -23,6 +23,7 @@ from schemas.codes import ErrorCode, TrajectoryError
 from schemas.sim import (
     Empty,
     FingersCommand,
+    ListModels,
     ModelList,
     ModelName,
     ModelState,
@@ -41,6 +42,7 @@ from services.executor.errors import (
     ArmBusyError,
     ExecutorError,
     InvalidTrajectoryError,
+    ModelOverlapError,
     UnknownModelError,
 )
 from services.executor.sim_loop import SimLoop, parse_rate
@@ -62,6 +64,8 @@ def guarded(func: Callable[[Any], Any]) -> Callable[[Any], Any]:
             return func(request)
         except UnknownModelError as exc:
             raise ServiceError(ErrorCode.UNKNOWN_MODEL, str(exc)) from exc
+        except ModelOverlapError as exc:
+            raise ServiceError(ErrorCode.MODEL_OVERLAP, str(exc)) from exc
         except (ExecutorError, ValueError) as exc:
             raise ServiceError(ErrorCode.INVALID_REQUEST, str(exc)) from exc
 
@@ -104,7 +108,7 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the world, serve everything, start the simulation thread."""
-    world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui)
+    world = SimWorld(fleet.robot, fleet.world, gui=args.gui)
     node.add_closable(world)
     joint_states = node.publisher("joint_states")
     clock = node.publisher("clock")
@@ -142,7 +146,11 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         ModelState,
         guarded(acknowledged(lambda r: world.set_model_state(r.model_name, r.pose))),
     )
-    node.service("sim/list_models", Empty, guarded(lambda r: ModelList(world.list_models())))
+    node.service(
+        "sim/list_models",
+        ListModels,
+        guarded(lambda r: ModelList(world.list_models(), world.model_parts() if r.details else [])),
+    )
     node.service(
         "sim/spawn_model",
         SpawnModel,
@@ -186,7 +194,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--gui", action="store_true", help="open PyBullet's window (needs a display)"
     )
-    parser.add_argument("--world", help="world file name or path (default: the fleet's world)")
 
 
 def main() -> int:

@@ -39,6 +39,10 @@ class InvalidModelError(ExecutorError):
     """A model description with a bad shape, size, mass or colour."""
 
 
+class ModelOverlapError(InvalidModelError):
+    """``spawn_model`` where the new model would sink into another body."""
+
+
 class InvalidSnapshotError(ExecutorError, ValueError):
     """A snapshot request with a bad camera (eye / target not 3 values, or equal)."""
 

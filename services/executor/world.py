@@ -11,7 +11,8 @@ or spawn names. Policies:
 - The robot can be read (its base pose) but not moved or deleted (:class:`ProtectedModelError`):
   its base pose is robot data that the frames service serves too.
 - Any other model can be moved, deleted and spawned. Moving or deleting the model the vacuum holds
-  lets go of it first.
+  lets go of it first. A spawn that would sink more than 1 mm into another body (the robot and
+  the floor included) is refused; touching is allowed.
 - :meth:`SimWorld.reset` restores the world as loaded: world-file models come back at their first
   poses (re-created if deleted), spawned models stay and go back to their spawn poses, a running
   trajectory ends ABORTED, the arm is put at its waiting pose, the vacuum is off and the fingers
@@ -39,7 +40,13 @@ import numpy as np
 from robots.spec import FingersHardware, RobotSpec, VacuumHardware, load_robot
 from robots.urdf import derived_urdf
 from schemas.geometry import Pose
-from schemas.sim import FingersState, HardwareState, VacuumState
+from schemas.sim import (
+    MAX_SPAWN_PENETRATION,
+    FingersState,
+    HardwareState,
+    ModelPart,
+    VacuumState,
+)
 from schemas.trajectory import JointState, JointTrajectory
 from services.executor import render
 from services.executor.bullet import (
@@ -56,6 +63,7 @@ from services.executor.errors import (
     ArmBusyError,
     InvalidModelError,
     ModelExistsError,
+    ModelOverlapError,
     NoSuchHardwareError,
     ProtectedModelError,
     UnknownModelError,
@@ -65,7 +73,14 @@ from services.executor.gripper_hw import Fingers, Vacuum
 from services.executor.robot_body import RobotBody
 from services.executor.timed_trajectory import validate_trajectory
 from services.executor.trajectory_follower import Tolerances, TrajectoryExecution
-from services.executor.world_file import ModelPose, ModelSpec, ShapeSpec, WorldSpec, load_world
+from services.executor.world_file import (
+    ModelPose,
+    ModelSpec,
+    ShapeSpec,
+    WorldSpec,
+    load_world,
+    part_names,
+)
 
 DEFAULT_COLOR = (0.8, 0.3, 0.2, 1.0)
 
@@ -289,7 +304,53 @@ class SimWorld:
             model = self._create(spec, from_world_file=False)
             model.first_pose = (position, orientation)  # exact, not via roll-pitch-yaw
             self.client.resetBasePositionAndOrientation(model.body, position, orientation)
+            overlap = self._deepest_contact(model.body)
+            if overlap is not None and overlap[0] < -MAX_SPAWN_PENETRATION:
+                self.client.removeBody(model.body)
+                raise ModelOverlapError(
+                    f"cannot spawn {name!r} there: it would sink {-overlap[0] * 1e3:.1f} mm "
+                    f"into {overlap[1]!r} (at most {MAX_SPAWN_PENETRATION * 1e3:.0f} mm; "
+                    "touching is allowed)"
+                )
             self._models[name] = model
+
+    def _deepest_contact(self, body: int) -> tuple[float, str] | None:
+        """The deepest contact of ``body`` with any other body: signed distance [m] and the
+        other body's name (None: touches nothing)."""
+        self.client.performCollisionDetection()
+        points = self.client.getContactPoints(bodyA=body)
+        if not points:
+            return None
+        deepest = min(points, key=lambda point: point[8])
+        return float(deepest[8]), self._body_name(deepest[2])
+
+    def _body_name(self, uid: int) -> str:
+        if uid == self.robot.body:
+            return self.robot_name
+        if uid == getattr(self, "_ground", None):
+            return "ground"
+        return next((n for n, m in self._models.items() if m.body == uid), f"body {uid}")
+
+    def model_parts(self) -> list[ModelPart]:
+        """The shapes of every model but the robot at their live poses in ``world``: one per
+        box / cylinder, named as :func:`~services.executor.world_file.part_names` says."""
+        with self.lock:
+            parts: list[ModelPart] = []
+            for model in self._models.values():
+                position, orientation = self.client.getBasePositionAndOrientation(model.body)
+                for part, shape in zip(part_names(model.spec), model.spec.shapes, strict=True):
+                    offset = self.client.getQuaternionFromEuler(shape.rpy)
+                    p, q = self.client.multiplyTransforms(position, orientation, shape.xyz, offset)
+                    parts.append(
+                        ModelPart(
+                            part,
+                            shape.shape,
+                            list(shape.size),
+                            model.spec.mass,
+                            from_bullet(tuple(p), quat(q)),
+                        )
+                    )
+            return parts
 
     def delete_model(self, name: str) -> None:
         """Remove model ``name`` (any but the robot; :meth:`reset` brings world-file ones back)."""

@@ -16,8 +16,11 @@ A world file holds the physics settings and the models placed around the robot::
     shapes = [{ shape = "box", size = [0.2, 0.035, 0.035], color = [0.9, 0.3, 0.1, 1.0] }]
 
 Each shape is a ``box`` (size [x, y, z] m) or a ``cylinder`` along its z (size [diameter, height]
-m), placed at ``xyz`` / ``rpy`` in the model frame (default: the model origin). A model with mass
-has its centre of mass at the model origin. Models are loaded in file order, after the robot.
+m), placed at ``xyz`` / ``rpy`` in the model frame (default: the model origin). A shape of a
+model with several may have a ``name``: the part is then ``<model>/<name>`` (e.g. ``table/top``)
+in ``sim/list_models`` details and in cart_move's collision messages, else ``<model>/<index>``.
+A model with mass has its centre of mass at the model origin. Models are loaded in file order,
+after the robot.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class ShapeSpec(msgspec.Struct, forbid_unknown_fields=True):
 
     shape: Literal["box", "cylinder"]
     size: list[float]
+    name: str = ""
     xyz: Vector3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     rpy: Vector3 = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0])
     color: tuple[Unit, Unit, Unit, Unit] = (0.7, 0.7, 0.7, 1.0)
@@ -80,6 +84,14 @@ class ModelSpec(msgspec.Struct, forbid_unknown_fields=True):
     friction: NonNegative = 0.5
     #: Torsional friction factor (PyBullet multiplies both bodies' values, as for ``friction``).
     spinning_friction: NonNegative = 0.0
+
+
+def part_names(model: ModelSpec) -> list[str]:
+    """The names of a model's shapes: the model's own for a single shape, else
+    ``<model>/<shape name or index>``."""
+    if len(model.shapes) == 1:
+        return [model.name]
+    return [f"{model.name}/{shape.name or index}" for index, shape in enumerate(model.shapes)]
 
 
 class PhysicsSpec(msgspec.Struct, forbid_unknown_fields=True):

@@ -292,7 +292,11 @@ class Grabber:
             for depth, (command, pose) in enumerate(steps):
                 result = self.layers.cart(
                     CartMoveGoal(
-                        int(command), des_pose_gripper=pose, q_start=q_start, speed_factor=speed
+                        int(command),
+                        des_pose_gripper=pose,
+                        q_start=q_start,
+                        speed_factor=speed,
+                        object_pose=object_pose,  # only that object may touch the gripper
                     )
                 )
                 if not self.layers.cart_ok(result):

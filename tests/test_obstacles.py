@@ -18,9 +18,10 @@ import pytest
 from conftest import FleetHandle
 
 from objectgrabber import transforms as tf
+from objectgrabber.bus.action import ActionClient
 from objectgrabber.sdk import ObjectGrabber, SimClient, object_pose
 from objectgrabber.sdk.arm import ArmMotionCommander
-from schemas.cart_move import CartMoveGoal
+from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import CartCommand, CartReturn
 from schemas.geometry import Header, Point, Pose, PoseStamped, Quaternion
 from schemas.sim import SpawnModel
@@ -65,7 +66,10 @@ def approach(robot: str) -> PoseStamped:
 def cart(fleet: FleetHandle, goal: CartMoveGoal) -> tuple[int, str, float]:
     """Send one cart_move goal; its return code, message and wall-clock time [s]."""
     started = time.monotonic()
-    outcome = ArmMotionCommander(fleet.session, fleet.name, timeout=60.0)._client.run(goal, 60.0)
+    client: ActionClient[CartMoveGoal, CartMoveResult] = ActionClient(
+        fleet.session, f"grabber/{fleet.name}/cart_move", CartMoveResult, CartMoveFeedback
+    )
+    outcome = client.run(goal, timeout=60.0)
     return outcome.result.return_code, outcome.result.message, time.monotonic() - started
 
 

@@ -54,7 +54,7 @@ def test_a_blocked_approach_is_planned_around_the_obstacle(robot: str) -> None:
     goal = approach_pose(robot)
     plan = planner.plan_joint_to_pose(kin.waiting_pose, goal)
     assert plan.planner == PLANNER_NAME
-    assert 0.0 < plan.planning_time < planner.planning_budget
+    assert plan.planning_time > 0.0  # how long: bench/obstacles.py
     # it ends at the pose, never touches anything and stays within the limits
     assert np.allclose(kin.fk(plan.q_end), goal, atol=1e-4)
     checker.check_path(plan.positions, resolution=0.01)

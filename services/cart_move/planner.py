@@ -59,6 +59,8 @@ FloatArray = NDArray[np.float64]
 CLEAR_LEAD = 0.95
 #: Default time budget of a search around obstacles [s].
 DEFAULT_PLANNING_BUDGET = 1.0
+#: IK restarts looking for more goal configurations before a search around obstacles.
+DETOUR_IK_RESTARTS = 16
 #: The planner name of a plan that moves directly (no search).
 DIRECT = "direct"
 
@@ -243,9 +245,11 @@ class MotionPlanner:
         collision: CollisionSource,
         kind: PlanKind,
         budget: float | None,
+        more_goals: Callable[[], Sequence[Joints]] | None = None,
     ) -> Plan:
         """The direct move to the first of ``goals`` it reaches without collision, else a
-        path around the obstacles to any of them."""
+        path around the obstacles to any of them (and of ``more_goals()``, asked only then).
+        """
         limits = self.limits.scaled(speed_factor)
         failures: list[CollisionError] = []
         for q1 in goals:
@@ -261,7 +265,8 @@ class MotionPlanner:
             return self._plan(kind, trajectory, q0, q1, limits, speed_factor)
         if self.checker is None or not failures:
             raise MotionError("no goal configuration to move to")
-        return self._detour(q0, goals, speed_factor, collision, kind, budget, failures[0])
+        targets = [*goals, *(more_goals() if more_goals is not None else [])]
+        return self._detour(q0, targets, speed_factor, collision, kind, budget, failures[0])
 
     def _detour(
         self,
@@ -342,8 +347,14 @@ class MotionPlanner:
         q0 = self.kin.check_joints(q_start, "q_start")
         solutions = self.kin.ik_solutions(goal, q0, restarts=self.ik_restarts, rng=self._rng)
         try:
+
+            def more() -> list[Joints]:
+                # a search may reach solutions the nearest few missed: look for more of them
+                found = self.kin.ik_solutions(goal, q0, restarts=DETOUR_IK_RESTARTS, rng=self._rng)
+                return [f.q for f in found if not any(np.allclose(f.q, s.q) for s in solutions)]
+
             plan = self._joint_move(
-                q0, [s.q for s in solutions], speed_factor, collision, PlanKind.JOINT, budget
+                q0, [s.q for s in solutions], speed_factor, collision, PlanKind.JOINT, budget, more
             )
         except NoPathError as exc:
             raise NoPathError(

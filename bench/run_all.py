@@ -3,7 +3,8 @@ in one JSON file (default ``out/bench.json``).
 
     python bench/run_all.py [--quick] [--json out/bench.json]
 
-``--quick`` runs fewer repetitions and 10 random trials per robot instead of 50.
+``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50 and 20 obstacle
+scenes per robot instead of 100.
 """
 
 from __future__ import annotations
@@ -50,6 +51,11 @@ def main() -> int:
     run(
         "pick-and-place cycle, simulation speed, random poses",
         ["cycle.py", "--n", "10" if args.quick else "50"],
+        results,
+    )
+    run(
+        "planning around obstacles (OMPL), random scenes",
+        ["obstacles.py", "--scenes", "20" if args.quick else "100"],
         results,
     )
     path = Path(args.json)

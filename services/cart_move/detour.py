@@ -4,9 +4,10 @@ A joint move whose direct, time-optimal profile collides for every goal configur
 here: RRTConnect searches the arm's joint space from the start to any of the goal configurations
 (several IK solutions are one goal region), with a configuration test (the collision checker
 with the plan's intended contacts) as OMPL's state validity checker; OMPL's path simplifier then
-shortens the path. The result is a polyline of joint waypoints, which the planner times segment
-by segment (measured: one profile of a path parameter along a smoothed polyline takes 2–5 times
-longer than the segments, since the tightest corner limits the whole path).
+shortens the path (vertex reduction and rope shortcutting, one pass each). The result is a
+polyline of joint waypoints, which the planner times segment by segment (measured: one profile
+of a path parameter along a smoothed polyline takes 2–5 times longer than the segments, since
+the tightest corner limits the whole path).
 
 OMPL's objects live only inside :func:`find_detour` (its nanobind layer reports objects still
 alive at interpreter exit as leaks).
@@ -37,9 +38,6 @@ SEARCH_MARGIN = np.pi
 #: Largest joint-space step (Euclidean) between two configurations OMPL checks [rad]; the timed
 #: trajectory is checked again at the planner's finer collision resolution.
 SEARCH_RESOLUTION = 0.04
-#: Share of the remaining budget the simplification may take (at most this many seconds).
-SIMPLIFY_SHARE = 0.5
-SIMPLIFY_MAX = 0.15
 
 ou.setLogLevel(ou.LogLevel.LOG_WARN)
 
@@ -148,12 +146,15 @@ def _search(
     search = time.perf_counter() - t0
     if status.getStatus() != ob.PlannerStatus.EXACT_SOLUTION:
         return None, goals[0], search, 0.0
-    remaining = max(0.0, budget - search)
     t1 = time.perf_counter()
-    if remaining > 0.0:
-        setup.simplifySolution(min(SIMPLIFY_MAX, SIMPLIFY_SHARE * remaining))
-    simplify = time.perf_counter() - t1
     path = setup.getSolutionPath()
+    # One pass each (measured: OMPL's full simplifySolution took 10–30 times longer for paths
+    # 10–20 % shorter in time on the UR10 and longer on Baxter).
+    simplifier = og.PathSimplifier(info)
+    simplifier.reduceVertices(path)
+    simplifier.ropeShortcutPath(path)
+    simplifier.reduceVertices(path)
+    simplify = time.perf_counter() - t1
     waypoints = np.array(
         [[path.getState(k)[i] for i in range(dof)] for k in range(path.getStateCount())]
     )

@@ -248,8 +248,8 @@ class MotionPlanner:
         more_goals: Callable[[], Sequence[Joints]] | None = None,
     ) -> Plan:
         """The direct move to the first of ``goals`` it reaches without collision, else a
-        path around the obstacles to any of them (and of ``more_goals()``, asked only then).
-        """
+        path around the obstacles to any of them (or of ``more_goals()``, asked when every one
+        of ``goals`` is itself in collision)."""
         limits = self.limits.scaled(speed_factor)
         failures: list[CollisionError] = []
         for q1 in goals:
@@ -265,8 +265,9 @@ class MotionPlanner:
             return self._plan(kind, trajectory, q0, q1, limits, speed_factor)
         if self.checker is None or not failures:
             raise MotionError("no goal configuration to move to")
-        targets = [*goals, *(more_goals() if more_goals is not None else [])]
-        return self._detour(q0, targets, speed_factor, collision, kind, budget, failures[0])
+        return self._detour(
+            q0, goals, speed_factor, collision, kind, budget, failures[0], more_goals
+        )
 
     def _detour(
         self,
@@ -277,6 +278,7 @@ class MotionPlanner:
         kind: PlanKind,
         budget: float | None,
         direct: CollisionError,
+        more_goals: Callable[[], Sequence[Joints]] | None = None,
     ) -> Plan:
         """A path around the obstacles (see :mod:`.detour`), timed and checked again."""
         assert self.checker is not None
@@ -293,7 +295,11 @@ class MotionPlanner:
                     valid, q0, targets, self.kin.lower, self.kin.upper, max(0.0, remaining)
                 )
             except NoPathError as exc:
-                raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
+                if more_goals is None:
+                    raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
+                targets += [np.asarray(g, dtype=float) for g in more_goals()]
+                more_goals = None  # asked once
+                continue
             try:
                 trajectory = self._time_detour(detour, limits, query)
                 break

@@ -331,6 +331,12 @@ class SimWorld:
             return "ground"
         return next((n for n, m in self._models.items() if m.body == uid), f"body {uid}")
 
+    def robot_contacts(self) -> list[str]:
+        """The bodies touching the robot after the last step (names; ``ground`` for the floor)."""
+        with self.lock:
+            points = self.client.getContactPoints(bodyA=self.robot.body)
+            return sorted({self._body_name(point[2]) for point in points if point[8] <= 0.0})
+
     def model_parts(self) -> list[ModelPart]:
         """The shapes of every model but the robot at their live poses in ``world``: one per
         box / cylinder, named as :func:`~services.executor.world_file.part_names` says."""

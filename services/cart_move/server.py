@@ -294,11 +294,9 @@ class CartMoveServer:
             took = time.perf_counter() - started
             plan_id = goal.plan_id or f"plan-{next(self._ids)}"
             self._store(plan_id, plan)
-        return self._plan_result(
-            plan_id,
-            plan,
-            f"{plan.kind} planned by {plan.planner} in {took * 1e3:.0f} ms",
-        )
+        message = f"{plan.kind} planned by {plan.planner} in {took * 1e3:.0f} ms"
+        log.info("%s %s (%.3f s)", plan_id, message, plan.duration)
+        return self._plan_result(plan_id, plan, message)
 
     def _make_plan(
         self,

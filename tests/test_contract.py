@@ -224,3 +224,13 @@ def test_keys() -> None:
     assert keys.resolve("grabber/x/frames", "ur10") == "grabber/x/frames"
     with pytest.raises(ValueError):
         keys.fleet_prefix("bad/name")
+
+
+def test_a_spawn_larger_than_the_world_is_refused() -> None:
+    request = (
+        b'{"model_name": "slab", "shape": "box", "size": [100, 1, 1], "mass": 1,'
+        b' "pose": {"position": {"x": 0, "y": 0, "z": 50}}}'
+    )
+    with pytest.raises(msgspec.ValidationError, match=r"<= 10\.0"):
+        msgspec.json.decode(request, type=SpawnModel)
+    assert msgspec.json.decode(request.replace(b"100", b"10"), type=SpawnModel).size[0] == 10

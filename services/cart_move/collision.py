@@ -439,7 +439,9 @@ class CollisionChecker:
             self._set_attached(attached)
             return self._contacts(np.asarray(q, dtype=float), attached)
 
-    def _contacts(self, q: FloatArray, attached: AttachedObject | None) -> list[Contact]:
+    def _contacts(
+        self, q: FloatArray, attached: AttachedObject | None, clearance: float | None = None
+    ) -> list[Contact]:
         self._set_arm(q)
         if attached is not None and self._attached is not None:
             state = pybullet.getLinkState(
@@ -455,7 +457,7 @@ class CollisionChecker:
                 self._attached.uid, position, orientation, physicsClientId=self._client
             )
         pybullet.performCollisionDetection(physicsClientId=self._client)
-        limit = self.clearance - self.tolerance
+        limit = (self.clearance if clearance is None else clearance) - self.tolerance
         found: list[Contact] = []
         for point in pybullet.getContactPoints(physicsClientId=self._client):
             if point[8] >= limit:
@@ -515,19 +517,33 @@ class CollisionChecker:
                     )
 
     def validity(
-        self, attached: AttachedObject | None = None, allowed: AllowedContacts | None = None
+        self,
+        attached: AttachedObject | None = None,
+        allowed: AllowedContacts | None = None,
+        margin: float = 0.0,
     ) -> Callable[[FloatArray], bool]:
         """A test of single configurations for a path search: True when the arm at joints q
-        [rad] (holding ``attached``) touches nothing but what ``allowed.always`` permits."""
+        [rad] (holding ``attached``) touches nothing but what ``allowed.always`` permits, and
+        keeps ``margin`` [m] (< 0.02) from every obstacle (its own links: the clearance)."""
+        if not 0.0 <= margin < _BREAKING_THRESHOLD:
+            raise MotionError(f"margin must be in [0, {_BREAKING_THRESHOLD}) m, got {margin}")
         rules = allowed or AllowedContacts()
+        robot = set(self.link_names.values())
+        own_limit = self.clearance - self.tolerance
         with self._lock:
             permitted = self._expand(rules.always, attached)
 
         def valid(q: FloatArray) -> bool:
             with self._lock:
                 self._set_attached(attached)
-                contacts = self._contacts(q, attached)
-            return all(_permitted(contact, permitted) for contact in contacts)
+                contacts = self._contacts(q, attached, max(margin, self.clearance))
+            for contact in contacts:
+                if _permitted(contact, permitted):
+                    continue
+                if contact.a in robot and contact.b in robot and contact.distance >= own_limit:
+                    continue  # the margin is kept from obstacles, not between the arm's links
+                return False
+            return True
 
         return valid
 

@@ -59,6 +59,8 @@ FloatArray = NDArray[np.float64]
 CLEAR_LEAD = 0.95
 #: Default time budget of a search around obstacles [s].
 DEFAULT_PLANNING_BUDGET = 1.0
+#: Distance a search around obstacles keeps from them where it can [m].
+DETOUR_MARGIN = 0.01
 #: IK restarts looking for more goal configurations before a search around obstacles.
 DETOUR_IK_RESTARTS = 40
 #: The planner name of a plan that moves directly (no search).
@@ -285,7 +287,13 @@ class MotionPlanner:
         started = time.perf_counter()
         deadline = started + (self.planning_budget if budget is None else budget)
         query = self._query(collision)
-        valid = self.checker.validity(query.attached, query.allowed)
+        # the search keeps a margin from obstacles where it can (the executed arm lags its
+        # plan by a few millimetres), and none where the start or the goal is that close
+        margins = [
+            self.checker.validity(query.attached, query.allowed, DETOUR_MARGIN),
+            self.checker.validity(query.attached, query.allowed),
+        ]
+        valid = margins.pop(0)
         limits = self.limits.scaled(speed_factor)
         targets = [np.asarray(g, dtype=float) for g in goals]
         while True:
@@ -295,6 +303,9 @@ class MotionPlanner:
                     valid, q0, targets, self.kin.lower, self.kin.upper, max(0.0, remaining)
                 )
             except NoPathError as exc:
+                if margins:
+                    valid = margins.pop(0)
+                    continue
                 if more_goals is None:
                     raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
                 targets += [np.asarray(g, dtype=float) for g in more_goals()]

@@ -368,10 +368,15 @@ def test_path_through_the_table_is_refused(task: Task) -> None:
     with pytest.raises(CollisionError, match="table") as info:
         task.planner.plan_line_dp(q_approach, [0.0, 0.0, -0.2])
     assert "table" in {model_of(name) for name in info.value.pair}
-    # A joint move that ends under the table top is refused as well.
+    # A joint move that ends under the table top is refused, or goes around the top (Baxter
+    # can reach under it from the side) and then touches nothing.
     below = task.approach @ translation(0.0, 0.0, 0.2)
-    with pytest.raises(CollisionError):
-        task.planner.plan_joint_to_pose(task.kin.waiting_pose, below)
+    try:
+        plan = task.planner.plan_joint_to_pose(task.kin.waiting_pose, below)
+    except CollisionError:
+        return
+    assert plan.planner != "direct"
+    task.checker.check_path(plan.positions)
 
 
 def test_grasp_contact_is_only_allowed_when_intended() -> None:

@@ -21,6 +21,7 @@ def main() -> int:
     parser.add_argument("--fleet", required=True)
     parser.add_argument("--fleet-file")
     parser.add_argument("--connect", action="append")
+    parser.add_argument("--world")  # the supervisor passes the fleet's world to every service
     parser.add_argument("--name", required=True)
     parser.add_argument("--ready-after", type=float, default=0.0)
     parser.add_argument("--never-ready", action="store_true")

@@ -276,7 +276,7 @@ def main() -> int:
             "duration_over_bound_max": round(max((o.ratio for o in around), default=math.nan), 3),
             "scenes_with_contacts": len(contacts),
             "failures": [o.failure for o in outcomes if o.failure][:5],
-            "contacts": [o.contacts for o in contacts][:5],
+            "contacts": [[o.planner, *o.contacts] for o in contacts][:5],
         }
         figures[robot] = row
         p50, p95 = row["planning_ms_p50"], row["planning_ms_p95"]

@@ -35,9 +35,10 @@ Validity = Callable[[FloatArray], bool]
 PLANNER_NAME = "RRTConnect"
 #: How far the search may leave the box spanned by start and goals, per joint [rad].
 SEARCH_MARGIN = np.pi
-#: Largest joint-space step (Euclidean) between two configurations OMPL checks [rad]; the timed
-#: trajectory is checked again at the planner's finer collision resolution.
-SEARCH_RESOLUTION = 0.04
+#: Largest joint-space step (Euclidean) between two configurations OMPL checks [rad] (a link 1 m
+#: from a joint moves 2 cm: the search's margin covers that); the timed trajectory is checked
+#: again at the planner's collision resolution.
+SEARCH_RESOLUTION = 0.02
 
 ou.setLogLevel(ou.LogLevel.LOG_WARN)
 

@@ -60,7 +60,7 @@ CLEAR_LEAD = 0.95
 #: Default time budget of a search around obstacles [s].
 DEFAULT_PLANNING_BUDGET = 1.0
 #: Distance a search around obstacles keeps from them where it can [m].
-DETOUR_MARGIN = 0.01
+DETOUR_MARGIN = 0.015
 #: IK restarts looking for more goal configurations before a search around obstacles.
 DETOUR_IK_RESTARTS = 40
 #: The planner name of a plan that moves directly (no search).

@@ -59,8 +59,9 @@ FloatArray = NDArray[np.float64]
 CLEAR_LEAD = 0.95
 #: Default time budget of a search around obstacles [s].
 DEFAULT_PLANNING_BUDGET = 1.0
-#: Distance a search around obstacles keeps from them where it can [m].
-DETOUR_MARGIN = 0.015
+#: Distances a search around obstacles keeps from them [m], the largest that start and goal
+#: allow (the executed arm lags its plan by millimetres).
+DETOUR_MARGINS = (0.015, 0.005, 0.0)
 #: IK restarts looking for more goal configurations before a search around obstacles.
 DETOUR_IK_RESTARTS = 40
 #: The planner name of a plan that moves directly (no search).
@@ -287,11 +288,10 @@ class MotionPlanner:
         started = time.perf_counter()
         deadline = started + (self.planning_budget if budget is None else budget)
         query = self._query(collision)
-        # the search keeps a margin from obstacles where it can (the executed arm lags its
-        # plan by a few millimetres), and none where the start or the goal is that close
+        # the largest margin from obstacles that the start and the goal allow
         margins = [
-            self.checker.validity(query.attached, query.allowed, DETOUR_MARGIN),
-            self.checker.validity(query.attached, query.allowed),
+            self.checker.validity(query.attached, query.allowed, margin)
+            for margin in DETOUR_MARGINS
         ]
         valid = margins.pop(0)
         limits = self.limits.scaled(speed_factor)

@@ -3,8 +3,9 @@ in one JSON file (default ``out/bench.json``).
 
     python bench/run_all.py [--quick] [--json out/bench.json]
 
-``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50 and 20 / 10
-perception scenes instead of 100 / 30.
+``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50, 20 / 10
+perception scenes instead of 100 / 30, 20 obstacle scenes per robot instead of 100 and 20
+coordinator trials instead of 500.
 """
 
 from __future__ import annotations
@@ -73,6 +74,11 @@ def main() -> int:
     run(
         "pick-and-place cycle, simulation speed, random poses",
         ["cycle.py", "--n", "10" if args.quick else "50"],
+        results,
+    )
+    run(
+        "planning around obstacles (OMPL), random scenes",
+        ["obstacles.py", "--scenes", "20" if args.quick else "100"],
         results,
     )
     run(

@@ -167,6 +167,7 @@ class ErrorCode:
     UNKNOWN_MODEL = "unknown_model"
     UNKNOWN_GOAL = "unknown_goal"
     NO_DEPTH = "no_depth"
+    MODEL_OVERLAP = "model_overlap"
     INTERNAL = "internal_error"
     UNAVAILABLE = "unavailable"
 

@@ -55,8 +55,10 @@ from schemas.sim import (
     FingersCommand,
     FingersState,
     HardwareState,
+    ListModels,
     ModelList,
     ModelName,
+    ModelPart,
     ModelState,
     Ok,
     Snapshot,
@@ -122,6 +124,8 @@ EXAMPLES: dict[str, Any] = {
     "ModelState": ModelState("toy_block", POSE),
     "Empty": Empty(),
     "ModelList": ModelList(["table", "toy_block"]),
+    "ListModels": ListModels(details=True),
+    "ModelPart": ModelPart("table/top", "box", [0.913, 0.913, 0.03], 0.0, POSE),
     "SpawnModel": SpawnModel("can", "cylinder", [0.066, 0.122], 0.39, POSE),
     "Snapshot": Snapshot(320, 240, [2.0, 0.0, 1.5], [0.5, 0.0, 0.8]),
     "SnapshotReply": SnapshotReply(b"\x89PNG"),
@@ -251,3 +255,13 @@ def test_keys() -> None:
     assert keys.resolve("grabber/x/frames", "ur10") == "grabber/x/frames"
     with pytest.raises(ValueError):
         keys.fleet_prefix("bad/name")
+
+
+def test_a_spawn_larger_than_the_world_is_refused() -> None:
+    request = (
+        b'{"model_name": "slab", "shape": "box", "size": [100, 1, 1], "mass": 1,'
+        b' "pose": {"position": {"x": 0, "y": 0, "z": 50}}}'
+    )
+    with pytest.raises(msgspec.ValidationError, match=r"<= 10\.0"):
+        msgspec.json.decode(request, type=SpawnModel)
+    assert msgspec.json.decode(request.replace(b"100", b"10"), type=SpawnModel).size[0] == 10

@@ -27,6 +27,7 @@ from schemas.sim import (
     Empty,
     FingersCommand,
     HardwareState,
+    ListModels,
     ModelList,
     ModelName,
     ModelState,
@@ -46,6 +47,7 @@ from services.executor.errors import (
     ArmBusyError,
     ExecutorError,
     InvalidTrajectoryError,
+    ModelOverlapError,
     UnknownModelError,
 )
 from services.executor.sim_loop import SimLoop, parse_rate
@@ -68,6 +70,8 @@ def guarded(func: Callable[[Any], Any]) -> Callable[[Any], Any]:
             return func(request)
         except UnknownModelError as exc:
             raise ServiceError(ErrorCode.UNKNOWN_MODEL, str(exc)) from exc
+        except ModelOverlapError as exc:
+            raise ServiceError(ErrorCode.MODEL_OVERLAP, str(exc)) from exc
         except (ExecutorError, ValueError) as exc:
             raise ServiceError(ErrorCode.INVALID_REQUEST, str(exc)) from exc
 
@@ -110,7 +114,7 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Load the world, serve everything, start the simulation thread."""
-    world = SimWorld(fleet.robot, args.world or fleet.world, gui=args.gui, fleet=node.fleet)
+    world = SimWorld(fleet.robot, fleet.world, gui=args.gui, fleet=node.fleet)
     node.add_closable(world)
     joint_states = node.publisher(keys.JOINT_STATES, JointState)
     clock = node.publisher(keys.CLOCK, Clock)
@@ -149,7 +153,9 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         guarded(acknowledged(lambda r: world.set_model_state(r.model_name, r.pose))),
     )
     node.service(
-        keys.sim(keys.LIST_MODELS), Empty, guarded(lambda r: ModelList(world.list_models()))
+        keys.sim(keys.LIST_MODELS),
+        ListModels,
+        guarded(lambda r: ModelList(world.list_models(), world.model_parts() if r.details else [])),
     )
     node.service(
         keys.sim(keys.SPAWN_MODEL),
@@ -204,7 +210,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--gui", action="store_true", help="open PyBullet's window (needs a display)"
     )
-    parser.add_argument("--world", help="world file name or path (default: the fleet's world)")
 
 
 def main() -> int:

@@ -194,6 +194,7 @@ def run_cell(path: Path, hosts: Hosts, scheme: str, tmp: Path, client_config: Pa
             "cart_move",
             "object_grabber",
             "object_finder",
+            "coordinator",
         }
         assert "host brain (elsewhere: executor on arm, gripper on arm)" in brain.log("supervisor")
         assert f"endpoint {arm_ep}; host arm" in arm.log("supervisor")
@@ -236,6 +237,7 @@ def test_a_host_runs_its_part_and_waits_for_the_other_hosts_services(
         "cart_move",
         "object_grabber",
         "object_finder",
+        "coordinator",
     ]
     assert arm.remote["params"] == "brain" and brain.remote["executor"] == "arm"
     assert arm.router.endpoint == f"tcp/10.0.0.1:{PORT}" and arm.router.peers == []

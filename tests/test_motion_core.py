@@ -29,6 +29,7 @@ from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
 from services.cart_move.errors import (
     CollisionError,
     JointLimitError,
+    MotionError,
     PathNotValidError,
     TimingError,
     UnreachableError,
@@ -439,3 +440,22 @@ def test_a_finely_sampled_path_is_checked_at_the_resolution_not_at_every_sample(
     coarse = path[::25]  # samples farther apart than the resolution are filled in
     filled = _densify(_thin(coarse, resolution), resolution)
     assert np.max(np.abs(np.diff(filled, axis=0))) <= resolution + 1e-12
+
+
+def test_a_goal_on_a_joint_limit_is_clamped_not_sent_past_it(task: Task) -> None:
+    """A plan to a goal exactly at a joint limit is clamped where rounding takes a sample just
+    past it (the executor refuses any point past the URDF limits: 3 of 500 Baxter soak trials
+    ended so); a path farther out is refused as a plan."""
+    kin, planner = task.kin, task.planner
+    q0 = np.array(kin.spec.arm.waiting_pose, dtype=float)
+    goal = q0.copy()
+    goal[-1] = kin.upper[-1]
+    plan = planner.plan_joint(q0, goal)
+    assert np.all(plan.positions <= kin.upper) and np.all(plan.positions >= kin.lower)
+    past = plan.positions.copy()
+    past[len(past) // 2, -1] = kin.upper[-1] + 5e-4
+    planner._keep_within_limits(past)
+    assert past[len(past) // 2, -1] == kin.upper[-1]
+    past[len(past) // 2, -1] = kin.upper[-1] + 0.01
+    with pytest.raises(MotionError, match="limits"):
+        planner._keep_within_limits(past)

@@ -150,6 +150,10 @@ def _stationary(q: Joints, dt: float) -> Trajectory:
     return sample(evaluate, 0.0, 1.0, dt)
 
 
+#: The largest excursion past a joint limit [rad] a plan's samples are clamped from.
+LIMIT_ROUNDING = 1e-3
+
+
 class MotionPlanner:
     """Plans the cart_move motions of one robot (not thread-safe: one planning thread)."""
 
@@ -200,6 +204,20 @@ class MotionPlanner:
         except CollisionError as exc:
             raise CollisionError(f"{what}: {exc}", exc.sample, exc.pair) from exc
 
+    def _keep_within_limits(self, positions: FloatArray) -> None:
+        """Clamp samples that a limit-hugging goal or the profile's rounding put just past a
+        joint limit (≤ :data:`LIMIT_ROUNDING` [rad]; the executor refuses any point past its
+        URDF limits); a path farther out is refused."""
+        lower, upper = self.kin.lower, self.kin.upper
+        excess = np.maximum(lower - positions, positions - upper).max(axis=0)
+        if np.any(excess > LIMIT_ROUNDING):
+            j = int(np.argmax(excess))
+            raise MotionError(
+                f"the path leaves joint {self.joint_names[j]}'s limits "
+                f"[{lower[j]:.4f}, {upper[j]:.4f}] rad by {excess[j]:.2g} rad"
+            )
+        np.clip(positions, lower, upper, out=positions)
+
     def _plan(
         self,
         kind: PlanKind,
@@ -210,6 +228,7 @@ class MotionPlanner:
         speed_factor: float,
         goal_pose: Matrix | None = None,
     ) -> Plan:
+        self._keep_within_limits(trajectory.positions)
         return Plan(
             kind,
             self.joint_names,

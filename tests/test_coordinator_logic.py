@@ -363,3 +363,23 @@ def test_every_task_has_stages_that_add_up_to_one() -> None:
 
 def test_manip_failure_carries_its_code_name() -> None:
     assert str(ManipFailure(ManipReturn.FAILED_MOVE, "x")) == "FAILED_MOVE: x"
+
+
+def test_an_object_that_ended_off_target_is_placed_once_more(objects: Any) -> None:
+    """The first drop-off ends 4° off (the fingers let the block turn): the coordinator picks
+    it up where it sees it and places it again; the result says so."""
+    placements = iter([4.0, 0.0])
+
+    def turned_once(pose: PoseStamped) -> PoseStamped:
+        p = pose.pose.position
+        return object_pose(p.x, p.y, p.z, yaw=yaw_of(pose.pose) + math.radians(next(placements)))
+
+    cell = FakeCell(seen={"toy_block": (BLOCK, PICK)}, placement=turned_once)
+    result, _ = run(cell, objects, manip())
+    assert result.manip_return_code == ManipReturn.MANIP_SUCCESS, result.message
+    assert "placed a second time" in result.message and "4.0°" in result.message
+    codes = [g.action_code for g in cell.goals]
+    assert codes.count(ActionCode.GRAB_OBJECT) == 2 and codes.count(ActionCode.DROPOFF_OBJECT) == 2
+    assert cell.goals[3].object_frame is not None  # the second grab: where it was seen
+    turn = yaw_of(cell.goals[3].object_frame.pose) - yaw_of(PLACE.pose)
+    assert math.remainder(turn, 2 * math.pi) == pytest.approx(math.radians(4.0))

@@ -36,3 +36,11 @@ class TaskCancelled(ManipFailure):
 
     def __init__(self, message: str, grabber_code: int = -1) -> None:
         super().__init__(ManipReturn.ABORTED, message, grabber_code=grabber_code)
+
+
+class Misplaced(ManipFailure):
+    """The object was dropped off but seen outside the tolerances; ``report`` says by how much."""
+
+    def __init__(self, message: str, report: str) -> None:
+        super().__init__(ManipReturn.FAILED_DROPOFF, message)
+        self.report = report

@@ -31,7 +31,7 @@ from schemas.coordinator import CoordinatorFeedback, CoordinatorGoal, Coordinato
 from schemas.geometry import PoseStamped
 from schemas.object_finder import FindReply
 from schemas.object_grabber import ObjectGrabberFeedback, ObjectGrabberGoal
-from services.coordinator.errors import ManipFailure, TaskCancelled
+from services.coordinator.errors import ManipFailure, Misplaced, TaskCancelled
 from services.coordinator.layers import CellLayers, GrabberOutcome
 
 log = logging.getLogger(__name__)
@@ -201,15 +201,12 @@ class Coordinator:
             self._grab(run, self._pickup_pose(run))
             return f"grabbed object {goal.object_code}"
         if task == ManipTask.DROPOFF_OBJECT:
-            wanted = self._dropoff_pose(run, exclude=None)
-            self._dropoff(run, wanted)
-            return self._verify(run, wanted)
+            return self._place(run, self._dropoff_pose(run, exclude=None))
         if task == ManipTask.MANIP_OBJECT:
             pickup = self._pickup_pose(run)
             wanted = self._dropoff_pose(run, exclude=pickup)
             self._grab(run, pickup)
-            self._dropoff(run, wanted)
-            return self._verify(run, wanted)
+            return self._place(run, wanted)
         if task == ManipTask.MOVE_TO_PRE_POSE:
             self._prepose(run, ManipReturn.FAILED_MOVE)
             run.feedback(ManipFeedback.COMPLETED_MOVE, "prepose", 1.0)
@@ -319,6 +316,21 @@ class Coordinator:
                 f"(known: {self.objects.known()})",
             ) from None
 
+    def _place(self, run: _Run, wanted: PoseStamped) -> str:
+        """Drop the held object off at ``wanted`` and look; an object seen outside the
+        tolerances is picked up where it is seen and placed once more (the fingers may let it
+        turn a few degrees on the way), then FAILED_DROPOFF if it is still off."""
+        self._dropoff(run, wanted)
+        try:
+            return self._verify(run, wanted)
+        except Misplaced as first:
+            assert run.object_pose is not None  # _verify saw it
+            log.info("%s: picking it up again and placing it once more", first.message)
+            self._grab_at(run, run.object_pose, "look")
+            self._dropoff(run, wanted, "look")
+            placed = self._verify(run, wanted)
+            return f"{placed} (placed a second time: the first drop-off ended {first.report})"
+
     def _verify(self, run: _Run, wanted: PoseStamped) -> str:
         """Look again after a drop-off (PCL_VISION): FAILED_DROPOFF when the object is not
         within the tolerances of ``wanted``; the pose seen becomes the result's."""
@@ -343,10 +355,10 @@ class Coordinator:
         )
         tol = self.tolerances
         if dxy > tol.position or abs(dz) > tol.height or dyaw > tol.yaw:
-            raise ManipFailure(
-                ManipReturn.FAILED_DROPOFF,
+            raise Misplaced(
                 f"object {goal.object_code} ended {report} (tolerance {tol.position * 1000:.0f} "
                 f"mm, {tol.height * 1000:.0f} mm, {math.degrees(tol.yaw):.0f}°)",
+                report,
             )
         run.feedback(ManipFeedback.COMPLETED_DROPOFF, "look", 1.0)
         return f"object {goal.object_code} placed {report}"
@@ -408,7 +420,7 @@ class Coordinator:
         run.object_pose = now
         return now
 
-    def _grab_at(self, run: _Run, pose: PoseStamped) -> None:
+    def _grab_at(self, run: _Run, pose: PoseStamped, stage: str = "pickup") -> None:
         goal = run.goal
         outcome = self._grabber(
             run,
@@ -418,7 +430,7 @@ class Coordinator:
                 pose,
                 speed_factor=goal.speed_factor,
             ),
-            "pickup",
+            stage,
             ManipFeedback.PICKUP_PLANNING_BUSY,
             ManipFeedback.PICKUP_MOTION_BUSY,
             ManipReturn.FAILED_PICKUP,
@@ -430,9 +442,9 @@ class Coordinator:
                 f"grab: {_grabber_name(outcome)}: {outcome.result.message}",
                 grabber_code=outcome.result.return_code,
             )
-        run.feedback(ManipFeedback.PICKUP_SUCCESSFUL, "pickup", 1.0)
+        run.feedback(ManipFeedback.PICKUP_SUCCESSFUL, stage, 1.0 if stage == "pickup" else 0.0)
 
-    def _dropoff(self, run: _Run, pose: PoseStamped) -> None:
+    def _dropoff(self, run: _Run, pose: PoseStamped, stage: str = "dropoff") -> None:
         goal = run.goal
         outcome = self._grabber(
             run,
@@ -442,7 +454,7 @@ class Coordinator:
                 pose,
                 speed_factor=goal.speed_factor,
             ),
-            "dropoff",
+            stage,
             ManipFeedback.DROPOFF_PLANNING_BUSY,
             ManipFeedback.DROPOFF_MOTION_BUSY,
             ManipReturn.FAILED_DROPOFF,

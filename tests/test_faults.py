@@ -195,7 +195,7 @@ class Kill:
 def kill_mid_grab(cell: Cell, service: str, stage: str, min_progress: float = 0.0) -> Kill:
     """Start a slow grab, kill ``service`` once the grab reports ``stage``, wait for the end of
     the grab (bounded) and for the service's restart."""
-    cell.reset()
+    cell.reset()  # the fault's starting point, not a repair
     reached = threading.Event()
 
     def on_feedback(fb: ObjectGrabberFeedback) -> None:
@@ -291,7 +291,7 @@ def test_kill_the_executor_while_holding_the_block(cell: Cell) -> None:
 
 def test_object_grabber_killed_mid_goal(cell: Cell) -> None:
     """The client hears ServerGoneError within 1 s; the new grabber checks the gripper first."""
-    cell.reset()
+    cell.reset()  # the fault's starting point, not a repair
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
         ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
@@ -328,7 +328,7 @@ def test_object_grabber_killed_mid_goal(cell: Cell) -> None:
 
 def test_object_grabber_restarted_while_holding(cell: Cell) -> None:
     """Killed after the grasp: the new grabber knows the block is held and drops it off."""
-    cell.reset()
+    cell.reset()  # the fault's starting point, not a repair
     departing = threading.Event()
     goal = cell.grabber_client().send_goal(
         ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
@@ -349,7 +349,7 @@ def test_object_grabber_restarted_while_holding(cell: Cell) -> None:
     block = SimClient(cell.session, cell.name).get_model_state("toy_block").position
     assert (block.x, block.y) == pytest.approx(PLACE.pose.position.as_list()[:2], abs=0.01)
     assert not GripperClient(cell.session, cell.name).holding()
-    cell.reset()
+    cell.reset()  # the fault's starting point, not a repair
 
 
 def assert_checked_gripper_before_serving(cell: Cell, old_pid: int, held: str) -> None:
@@ -371,7 +371,7 @@ def test_router_restart_mid_grab(cell: Cell) -> None:
     pids = cell.fleet.pids()
     router = cell.fleet.router_pid
     assert router is not None
-    cell.reset()
+    cell.reset()  # the fault's starting point, not a repair
     moving = threading.Event()
     goal = cell.grabber_client().send_goal(
         ObjectGrabberGoal(ActionCode.GRAB_OBJECT, 1000, PICK, speed_factor=SLOW),
@@ -434,7 +434,7 @@ def test_frozen_service_turns_stale(cell: Cell) -> None:
         )
         line = next(ln for ln in listing.stdout.splitlines() if "manip_query" in ln)
         assert "stale" in line, listing.stdout
-        cell.reset()
+        cell.reset()  # the fault's starting point, not a repair
         start = time.monotonic()
         with pytest.raises(TaskFailed) as failed:
             ObjectGrabber(cell.session, cell.name, timeout=30).grab(1000, PICK)

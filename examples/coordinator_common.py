@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 
-import msgspec
 import zenoh
 
 from objectgrabber.bus.errors import BusError
+from objectgrabber.cli.task_commands import StageLines
 from objectgrabber.sdk import ManipFailed, connect
 from objectgrabber.sdk.coordinator import Coordinator
-from schemas.codes import ManipFeedback, ManipReturn
-from schemas.coordinator import CoordinatorFeedback, CoordinatorResult
+from schemas.codes import ManipReturn
+from schemas.coordinator import CoordinatorResult
 
 
 def parser(description: str | None) -> argparse.ArgumentParser:
@@ -58,18 +57,9 @@ def open_session(args: argparse.Namespace) -> zenoh.Session | None:
         return None
 
 
-def stage_printer(fb: CoordinatorFeedback) -> None:
-    """A line per feedback message whose stage or status changed."""
-    key = (fb.feedback_status, fb.stage)
-    if getattr(stage_printer, "last", None) == key:
-        return
-    stage_printer.last = key  # type: ignore[attr-defined]
-    print(f"    {fb.progress * 100:5.1f} %  {ManipFeedback(fb.feedback_status).name}", flush=True)
-
-
 def coordinator(session: zenoh.Session, args: argparse.Namespace) -> Coordinator:
     """The fleet's coordinator client, printing progress unless ``--quiet``."""
-    return Coordinator(session, args.fleet, feedback=None if args.quiet else stage_printer)
+    return Coordinator(session, args.fleet, feedback=None if args.quiet else StageLines())
 
 
 def show(title: str, result: CoordinatorResult) -> None:
@@ -80,8 +70,3 @@ def show(title: str, result: CoordinatorResult) -> None:
         p = pose.pose.position
         where = f" at ({p.x:.4f}, {p.y:.4f}, {p.z:.4f})"
     print(f"{title}: {ManipReturn(result.manip_return_code).name}{where}: {result.message}")
-
-
-def as_json(result: CoordinatorResult) -> str:
-    """The result as one JSON line."""
-    return json.dumps(msgspec.to_builtins(result))

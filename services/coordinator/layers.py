@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 CANCEL_WAIT = 10.0
 #: Longest wait for one object grabber goal [s, wall clock].
 TASK_TIMEOUT = 600.0
+#: The object grabber's feedback stages before anything moves.
+PLANNING_STAGES = frozenset({"plan", "verify"})
 #: Longest wait for object_finder's answer [s] (a render and a fit take ≈ 0.1–0.3 s).
 FINDER_TIMEOUT = 10.0
 
@@ -124,7 +126,3 @@ class CellLayers:
         return TaskCancelled(
             f"cancelled; object grabber: {outcome.result.message}", outcome.result.return_code
         )
-
-
-#: The object grabber's feedback stages before anything moves.
-PLANNING_STAGES = frozenset({"plan", "verify"})

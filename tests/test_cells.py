@@ -1,0 +1,194 @@
+"""Two cells side by side: a fault in one must not disturb the other's running task.
+
+Cell B's supervisor starts the shared router; cell A's services reach it through a router of
+their own linked to it (``[router] peers``), as a cell on another machine would. While both
+cells run the example task, cell A's executor is killed (SIGKILL), then, in a second task,
+cell A's router is frozen (SIGSTOP: every link of cell A to the shared router goes silent at
+once, as a cut cable does). Each time cell B's task must end where it was asked to (the
+block's pose from B's own simulator) and B must keep answering its queries.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import secrets
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from compose.testing import Fleet, free_endpoint, wait_all_ready
+from objectgrabber.bus.errors import BusError
+from objectgrabber.bus.session import open_client
+from objectgrabber.example_task import PICK, PLACE
+from objectgrabber.sdk import ObjectGrabber, SimClient
+from objectgrabber.sdk.sim import HardwareClient
+from schemas.geometry import PoseStamped
+from schemas.object_grabber import ObjectGrabberFeedback
+
+ROOT = Path(__file__).resolve().parent.parent
+TASK_TIMEOUT = 120.0  # [s] the longest a cell's task may take here, under load
+
+
+@dataclass
+class Task:
+    """A grab and a drop-off run in a thread; ``moving`` is set at the first feedback."""
+
+    grabber: ObjectGrabber
+    pick: PoseStamped
+    place: PoseStamped
+    moving: threading.Event = field(default_factory=threading.Event)
+    error: BaseException | None = None
+    done: bool = False
+    thread: threading.Thread | None = None
+
+    def start(self) -> Task:
+        self.grabber.feedback = self._on_feedback
+        self.thread = threading.Thread(target=self._run, name="cell-task", daemon=True)
+        self.thread.start()
+        return self
+
+    def _on_feedback(self, fb: ObjectGrabberFeedback) -> None:
+        if fb.stage not in ("", "open"):  # the arm is on its way
+            self.moving.set()
+
+    def _run(self) -> None:
+        try:
+            self.grabber.grab(1000, self.pick)
+            self.grabber.dropoff(1000, self.place)
+            self.done = True
+        except BaseException as exc:  # reported by the test's assertions
+            self.error = exc
+
+    def join(self, timeout: float = TASK_TIMEOUT) -> None:
+        assert self.thread is not None
+        self.thread.join(timeout)
+        assert not self.thread.is_alive(), f"task still running after {timeout:g} s"
+
+
+def peered_fleet_file(folder: Path, peer: str) -> Path:
+    """compose/ur10.toml whose router (the one its supervisor starts) links to ``peer``."""
+    text = (ROOT / "compose" / "ur10.toml").read_text()
+    text = re.sub(r"^\[router\]$", f'[router]\npeers = ["{peer}"]', text, count=1, flags=re.M)
+    path = folder / "cell_a.toml"
+    path.write_text(text)
+    return path
+
+
+def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what} not within {timeout:g} s"
+        time.sleep(0.02)
+
+
+def block_at(session: zenoh.Session, fleet: str, goal: PoseStamped) -> None:
+    """The block rests at ``goal`` in ``fleet``'s simulator (1 cm, 3°; half-turn symmetric)."""
+    pose = SimClient(session, fleet, timeout=5).get_model_state("toy_block")
+    p, q = pose.position, pose.orientation
+    g = goal.pose.position
+    assert math.dist((p.x, p.y, p.z), (g.x, g.y, g.z)) < 0.01, (pose, goal)
+    yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    gq = goal.pose.orientation
+    goal_yaw = math.atan2(2 * (gq.w * gq.z + gq.x * gq.y), 1 - 2 * (gq.y**2 + gq.z**2))
+    error = abs((yaw - goal_yaw + math.pi / 2) % math.pi - math.pi / 2)
+    assert error < math.radians(3), f"block yaw {yaw:.3f} rad, asked {goal_yaw:.3f}"
+
+
+def keeps_answering(session: zenoh.Session, fleet: str, n: int = 20) -> None:
+    """``n`` hardware-state queries in a row, each answered within its 5 s timeout."""
+    hw = HardwareClient(session, fleet, timeout=5)
+    for _ in range(n):
+        hw.state()
+
+
+@contextmanager
+def two_cells(tmp: Path) -> Iterator[tuple[Fleet, Fleet]]:
+    """Cells ``<tag>a`` (behind its own router) and ``<tag>b`` (owning the shared router)."""
+    tag = f"cells{os.getpid() % 10000}{secrets.token_hex(2)}"
+    shared = free_endpoint()
+    b = Fleet(
+        "ur10",
+        name=f"{tag}b",
+        endpoint=shared,
+        overrides={"executor.rate": "max"},
+        run_dir=tmp / "runs",
+        ready_timeout=150.0,
+    )
+    a = Fleet(
+        str(peered_fleet_file(tmp, shared)),
+        name=f"{tag}a",
+        endpoint=free_endpoint(),
+        overrides={"executor.rate": "max"},
+        run_dir=tmp / "runs",
+        ready_timeout=150.0,
+    )
+    with ExitStack() as stack:
+        stack.callback(b.stop)
+        b.launch()
+
+        def shared_router_up() -> bool:
+            try:
+                open_client([shared]).close()
+            except Exception:
+                return False
+            return True
+
+        wait_for(shared_router_up, 30, "the shared router")
+        stack.callback(a.stop)
+        a.launch()
+        wait_all_ready(a, b)
+        yield a, b
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(420)
+def test_a_fault_in_one_cell_leaves_the_other_cells_task_alone(tmp_path: Path) -> None:
+    with two_cells(tmp_path) as (a, b), ExitStack() as stack:
+        sa = open_client([a.endpoint])
+        stack.callback(sa.close)
+        sb = open_client([b.endpoint])  # the shared router
+        stack.callback(sb.close)
+        # A's own router is reachable through the shared one: the link the second fault cuts.
+        keeps_answering(sb, a.name, 3)
+
+        # 1. A's executor killed while both cells move.
+        task_a = Task(ObjectGrabber(sa, a.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
+        task_b = Task(ObjectGrabber(sb, b.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
+        wait_for(lambda: task_a.moving.is_set() and task_b.moving.is_set(), 90, "both tasks")
+        assert not task_b.done
+        os.kill(a.pids()["executor"], signal.SIGKILL)
+        task_b.join()
+        assert task_b.error is None, repr(task_b.error)
+        block_at(sb, b.name, PLACE)
+        keeps_answering(sb, b.name)
+        task_a.join()
+        assert task_a.error is not None, "cell A's task ended well without its executor"
+        print(f"\ncell A's task with its executor killed: {task_a.error!r}")
+
+        # 2. A's link to the shared router cut while both cells move: B puts the block back.
+        a.wait_state("executor", "ready", 60)  # restarted by A's supervisor, world as new
+        router_a = a.router_pid
+        assert router_a is not None
+        task_a = Task(ObjectGrabber(sa, a.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
+        task_b = Task(ObjectGrabber(sb, b.name, timeout=TASK_TIMEOUT), PLACE, PICK).start()
+        wait_for(lambda: task_a.moving.is_set() and task_b.moving.is_set(), 90, "both tasks")
+        os.kill(router_a, signal.SIGSTOP)
+        stack.callback(os.kill, router_a, signal.SIGCONT)  # before the sessions close
+        task_b.join()
+        assert task_b.error is None, repr(task_b.error)
+        block_at(sb, b.name, PICK)
+        keeps_answering(sb, b.name)
+        with pytest.raises(BusError):  # A is out of reach
+            keeps_answering(sb, a.name, 1)
+        os.kill(router_a, signal.SIGCONT)
+        task_a.join()  # A's own task may end either way once its router runs again
+        print(f"cell A's task with its link cut: {task_a.error!r} (done: {task_a.done})")

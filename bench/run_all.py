@@ -5,7 +5,8 @@ in one JSON file (default ``out/bench.json``).
 
 ``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50, 20 / 10
 perception scenes instead of 100 / 30, 20 obstacle scenes per robot instead of 100 and 20
-coordinator trials instead of 500.
+coordinator trials instead of 500, and 40 s windows of the many-cells
+benchmark instead of 90 s.
 """
 
 from __future__ import annotations
@@ -90,6 +91,11 @@ def main() -> int:
             "--clutter",
             "10" if args.quick else "30",
         ],
+        results,
+    )
+    run(
+        "many cells on one router",
+        ["cells.py", *(["--quick"] if args.quick else [])],
         results,
     )
     run(

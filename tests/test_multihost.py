@@ -17,6 +17,7 @@ import secrets
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -51,6 +52,8 @@ with open_client([endpoint]) as s:
         times.append(time.perf_counter() - t)
         assert replies, f"no reply on {key}"
     out["round_trip_ms"] = statistics.median(times[10:]) * 1000
+    tokens = s.liveliness().get(f"grabber/{fleet}/**", timeout=5)
+    out["tokens"] = sum(1 for r in tokens if r.ok is not None)
     try:
         pose = SimClient(s, fleet, timeout=3).get_model_state("toy_block")
         p, q = pose.position, pose.orientation
@@ -162,11 +165,13 @@ def in_namespace(
     )
 
 
-def probe(hosts: Hosts, ns: str, endpoint: str, config: Path | None, block: bool) -> Any:
+def probe(
+    hosts: Hosts, ns: str, endpoint: str, config: Path | None, block: bool, fleet: str = "cell"
+) -> Any:
     done = in_namespace(
         hosts,
         ns,
-        [sys.executable, "-c", PROBE, endpoint, "cell", "1" if block else "0"],
+        [sys.executable, "-c", PROBE, endpoint, fleet, "1" if block else "0"],
         config,
         timeout=60,
     )
@@ -290,3 +295,100 @@ restricted = ["sim/**", "params/*/set"]
     assert made.returncode == 0, made.stderr
     as_operator = run_cell(path, hosts, "tls", tmp_path, config)
     assert "access control" in as_operator["sim_denied"]
+
+
+EXAMPLE = ROOT / "compose" / "examples" / "two_machines"
+
+
+def example_cell(folder: Path, hosts: Hosts, n: int) -> Path:
+    """compose/examples/two_machines/cell<n>.toml with machine m1 on ``arm``, m2 on ``brain``."""
+    text = (EXAMPLE / f"cell{n}.toml").read_text()
+    text = text.replace("10.0.0.1", hosts.arm_ip).replace("10.0.0.2", hosts.brain_ip)
+    path = folder / f"cell{n}.toml"
+    path.write_text(text)
+    return path
+
+
+def link_bytes(hosts: Hosts) -> int:
+    """Bytes sent and received so far on ``arm``'s end of the link between the namespaces."""
+    done = _ip("-n", hosts.arm, "-s", "-j", "link", "show")
+    return sum(
+        link["stats64"]["rx"]["bytes"] + link["stats64"]["tx"]["bytes"]
+        for link in json.loads(done.stdout)
+        if link["ifname"] != "lo"
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_cells_of_the_two_machine_example_run_tasks_sent_from_the_other_machine(
+    hosts: Hosts, tmp_path: Path
+) -> None:
+    """Cell 1 on machine m1 (``arm``), cell 3 on m2 (``brain``), each machine's router its first
+    cell's; each cell's task is sent from the other machine, across the linked routers."""
+    m1_ep, m2_ep = f"tcp/{hosts.arm_ip}:7447", f"tcp/{hosts.brain_ip}:7447"
+    cells = {
+        n: Fleet(
+            str(example_cell(tmp_path, hosts, n)),
+            endpoint=ep,
+            overrides={"executor.rate": "max"},
+            run_dir=tmp_path / f"runs-{n}",
+            wrapper=hosts.run(ns),
+            ready_timeout=150.0,
+        )
+        for n, ep, ns in ((1, m1_ep, hosts.arm), (3, m2_ep, hosts.brain))
+    }
+    with ExitStack() as stack:
+        for fleet in cells.values():
+            stack.callback(fleet.stop)
+            fleet.launch()
+        wait_all_ready(*cells.values())
+        # each machine's router started by its (first) cell; m2's linked to m1's
+        assert cells[1].router_pid is not None and cells[3].router_pid is not None
+        idle_from, idle_start = link_bytes(hosts), time.monotonic()
+        time.sleep(3.0)  # a measuring interval, not a wait for anything
+        idle = (link_bytes(hosts) - idle_from) / (time.monotonic() - idle_start)
+        env = {k: v for k, v in os.environ.items() if not k.startswith("GRABBER_")}
+        clients = {
+            n: subprocess.Popen(
+                [
+                    *hosts.run(ns),
+                    sys.executable,
+                    "examples/object_grabber_client.py",
+                    "--fleet",
+                    f"cell{n}",
+                    "--connect",
+                    ep,
+                    "--quiet",
+                ],
+                env=env,
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+            for n, ep, ns in ((1, m2_ep, hosts.brain), (3, m1_ep, hosts.arm))
+        }
+        for client in clients.values():
+            stack.callback(client.kill)  # only if it is still running after its bounded wait
+        busy_from, busy_start = link_bytes(hosts), time.monotonic()
+        outputs = {n: c.communicate(timeout=180)[0] for n, c in clients.items()}
+        busy = (link_bytes(hosts) - busy_from) / (time.monotonic() - busy_start)
+        for n, client in clients.items():
+            assert client.returncode == 0, outputs[n]
+            assert "ok: dropped off object 1000" in outputs[n], outputs[n]
+        far = {
+            n: probe(hosts, ns, ep, None, True, f"cell{n}")
+            for n, ep, ns in ((1, m2_ep, hosts.brain), (3, m1_ep, hosts.arm))
+        }
+        near = probe(hosts, hosts.arm, m1_ep, None, False, "cell1")
+    for n, seen in far.items():
+        x, y, _, yaw = seen["block"]
+        assert abs(x - 0.5) < 0.02 and abs(y + 0.35) < 0.02, (n, seen)
+        assert abs(abs(yaw) - 3.1416) < 0.1, f"cell{n}: block yaw {yaw} (placed at pi)"
+    print(
+        f"\ntwo machines, a cell each: link {idle / 1e3:.2f} kB/s idle, {busy / 1e3:.1f} kB/s "
+        f"while each machine drives the other's cell; executor round trip "
+        f"{far[1]['round_trip_ms']:.2f} ms from the other machine, {near['round_trip_ms']:.2f} "
+        f"ms on its own; {far[1]['tokens']} liveliness tokens of cell1 seen from m2"
+    )

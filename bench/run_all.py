@@ -6,7 +6,7 @@ in one JSON file (default ``out/bench.json``).
 ``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50, 20 / 10
 perception scenes instead of 100 / 30, 20 obstacle scenes per robot instead of 100 and 20
 coordinator trials instead of 500, and 40 s windows of the many-cells
-benchmark instead of 90 s.
+benchmark instead of 90 s and 2 fleets' worth of services forked instead of 3.
 """
 
 from __future__ import annotations
@@ -20,6 +20,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: Every service of a fleet, for bench/fork_share.py.
+FORK_SERVICES = (
+    "params", "frames", "manip_query", "executor", "gripper", "cart_move", "object_grabber",
+    "coordinator", "object_finder",
+)  # fmt: skip
 
 
 def run(name: str, argv: list[str], results: dict[str, object]) -> None:
@@ -96,6 +101,11 @@ def main() -> int:
     run(
         "many cells on one router",
         ["cells.py", *(["--quick"] if args.quick else [])],
+        results,
+    )
+    run(
+        "memory a fork server would share",
+        ["fork_share.py", "--copies", "2" if args.quick else "3", "--services", *FORK_SERVICES],
         results,
     )
     run(

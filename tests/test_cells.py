@@ -15,6 +15,8 @@ import os
 import re
 import secrets
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -24,8 +26,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from test_supervisor import PARAMS_AND_FRAMES  # a fleet of two light services
 
-from compose.testing import Fleet, free_endpoint, wait_all_ready
+from compose.process import spawn, stop_group
+from compose.testing import Fleet, FleetStartError, free_endpoint, wait_all_ready
 from objectgrabber.bus.errors import BusError
 from objectgrabber.bus.session import open_client
 from objectgrabber.example_task import PICK, PLACE
@@ -90,6 +94,14 @@ def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> None
         time.sleep(0.02)
 
 
+def router_up(endpoint: str) -> bool:
+    try:
+        open_client([endpoint]).close()
+    except BusError:
+        return False
+    return True
+
+
 def block_at(session: zenoh.Session, fleet: str, goal: PoseStamped) -> None:
     """The block rests at ``goal`` in ``fleet``'s simulator (1 cm, 3°; half-turn symmetric)."""
     pose = SimClient(session, fleet, timeout=5).get_model_state("toy_block")
@@ -134,15 +146,7 @@ def two_cells(tmp: Path) -> Iterator[tuple[Fleet, Fleet]]:
     with ExitStack() as stack:
         stack.callback(b.stop)
         b.launch()
-
-        def shared_router_up() -> bool:
-            try:
-                open_client([shared]).close()
-            except Exception:
-                return False
-            return True
-
-        wait_for(shared_router_up, 30, "the shared router")
+        wait_for(lambda: router_up(shared), 30, "the shared router")
         stack.callback(a.stop)
         a.launch()
         wait_all_ready(a, b)
@@ -192,3 +196,23 @@ def test_a_fault_in_one_cell_leaves_the_other_cells_task_alone(tmp_path: Path) -
         os.kill(router_a, signal.SIGCONT)
         task_a.join()  # A's own task may end either way once its router runs again
         print(f"cell A's task with its link cut: {task_a.error!r} (done: {task_a.done})")
+
+
+def test_a_cell_name_is_refused_on_another_machines_linked_router(tmp_path: Path) -> None:
+    """Cell names are factory-wide: the supervisor's token reaches every linked router."""
+    path = tmp_path / "pf.toml"
+    path.write_text(PARAMS_AND_FRAMES)
+    first, second = free_endpoint(), free_endpoint()
+    with ExitStack() as stack:
+        for listen, peers in ((first, []), (second, ["--peer", first])):
+            router = spawn(
+                [sys.executable, "-m", "compose.router", "--listen", listen, *peers],
+                stdout=subprocess.DEVNULL,
+            )
+            stack.callback(stop_group, router)
+            wait_for(lambda ep=listen: router_up(ep), 30, f"router {listen}")  # type: ignore[misc]
+        name = f"dup{os.getpid() % 10000}{secrets.token_hex(2)}"
+        stack.enter_context(Fleet(str(path), name=name, endpoint=first, run_dir=tmp_path / "m1"))
+        twin = Fleet(str(path), name=name, endpoint=second, run_dir=tmp_path / "m2")
+        with pytest.raises(FleetStartError, match=f"another supervisor of fleet '{name}'"):
+            twin.start()

@@ -1,11 +1,12 @@
 """Two cells side by side: a fault in one must not disturb the other's running task.
 
 Cell B's supervisor starts the shared router; cell A's services reach it through a router of
-their own linked to it (``[router] peers``), as a cell on another machine would. While both
-cells run the example task, cell A's executor is killed (SIGKILL), then, in a second task,
-cell A's router is frozen (SIGSTOP: every link of cell A to the shared router goes silent at
-once, as a cut cable does). Each time cell B's task must end where it was asked to (the
-block's pose from B's own simulator) and B must keep answering its queries.
+their own linked to it (``[router] peers``), as a cell on another machine would. Both cells run
+the example task back and forth; while both arms move, cell A's executor is killed (SIGKILL),
+then, in a second round, cell A's router is frozen (SIGSTOP: every link of cell A to the shared
+router goes silent at once, as a cut cable does). Each time cell B must go on: the cycle under
+way at the fault and two more end with the block where it was asked (read from B's own
+simulator), and B keeps answering its queries; cell A's task fails.
 """
 
 from __future__ import annotations
@@ -44,18 +45,21 @@ TASK_TIMEOUT = 120.0  # [s] the longest a cell's task may take here, under load
 
 @dataclass
 class Task:
-    """A grab and a drop-off run in a thread; ``moving`` is set at the first feedback."""
+    """The example task back and forth in a thread (grab at ``pick``, drop off at ``place``,
+    then the other way), each cycle checked in the cell's simulator, until :meth:`stop` or an
+    error. ``moving`` is set at the first feedback of a moving arm."""
 
-    grabber: ObjectGrabber
+    session: zenoh.Session
+    fleet: str
     pick: PoseStamped
     place: PoseStamped
     moving: threading.Event = field(default_factory=threading.Event)
+    cycles: int = 0  # good cycles so far
     error: BaseException | None = None
-    done: bool = False
     thread: threading.Thread | None = None
+    _stop: threading.Event = field(default_factory=threading.Event)
 
     def start(self) -> Task:
-        self.grabber.feedback = self._on_feedback
         self.thread = threading.Thread(target=self._run, name="cell-task", daemon=True)
         self.thread.start()
         return self
@@ -65,17 +69,23 @@ class Task:
             self.moving.set()
 
     def _run(self) -> None:
+        grabber = ObjectGrabber(self.session, self.fleet, self._on_feedback, TASK_TIMEOUT)
         try:
-            self.grabber.grab(1000, self.pick)
-            self.grabber.dropoff(1000, self.place)
-            self.done = True
+            while not self._stop.is_set():
+                grabber.grab(1000, self.pick)
+                grabber.dropoff(1000, self.place)
+                block_at(self.session, self.fleet, self.place)
+                self.cycles += 1
+                self.pick, self.place = self.place, self.pick
         except BaseException as exc:  # reported by the test's assertions
             self.error = exc
 
-    def join(self, timeout: float = TASK_TIMEOUT) -> None:
+    def stop(self, timeout: float = TASK_TIMEOUT) -> None:
+        """Stop after the cycle under way; wait (bounded) for the thread."""
+        self._stop.set()
         assert self.thread is not None
         self.thread.join(timeout)
-        assert not self.thread.is_alive(), f"task still running after {timeout:g} s"
+        assert not self.thread.is_alive(), f"{self.fleet}: task still running after {timeout:g} s"
 
 
 def peered_fleet_file(folder: Path, peer: str) -> Path:
@@ -165,37 +175,41 @@ def test_a_fault_in_one_cell_leaves_the_other_cells_task_alone(tmp_path: Path) -
         keeps_answering(sb, a.name, 3)
 
         # 1. A's executor killed while both cells move.
-        task_a = Task(ObjectGrabber(sa, a.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
-        task_b = Task(ObjectGrabber(sb, b.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
+        task_a = Task(sa, a.name, PICK, PLACE).start()
+        task_b = Task(sb, b.name, PICK, PLACE).start()
         wait_for(lambda: task_a.moving.is_set() and task_b.moving.is_set(), 90, "both tasks")
-        assert not task_b.done
         os.kill(a.pids()["executor"], signal.SIGKILL)
-        task_b.join()
-        assert task_b.error is None, repr(task_b.error)
-        block_at(sb, b.name, PLACE)
+        at_fault = task_b.cycles
+        wait_for(lambda: task_b.cycles >= at_fault + 2 or task_b.error, TASK_TIMEOUT, "B's cycles")
+        task_b.stop()
+        assert task_b.error is None, repr(task_b.error)  # every cycle checked in B's simulator
         keeps_answering(sb, b.name)
-        task_a.join()
-        assert task_a.error is not None, "cell A's task ended well without its executor"
-        print(f"\ncell A's task with its executor killed: {task_a.error!r}")
+        task_a.stop()
+        assert task_a.error is not None, "cell A's tasks went on without its executor"
+        print(
+            f"\nB: {task_b.cycles} cycles, {at_fault} before A's executor was killed; "
+            f"A: {task_a.error!r}"
+        )
 
-        # 2. A's link to the shared router cut while both cells move: B puts the block back.
+        # 2. A's link to the shared router cut while both cells move.
         a.wait_state("executor", "ready", 60)  # restarted by A's supervisor, world as new
         router_a = a.router_pid
         assert router_a is not None
-        task_a = Task(ObjectGrabber(sa, a.name, timeout=TASK_TIMEOUT), PICK, PLACE).start()
-        task_b = Task(ObjectGrabber(sb, b.name, timeout=TASK_TIMEOUT), PLACE, PICK).start()
+        task_a = Task(sa, a.name, PICK, PLACE).start()
+        task_b = Task(sb, b.name, task_b.pick, task_b.place).start()  # where B's block is
         wait_for(lambda: task_a.moving.is_set() and task_b.moving.is_set(), 90, "both tasks")
         os.kill(router_a, signal.SIGSTOP)
         stack.callback(os.kill, router_a, signal.SIGCONT)  # before the sessions close
-        task_b.join()
+        at_fault = task_b.cycles
+        wait_for(lambda: task_b.cycles >= at_fault + 2 or task_b.error, TASK_TIMEOUT, "B's cycles")
+        task_b.stop()
         assert task_b.error is None, repr(task_b.error)
-        block_at(sb, b.name, PICK)
         keeps_answering(sb, b.name)
         with pytest.raises(BusError):  # A is out of reach
             keeps_answering(sb, a.name, 1)
         os.kill(router_a, signal.SIGCONT)
-        task_a.join()  # A's own task may end either way once its router runs again
-        print(f"cell A's task with its link cut: {task_a.error!r} (done: {task_a.done})")
+        task_a.stop()  # A's own task may end either way once its router runs again
+        print(f"B: {task_b.cycles} cycles, {at_fault} before A's link was cut; A: {task_a.error!r}")
 
 
 def test_a_cell_name_is_refused_on_another_machines_linked_router(tmp_path: Path) -> None:

@@ -1,15 +1,18 @@
 """The supervisor behind ``grabber up``: one fleet's router, services, logs and states.
 
 It makes sure a router answers at the fleet's endpoint (see :mod:`compose.router_keeper`),
-starts each service as ``python -m <module> --fleet NAME --fleet-file PATH --connect EP <args>``
-as soon as everything it depends on is ready, and counts a service ready when its liveliness
-token ``grabber/<fleet>/<service>`` appears. A service that does not get there within its
-``ready_timeout`` (or exits first) stops the whole start-up with an error that shows its last log
-lines. Once the fleet is up, a service that exits is restarted after 0.5 s, 1 s, 2 s … (at most
+starts every service at once as ``python -m <module> --fleet NAME --fleet-file PATH --connect EP
+<args>`` (each loads what it needs, then waits for the services in its ``depends`` before it
+declares itself ready: see :func:`services.runtime.run_node`), and counts a service ready when
+its liveliness token ``grabber/<fleet>/<service>`` appears. A service that does not get there
+within its ``ready_timeout`` — counted from the moment its dependencies are ready — (or exits
+first) stops the whole start-up with an error that shows its last log lines. Once the fleet is
+up, a service that exits is restarted after 0.5 s, 1 s, 2 s … (at most
 ``max_restarts`` times in a row; a service that stayed ready for :data:`STABLE_AFTER` seconds
 starts counting again), then marked ``failed``.
 
-States: ``waiting`` (for its dependencies), ``starting``, ``ready``, ``restarting``, ``failed``,
+States: ``waiting`` (for a dependency on another host), ``starting`` (loading, then waiting for
+its local dependencies), ``ready``, ``restarting``, ``failed``,
 ``stopped``, and ``stale``: the process runs but its token is gone, e.g. it is frozen
 (SIGSTOP) and its Zenoh session's lease expired. The supervisor gives its services a lease of
 :data:`DEFAULT_LEASE` seconds (Zenoh's default is 10 s) through a generated
@@ -101,6 +104,9 @@ class _Service:
     create_time: float | None = None
     pump: threading.Thread | None = None
     spawned_at: float = 0.0
+    #: When its ready_timeout started [s, monotonic]: at spawn, or once its dependencies were
+    #: ready if that came later.
+    clock_from: float = 0.0
     ready_at: float | None = None
     restarts: int = 0
     next_start: float = 0.0
@@ -338,7 +344,8 @@ class Supervisor:
         ]
 
     def _start_all(self) -> bool:
-        """Start every service in dependency order; False if a stop was requested meanwhile."""
+        """Start every service (in dependency order, without waiting: each service waits for
+        its own dependencies) until all are ready; False if a stop was requested meanwhile."""
         while not self._stop_requested:
             self._tick(start_phase=True)
             if all(s.state == ServiceState.READY for s in self._services.values()):
@@ -362,9 +369,15 @@ class Supervisor:
         if start_phase:
             for name in self.order:
                 svc = self._services[name]
-                deps_ready = all(self._dep_ready(svc, d) for d in svc.spec.depends)
-                if svc.state == ServiceState.WAITING and deps_ready:
+                remote_ready = all(
+                    self._dep_ready(svc, d) for d in svc.spec.depends if d in self.spec.remote
+                )
+                if svc.state == ServiceState.WAITING and remote_ready:
                     self._spawn(svc)
+                elif svc.state == ServiceState.STARTING and not all(
+                    self._dep_ready(svc, d) for d in svc.spec.depends
+                ):
+                    svc.clock_from = now  # its ready_timeout starts once its dependencies are
         for svc in self._services.values():
             code = svc.proc.poll() if svc.proc is not None else None
             if svc.state == ServiceState.STARTING:
@@ -412,7 +425,7 @@ class Supervisor:
                     svc.name, f"exited ({describe_exit(code)}) before it was ready", svc.sink.tail()
                 )
             self._on_exit(svc, code)
-        elif now - svc.spawned_at > svc.spec.ready_timeout:
+        elif now - svc.clock_from > svc.spec.ready_timeout:
             key = keys.liveliness_key(self.name, svc.name)
             reason = (
                 f"did not become ready within {svc.spec.ready_timeout:g} s "
@@ -435,6 +448,7 @@ class Supervisor:
         argv += svc.spec.args
         proc = spawn(argv, self._child_env)
         svc.proc, svc.spawned_at = proc, time.monotonic()
+        svc.clock_from = svc.spawned_at
         svc.create_time = create_time(proc.pid)
         svc.sink.write(f"--- pid {proc.pid}: {shlex.join(argv[1:])}")
         svc.pump = threading.Thread(

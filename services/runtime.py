@@ -2,8 +2,11 @@
 
 Every service module's ``main`` is :func:`run_node`: it parses ``--fleet``, ``--fleet-file`` and
 ``--connect``, reads the fleet file (the services this one depends on come from its ``depends``),
-opens a client session, lets the service declare what it serves, declares the liveliness token
-``grabber/<fleet>/<name>`` once it is ready, and closes cleanly on SIGINT/SIGTERM.
+opens a client session, lets the service load and declare what it serves, waits (bounded by the
+fleet file's ``ready_timeout``) for the services it depends on, declares the liveliness token
+``grabber/<fleet>/<name>`` once it is ready, and closes cleanly on SIGINT/SIGTERM. The supervisor
+starts every service at once, so each loads its libraries and models while the ones it depends
+on load theirs.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ def run_node(
     install_stop_signals(name, node.shutdown)
     try:
         setup(node, fleet, args)
+        node.wait_for_dependencies(timeout=service.ready_timeout if service is not None else 60.0)
         node.ready()
         node.spin()
     except BusError as exc:

@@ -159,14 +159,14 @@ def test_logs_merge_in_time_order(tmp_path: Path) -> None:
 # ------------------------------------------------------------- process level
 
 
-def test_ordered_start_then_clean_shutdown(tmp_path: Path) -> None:
+def test_start_at_once_ready_in_dependency_order_then_clean_shutdown(tmp_path: Path) -> None:
     path = write_fleet(
         tmp_path,
         "chain",
         {
             "c": {"depends": ["b"]},
             "b": {"depends": ["a"], "args": ["--ready-after", "0.3"]},
-            "a": {},
+            "a": {"args": ["--ready-after", "0.3"]},
         },
     )
     with Fleet(str(path), run_dir=tmp_path / "runs", env=fixture_env(tmp_path)) as fleet:
@@ -176,15 +176,14 @@ def test_ordered_start_then_clean_shutdown(tmp_path: Path) -> None:
         assert len(every) == 5  # supervisor, router, a, b, c
     log = fleet.log("supervisor")
     events = [ln.split(" ", 1)[1] for ln in log.splitlines() if "->" in ln]
-    order = [e for e in events if "-> starting" in e or "-> ready" in e]
-    assert [e.split(" (")[0] for e in order] == [
-        "a: waiting -> starting",
-        "a: starting -> ready",
-        "b: waiting -> starting",
-        "b: starting -> ready",
-        "c: waiting -> starting",
-        "c: starting -> ready",
-    ]
+    # every service is started before the first is ready (each loads while the others do) ...
+    starts = [e.split(" (")[0] for e in events if "-> starting" in e]
+    assert starts == ["a: waiting -> starting", "b: waiting -> starting", "c: waiting -> starting"]
+    first_ready = next(i for i, e in enumerate(events) if "-> ready" in e)
+    assert all(i < first_ready for i, e in enumerate(events) if "-> starting" in e)
+    # ... and each is ready only once what it depends on is (it waits for their tokens)
+    readies = [e.split(":")[0] for e in events if "starting -> ready" in e]
+    assert readies == ["a", "b", "c"]
     stops = [e.split(" (")[0] for e in events if "-> stopped" in e]
     assert stops == ["c: ready -> stopped", "b: ready -> stopped", "a: ready -> stopped"]
     assert wait_gone(every, 0.5) == []

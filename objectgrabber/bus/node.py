@@ -183,19 +183,44 @@ class Node:
         return any(r.ok is not None for r in replies)
 
     def wait_for(self, services: Sequence[str], timeout: float = 30.0) -> None:
-        """Block until every named service is alive; raise naming those still missing."""
-        deadline = time.monotonic() + timeout
-        missing = list(services)
-        while missing:
-            missing = [s for s in missing if not self.alive(s)]
-            if not missing:
+        """Block until every named service is alive; raise naming those still missing.
+
+        Listens to the services' liveliness tokens (with history, so tokens declared before
+        the call count) and returns at the first moment all are there."""
+        wanted = {keys.liveliness_key(self.fleet, s): s for s in services}
+        if not wanted:
+            return
+        present: set[str] = set()
+        changed = threading.Condition()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            if key not in wanted:
                 return
-            if time.monotonic() > deadline or self._stop.is_set():
-                raise BusTimeoutError(
-                    f"{self.name}: after {timeout:.0f} s these services of fleet {self.fleet!r} "
-                    f"are still not running: {', '.join(missing)}"
-                )
-            time.sleep(0.1)
+            with changed:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    present.add(key)
+                else:
+                    present.discard(key)
+                changed.notify_all()
+
+        deadline = time.monotonic() + timeout
+        listener = self.session.liveliness().declare_subscriber(
+            f"{keys.fleet_prefix(self.fleet)}/*", on_token, history=True
+        )
+        try:
+            with changed:
+                while len(present) < len(wanted):
+                    left = deadline - time.monotonic()
+                    if left <= 0 or self._stop.is_set():
+                        missing = sorted(s for k, s in wanted.items() if k not in present)
+                        raise BusTimeoutError(
+                            f"{self.name}: after {timeout:.0f} s these services of fleet "
+                            f"{self.fleet!r} are still not running: {', '.join(missing)}"
+                        )
+                    changed.wait(min(left, 0.1))
+        finally:
+            listener.undeclare()
 
     def wait_for_dependencies(self, timeout: float = 60.0) -> None:
         """Block until every service in :attr:`depends` is alive (bounded by ``timeout`` [s])."""

@@ -1,6 +1,8 @@
 """A configurable stand-in service: ``python -m fleet_fixtures.dummy_service --name N ...``.
 
-It prints its arguments, declares ``grabber/<fleet>/<name>`` after ``--ready-after`` seconds
+It prints its arguments, waits for the services its fleet file's ``depends`` names (as every
+real service does, :func:`services.runtime.run_node`), declares ``grabber/<fleet>/<name>``
+after ``--ready-after`` more seconds
 (never with ``--never-ready``), exits with ``--exit-code`` after ``--crash-after`` seconds if
 given, and otherwise runs until SIGINT / SIGTERM. Unknown options are accepted and printed.
 """
@@ -13,6 +15,8 @@ import signal
 import sys
 import threading
 
+from compose.fleet import load_fleet
+from objectgrabber.bus.node import Node
 from objectgrabber.bus.session import open_client
 
 
@@ -30,14 +34,22 @@ def main() -> int:
     args, extra = parser.parse_known_args()
     print(f"{args.name} args: {' '.join(sys.argv[1:])}", flush=True)
     print(f"{args.name} extra: {' '.join(extra)}", flush=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
     session = open_client(args.connect)
+    own = load_fleet(args.fleet_file).services.get(args.name) if args.fleet_file else None
+    node = Node(args.name, args.fleet, session, own.depends if own is not None else ())
+    stop = threading.Event()
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        node.shutdown()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     token = None
     try:
         for i in range(3):
             print(f"{args.name} warming up {i}", flush=True)
+        node.wait_for_dependencies(timeout=30.0)
         if not args.never_ready and not stop.wait(args.ready_after):
             token = session.liveliness().declare_token(f"grabber/{args.fleet}/{args.name}")
             print(f"{args.name} ready", flush=True)

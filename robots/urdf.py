@@ -2,19 +2,21 @@
 
 The packaged model comes from the ``example-robot-data`` distribution (found through the installed
 package, never a machine path). Derived files are written once into a cache folder keyed by the
-content, so every service of a fleet loads the same file.
+content, so every service of a fleet loads the same file. Visual meshes in a slow format
+(COLLADA) are replaced by their cached binary-STL copies (:mod:`robots.mesh_cache`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from functools import cache
 from importlib import metadata
 from pathlib import Path
 
+from robots.cache import cache_root
+from robots.mesh_cache import fast_mesh
 from robots.spec import (
     BoxGeometry,
     CollisionOverride,
@@ -105,7 +107,7 @@ def _override_collision(robot: ET.Element, override: CollisionOverride, spec_nam
 def derived_urdf_text(spec: RobotSpec, visuals: bool = True) -> str:
     """The derived URDF as text: absolute mesh paths, the spec's collision overrides and its
     extra links; without any ``<visual>`` when ``visuals`` is false (for a process that never
-    renders: parsing the visual meshes is most of a robot's load time, 1-4 s here)."""
+    renders), else with fast-loading copies of slow visual meshes (:func:`fast_mesh`)."""
     share = example_robot_data_share()
     tree = ET.parse(source_urdf(spec))
     robot = tree.getroot()
@@ -123,18 +125,14 @@ def derived_urdf_text(spec: RobotSpec, visuals: bool = True) -> str:
             )
         _add_link(robot, extra)
         names.add(extra.name)
-    if not visuals:
-        for link in robot.iter("link"):
-            for visual in link.findall("visual"):
+    for link in robot.iter("link"):
+        for visual in link.findall("visual"):
+            if not visuals:
                 link.remove(visual)
+                continue
+            for mesh in visual.iter("mesh"):
+                mesh.set("filename", str(fast_mesh(Path(mesh.get("filename", "")))))
     return ET.tostring(robot, encoding="unicode")
-
-
-def _cache_dir() -> Path:
-    root = os.environ.get("GRABBER_CACHE_DIR")
-    base = Path(root) if root else Path(tempfile.gettempdir()) / f"objectgrabber-{os.getuid()}"
-    base.mkdir(parents=True, exist_ok=True)
-    return base
 
 
 @cache
@@ -146,7 +144,7 @@ def derived_urdf(spec_name: str, visuals: bool = True) -> Path:
     text = derived_urdf_text(load_robot(spec_name), visuals)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     kind = "" if visuals else "-collision"
-    path = _cache_dir() / f"{spec_name}{kind}-{digest}.urdf"
+    path = cache_root() / f"{spec_name}{kind}-{digest}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text)

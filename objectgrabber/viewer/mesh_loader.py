@@ -1,4 +1,5 @@
-"""Mesh files (COLLADA, STL, OBJ, ...) read into triangle arrays with coal (pinocchio's loader).
+"""Mesh files (COLLADA, STL, OBJ, ...) read into triangle arrays with coal (pinocchio's loader,
+through :func:`robots.mesh_cache.read_triangles`).
 
 The browser then gets compact binary arrays (float32 vertices, uint32 triangle indices) instead
 of the file's text: the UR10's 9 MB of COLLADA become 2 MB that WebGL takes as they are, where
@@ -13,15 +14,16 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-import tempfile
 from functools import cache
 from pathlib import Path
 
-import coal
 import numpy as np
 from numpy.typing import NDArray
 
 from objectgrabber.viewer.errors import ViewerModelError
+from robots.cache import cache_folder
+from robots.mesh_cache import read_triangles
+from robots.spec import RobotSpecError
 
 log = logging.getLogger(__name__)
 
@@ -30,26 +32,17 @@ Triangles = tuple[NDArray[np.float32], NDArray[np.uint32]]
 
 def cache_dir() -> Path:
     """The folder of cached mesh arrays (created on first use)."""
-    root = os.environ.get("GRABBER_CACHE_DIR")
-    base = Path(root) if root else Path(tempfile.gettempdir()) / f"objectgrabber-{os.getuid()}"
-    folder = base / "viewer-meshes"
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
+    return cache_folder("viewer-meshes")
 
 
 def _read(path: Path) -> Triangles:
     try:
-        model = coal.MeshLoader().load(str(path), np.ones(3))
-    except (RuntimeError, ValueError) as exc:
-        raise ViewerModelError(f"mesh file {path}: {exc}") from exc
-    vertices = np.asarray(model.vertices(), dtype=np.float32).reshape(-1, 3)
-    triangles = np.empty((model.num_tris, 3), dtype=np.uint32)
-    for index in range(model.num_tris):
-        tri = model.tri_indices(index)
-        triangles[index] = (tri[0], tri[1], tri[2])
-    if len(vertices) == 0 or len(triangles) == 0:
+        vertices, triangles = read_triangles(path)
+    except RobotSpecError as exc:
+        raise ViewerModelError(str(exc)) from exc
+    if len(vertices) == 0:
         raise ViewerModelError(f"mesh file {path} holds no triangles")
-    return vertices, triangles
+    return vertices.astype(np.float32), triangles.astype(np.uint32)
 
 
 @cache

@@ -12,8 +12,11 @@ on load theirs.
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 
 import msgspec
@@ -64,8 +67,14 @@ def run_node(
     description: str = "",
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
     argv: Sequence[str] | None = None,
+    warm_up: Sequence[str] = (),
 ) -> int:
-    """Run a service process: parse args, open the session, ``setup``, declare ready, spin."""
+    """Run a service process: parse args, open the session, ``setup``, declare ready, spin.
+
+    ``warm_up``: modules the service imports only at its first request (heavy ones, e.g.
+    scipy's): they are imported in a background thread once the service is ready, so neither
+    the start-up nor, usually, the first request waits for them (a request that comes sooner
+    waits on Python's import lock for the rest of that import)."""
     parser = service_argparser(name, description)
     if add_arguments is not None:
         add_arguments(parser)
@@ -91,6 +100,10 @@ def run_node(
         setup(node, fleet, args)
         node.wait_for_dependencies(timeout=service.ready_timeout if service is not None else 60.0)
         node.ready()
+        if warm_up:
+            threading.Thread(
+                target=_import_all, args=(name, warm_up), name="warm-up", daemon=True
+            ).start()
         node.spin()
     except BusError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
@@ -98,3 +111,12 @@ def run_node(
     finally:
         node.close()
     return 0
+
+
+def _import_all(name: str, modules: Sequence[str]) -> None:
+    """Import ``modules`` (the service's deferred imports), logging how long it took."""
+    started = time.perf_counter()
+    for module in modules:
+        importlib.import_module(module)
+    took = time.perf_counter() - started
+    logging.getLogger(name).debug("imported %s in %.2f s", ", ".join(modules), took)

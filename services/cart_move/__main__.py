@@ -17,6 +17,7 @@ from robots.spec import load_robot
 from schemas import keys
 from schemas.cart_move import CartMoveGoal, CartMoveResult
 from schemas.codes import CartReturn
+from services.cart_move import cartesian_path
 from services.cart_move.collision import CollisionChecker
 from services.cart_move.kinematics import arm_kinematics
 from services.cart_move.planner import MotionPlanner
@@ -66,7 +67,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node(keys.CART_MOVE, setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(
+        keys.CART_MOVE,
+        setup,
+        description=__doc__ or "",
+        add_arguments=add_arguments,
+        warm_up=cartesian_path.WARM_UP,
+    )
 
 
 if __name__ == "__main__":

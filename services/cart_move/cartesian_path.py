@@ -4,17 +4,22 @@ The tool position moves linearly and its orientation by slerp. The path paramete
 [0, L] with L = √(‖Δp‖² + (ρ θ)²) [m] (ρ = :data:`ROTATION_RADIUS` turns a rotation θ into an
 equivalent tool travel). Each waypoint's IK is seeded from the previous one, so the joints follow
 one continuous branch; a quintic spline through the IK samples gives q(s) and its derivatives for
-the timing (:mod:`services.cart_move.timing`).
+the timing (:mod:`services.cart_move.timing`). scipy's spline module is imported at the first
+path, not with the service (it is ~1 s of a start's CPU here; :data:`WARM_UP` lets the service
+import it once it is ready).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import BSpline, make_interp_spline
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
 
 from objectgrabber.transforms import Matrix, interpolate, position_error, rotation_error
 from services.cart_move.errors import PathNotValidError, UnreachableError
@@ -22,6 +27,17 @@ from services.cart_move.kinematics import ArmKinematics, Joints
 from services.cart_move.timing import PathDerivatives
 
 FloatArray = NDArray[np.float64]
+
+#: Modules this one imports at its first use, for the service to import once it is ready.
+WARM_UP = ("scipy.interpolate",)
+
+
+def quintic_spline(s: FloatArray, q: FloatArray) -> BSpline:
+    """The quintic interpolating spline q(s) through the samples (scipy, imported now)."""
+    from scipy.interpolate import make_interp_spline
+
+    return make_interp_spline(s, q, k=5)
+
 
 #: Largest tool translation [m] and rotation [rad] between two IK waypoints.
 STEP_POSITION = 0.005
@@ -84,7 +100,7 @@ class CartesianPath:
         if float(np.min(np.abs(steps))) < MIN_TRAVEL_STEP_SHARE * mean:
             return None
         u = np.concatenate(([0.0], np.cumsum(np.abs(steps))))
-        spline = make_interp_spline(u, self.q, k=5)
+        spline = quintic_spline(u, self.q)
         return CartesianPath(self.start_pose, self.goal_pose, u, self.q, spline)
 
 
@@ -178,5 +194,5 @@ def plan_line(
         out_fractions.append(float(fractions[i]))
     s = np.asarray(out_fractions) * length
     q_arr = np.stack(qs)
-    spline = make_interp_spline(s, q_arr, k=5)
+    spline = quintic_spline(s, q_arr)
     return CartesianPath(start, goal, s, q_arr, spline)

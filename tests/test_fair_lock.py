@@ -95,3 +95,26 @@ def test_a_waiter_gets_in_between_two_sections_of_a_busy_loop(holders: int) -> N
         for thread in threads:
             thread.join(10.0)
     assert statistics.median(between) <= holders
+
+
+def test_hand_over_lets_the_waiters_in_between_two_steps() -> None:
+    lock = FairLock()
+    order: list[str] = []
+
+    def query() -> None:
+        with lock:
+            order.append("query")
+
+    with lock:
+        order.append("step 1")
+        lock.hand_over()  # nobody waits: keeps the lock
+        thread = threading.Thread(target=query)
+        thread.start()
+        assert wait_until(lambda: lock.waiting == 1, timeout=10.0)
+        with lock:
+            lock.hand_over()  # held twice: cannot let go
+        assert order == ["step 1"]
+        lock.hand_over()
+        order.append("step 2")
+    thread.join(10.0)
+    assert order == ["step 1", "query", "step 2"]

@@ -57,6 +57,15 @@ class FairLock:
             else:
                 self._owner = None
 
+    def hand_over(self) -> None:
+        """Let the threads waiting now go first, then take the lock back (for a holder that
+        works in many short steps: between two steps, instead of a release and an acquire
+        per step). A no-op when nobody waits, or when this thread holds the lock more than
+        once (it cannot let go of it then)."""
+        if self._waiters and self._depth == 1 and self._owner == threading.get_ident():
+            self.release()
+            self.acquire()
+
     @property
     def waiting(self) -> int:
         """How many threads wait for the lock now."""

@@ -88,6 +88,23 @@ class TimedTrajectory:
         v = c[:, 1:] @ (self._derivative_factors * tau ** self._exponents[:-1])
         return q, v
 
+    def sample_grid(self, dt: float, span: float = math.inf) -> tuple[FloatArray, FloatArray]:
+        """Positions [rad] and velocities [rad/s] at t = k·dt for k = 0 … until past the end,
+        or the first ``span`` [s] (rows), held at the last point after it: :meth:`sample` for
+        every physics step at once, so a step only looks its setpoint up."""
+        steps = int(np.ceil(min(self.duration, span) / dt)) + 1
+        t = np.arange(steps) * dt
+        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coefficients) - 1)
+        tau = t - self.times[k]
+        c = self.coefficients[k]  # steps × joints × order
+        q = np.einsum("sjo,so->sj", c, tau[:, None] ** self._exponents)
+        factors = self._derivative_factors * tau[:, None] ** self._exponents[:-1]
+        v = np.einsum("sjo,so->sj", c[:, :, 1:], factors)
+        after = t >= self.times[-1]
+        q[after] = self.final
+        v[after] = 0.0
+        return q, v
+
 
 def _coefficients(
     times: FloatArray, q: FloatArray, v: FloatArray | None, a: FloatArray | None

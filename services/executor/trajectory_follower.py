@@ -87,6 +87,11 @@ class StopProfile:
         return np.asarray(q, dtype=float), np.asarray(v, dtype=float)
 
 
+#: Longest stretch of a trajectory sampled on the step grid at its start [s] (at 240 Hz, 30 s
+#: are 7,200 steps, ≈ 0.8 MB for 7 joints); later steps sample as they go.
+GRID_SPAN = 30.0
+
+
 class TrajectoryExecution:
     """One trajectory being followed; created by the world, polled by the service."""
 
@@ -108,6 +113,9 @@ class TrajectoryExecution:
         )
         self._dt = dt
         self._elapsed = 0.0
+        #: The setpoint of every step, sampled at once (a step then only looks it up).
+        self._grid_q, self._grid_v = trajectory.sample_grid(dt, GRID_SPAN)
+        self._step = 0
         self._status = GoalStatus.EXECUTING
         self._setpoint = trajectory.sample(0.0)
         self._error = np.zeros(len(trajectory.indices))
@@ -181,7 +189,10 @@ class TrajectoryExecution:
             self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
         if self._stop is not None:
             return self._advance_stop(q)
-        desired = self.trajectory.sample(self._elapsed)
+        if self._step < len(self._grid_q):
+            desired = (self._grid_q[self._step], self._grid_v[self._step])
+        else:  # past the grid: a long trajectory's later part, or after the end
+            desired = self.trajectory.sample(self._elapsed)
         self._error = desired[0] - q
         duration = self.trajectory.duration
         worst = int(np.argmax(np.abs(self._error)))
@@ -210,6 +221,7 @@ class TrajectoryExecution:
             return self._setpoint
         self._setpoint = desired
         self._elapsed += self._dt
+        self._step += 1
         return self._setpoint
 
     def _advance_stop(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -207,9 +207,11 @@ class SimWorld:
     def step(self, n: int = 1) -> float:
         """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s].
 
-        The lock is taken per step, so a waiting query gets in between two steps."""
-        for _ in range(n):
-            with self.lock:
+        A query waiting for the lock gets it between two steps (:meth:`FairLock.hand_over`)."""
+        with self.lock:
+            for i in range(n):
+                if i:
+                    self.lock.hand_over()
                 self._step_once()
         return self.sim_time
 

@@ -10,7 +10,7 @@ from conftest import wait_until
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.node import Publisher
-from objectgrabber.bus.subscriber import Subscriber
+from objectgrabber.bus.subscriber import LatestSubscriber, Subscriber
 from schemas.trajectory import Clock
 
 KEY = "grabber/subtest/clock"
@@ -71,6 +71,37 @@ def test_a_sample_that_does_not_decode_is_dropped_and_reported(session: zenoh.Se
         session.put(KEY, b'{"time": 7.0}', encoding=codec.JSON)  # JSON decodes too
         assert wait_until(lambda: sub.latest == Clock(7.0), 5.0, interval=0.01)
         assert sub.dropped == 1 and problems == [KEY]
+    finally:
+        pub.close()
+        sub.close()
+
+
+def test_the_latest_subscriber_keeps_the_newest_message_and_skips_bad_samples(
+    session: zenoh.Session,
+) -> None:
+    key = "grabber/subtest/latest"
+    sub = LatestSubscriber(session, key, Clock)
+    pub = Publisher(session, key)
+    try:
+        assert sub.take() is None
+
+        def seen() -> bool:
+            pub.put(Clock(0.0))
+            return sub.take() is not None
+
+        assert wait_until(seen, 5.0, interval=0.02)
+        for t in (1.0, 2.0, 3.0):
+            pub.put(Clock(t))
+        assert wait_until(lambda: sub.take() == Clock(3.0), 5.0, interval=0.01)
+        first = sub.take()
+        assert sub.take() is first  # nothing new: the same message, not decoded again
+        session.put(key, b"\xc1 not msgpack", encoding=codec.WireFormat.MSGPACK.value)
+
+        def dropped() -> bool:
+            assert sub.take() == Clock(3.0)  # the bad sample never replaces the last good one
+            return sub.dropped == 1
+
+        assert wait_until(dropped, 5.0, interval=0.01)
     finally:
         pub.close()
         sub.close()

@@ -20,7 +20,7 @@ from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
-from objectgrabber.bus.subscriber import Subscriber
+from objectgrabber.bus.subscriber import LatestSubscriber, Subscriber
 from schemas import keys
 from schemas.introspection import Endpoint, NodeInfo, type_name
 
@@ -132,6 +132,14 @@ class Node:
     ) -> Subscriber[T]:
         """A typed subscriber of ``grabber/<fleet>/<relative>`` (see :class:`Subscriber`)."""
         sub = Subscriber(self.session, self.key(relative), message_type, callback)
+        self._info.subscribers.append(Endpoint(relative, type_name(message_type)))
+        self._closables.append(sub)
+        return sub
+
+    def latest_subscriber(self, relative: str, message_type: type[T]) -> LatestSubscriber[T]:
+        """A subscriber of ``grabber/<fleet>/<relative>`` that keeps only the newest message
+        (see :class:`LatestSubscriber`)."""
+        sub = LatestSubscriber(self.session, self.key(relative), message_type)
         self._info.subscribers.append(Endpoint(relative, type_name(message_type)))
         self._closables.append(sub)
         return sub

@@ -99,3 +99,42 @@ class Subscriber(Generic[T]):
     def close(self) -> None:
         """Undeclare the subscriber."""
         self._sub.undeclare()
+
+
+class LatestSubscriber(Generic[T]):
+    """Subscribe to ``key`` keeping only the newest sample, in Zenoh (no Python per message);
+    :meth:`take` decodes it when asked.
+
+    For a stream read now and then (joint_states at 120 Hz, read by a planner or a frame
+    lookup): a per-message callback cost its process 1–2.5 % of a core at rest. A sample that
+    does not decode is dropped and counted, and :meth:`take` keeps the previous message."""
+
+    def __init__(self, session: zenoh.Session, key: str, message_type: type[T]) -> None:
+        self.key = key
+        self._type = message_type
+        self._latest: T | None = None
+        self._lock = threading.Lock()
+        #: Samples that did not decode into ``message_type`` (logged and dropped).
+        self.dropped = 0
+        self._sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+
+    def take(self) -> T | None:
+        """The newest message (decoded now if it came since the last call), None before the
+        first."""
+        with self._lock:
+            sample = self._sub.try_recv()
+            if sample is not None:
+                try:
+                    self._latest = codec.decode(
+                        sample.payload.to_bytes(), self._type, codec.format_of(sample.encoding)
+                    )
+                except (msgspec.DecodeError, codec.UnsupportedEncodingError) as exc:
+                    self.dropped += 1
+                    log.warning(
+                        "%s: dropped a sample that is not a %s: %s", self.key, self._type, exc
+                    )
+            return self._latest
+
+    def close(self) -> None:
+        """Undeclare the subscriber."""
+        self._sub.undeclare()

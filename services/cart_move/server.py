@@ -19,11 +19,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import zenoh
 from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
-from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionClient, GoalHandle
 from objectgrabber.bus.errors import BusError, GoalInterrupted, ServiceError
 from objectgrabber.bus.node import Node
@@ -103,20 +101,14 @@ class CartMoveServer:
         # Only the latest message is kept (in Zenoh, no Python callback): it is read when a
         # plan or an execution asks for the joints or the time, so 120 messages a second cost
         # nothing at rest (a callback per message was 2 % of a core).
-        self._joint_states = node.session.declare_subscriber(
-            node.key(keys.JOINT_STATES), zenoh.handlers.RingChannel(1)
-        )
-        node.add_closable(self._joint_states)
+        self._joint_states = node.latest_subscriber(keys.JOINT_STATES, JointState)
 
     # ---- live state ----------------------------------------------------------------------
     def _take_latest(self) -> None:
         """Take the newest joint_states message, if one came since the last call (caller holds
         the state lock)."""
-        sample = self._joint_states.try_recv()
-        if sample is not None:
-            msg = codec.decode(
-                sample.payload.to_bytes(), JointState, codec.format_of(sample.encoding)
-            )
+        msg = self._joint_states.take()
+        if msg is not None and msg is not self._joints:
             self._joints = msg
             self._advance_clock(msg.stamp)
 

@@ -60,11 +60,9 @@ def handle(
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     """Serve the robot's frames: static ones, and its links moved by the joint states."""
     spec = load_robot(fleet.robot)
-    links = LinkPoses(kinematic_urdf(spec))
+    joint_states = node.latest_subscriber(keys.JOINT_STATES, JointState)
+    links = LinkPoses(kinematic_urdf(spec), joint_states.take)
     tree = FrameTree([*spec.frames, *camera_frames(fleet.world)], links=links)
-    node.subscriber(
-        keys.JOINT_STATES, JointState, lambda m: links.update(m.stamp, m.name, m.position)
-    )
     node.service(keys.FRAMES, FrameRequest, lambda req: handle(tree, req, links))
 
 

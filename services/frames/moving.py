@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -18,6 +18,7 @@ import pinocchio as pin
 from objectgrabber import transforms as tf
 from robots.spec import RobotSpec
 from robots.urdf import derived_urdf_text
+from schemas.trajectory import JointState
 
 
 class NoJointStatesError(Exception):
@@ -37,8 +38,15 @@ def kinematic_urdf(spec: RobotSpec) -> str:
 class LinkPoses:
     """Every URDF link's pose in the root link, at the latest joint positions; thread-safe."""
 
-    def __init__(self, urdf_text: str) -> None:
+    def __init__(
+        self, urdf_text: str, source: Callable[[], JointState | None] | None = None
+    ) -> None:
+        """``source``: gives the latest joint_states message (or None), asked at each
+        :meth:`pose` — so a stream nobody looks up costs nothing; without it, :meth:`update`
+        feeds the joints."""
         self._model = pin.buildModelFromXML(urdf_text)
+        self._source = source
+        self._seen: JointState | None = None
         self._data = self._model.createData()
         self.links = sorted(str(f.name) for f in self._model.frames if f.type == pin.FrameType.BODY)
         self._q = pin.neutral(self._model)
@@ -48,8 +56,18 @@ class LinkPoses:
 
     @property
     def stamp(self) -> float | None:
-        """Simulated time [s] of the joint positions used, None before the first."""
+        """Simulated time [s] of the latest joint positions, None before the first."""
+        self._pull()
         return self._stamp
+
+    def _pull(self) -> None:
+        """Take the source's latest joint_states, if it has a new one."""
+        if self._source is None:
+            return
+        latest = self._source()
+        if latest is not None and latest is not self._seen:
+            self._seen = latest
+            self.update(latest.stamp, latest.name, latest.position)
 
     def update(self, stamp: float, names: Sequence[str], positions: Sequence[float]) -> None:
         """New joint positions [rad or m] by joint name (names the model lacks are ignored);
@@ -68,6 +86,7 @@ class LinkPoses:
 
     def pose(self, link: str, anchor: str) -> tf.Matrix:
         """The pose of ``link`` in link ``anchor`` (4×4) at the latest joint positions."""
+        self._pull()
         with self._lock:
             if self._stamp is None:
                 raise NoJointStatesError(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -58,6 +59,8 @@ log = logging.getLogger("executor")
 
 #: Wall-clock period of follow_joint_trajectory feedback [s].
 FEEDBACK_PERIOD = 0.05
+#: Longest time between two hw/state publications while it does not change [s, wall clock].
+HW_STATE_HEARTBEAT = 1.0
 #: How often a running trajectory checks for a cancel request [s, wall clock].
 CANCEL_POLL = 0.002
 
@@ -132,9 +135,18 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             world.reset()
             publish_state()
 
-    loop = SimLoop(
-        world, parse_rate(args.rate), publish_state, lambda: hw_state.put(world.hardware_state())
-    )
+    last_hw: list[Any] = [None, -math.inf]  # the last hw/state published, and when [s, wall]
+
+    def publish_hw_state() -> None:
+        """hw/state when it changed, and once a second while it does not (a heartbeat for a
+        watcher that just subscribed; the latest is always a query away)."""
+        state = world.hardware_state()
+        now = time.monotonic()
+        if state != last_hw[0] or now - last_hw[1] >= HW_STATE_HEARTBEAT:
+            hw_state.put(state)
+            last_hw[:] = [state, now]
+
+    loop = SimLoop(world, parse_rate(args.rate), publish_state, publish_hw_state)
 
     node.action_server(
         keys.FOLLOW_JOINT_TRAJECTORY,

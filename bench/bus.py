@@ -8,9 +8,12 @@ service's time to ready beside a bare process importing the same libraries.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
+import resource
 import socket
+import statistics
 import subprocess
 import sys
 import time
@@ -160,17 +163,23 @@ START_GOAL_MS = {"ur10": 1500.0, "baxter": 2500.0}
 READY_LINE = re.compile(r"supervisor\s+\| (\S+): starting -> ready \(in ([0-9.]+) s")
 
 
-def import_floor(module: str) -> float:
-    """Wall-clock time [s] of a bare interpreter that imports ``module`` (a service's
+def import_floor(module: str) -> tuple[float, float]:
+    """Wall-clock and CPU time [s] of a bare interpreter that imports ``module`` (a service's
     ``__main__``: the same libraries, nothing loaded or connected) and exits."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-c", f"import {module}"], cwd=ROOT, check=True)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return wall, cpu
 
 
 def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
     """The fleet's start-up to ready, and each service's time to ready as the supervisor prints
     it, beside a bare process importing the same service's libraries (measured right after)."""
+    import psutil
+
     from compose.fleet import load_fleet
     from compose.testing import Fleet
 
@@ -178,11 +187,18 @@ def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
     with Fleet(fleet, endpoint=endpoint) as running:
         ready = time.perf_counter() - t
         output = list(running.output)
+        cpu = 0.0  # CPU of every process of the fleet up to ready [s]: the load-proof figure
+        for pid in running.all_pids():
+            with contextlib.suppress(psutil.Error):
+                times = psutil.Process(pid).cpu_times()
+                cpu += times.user + times.system
     per_service = {
         m.group(1): float(m.group(2)) for m in map(READY_LINE.search, output) if m is not None
     }
     modules = {n: f"{s.module}.__main__" for n, s in load_fleet(fleet).services.items()}
-    floors = {n: import_floor(modules[n]) for n in per_service}
+    measured = {n: import_floor(modules[n]) for n in per_service}
+    floors = {n: wall for n, (wall, _) in measured.items()}
+    cpu_floor = sum(cpu for _, cpu in measured.values())
     rows = [
         {
             "figure": f"fleet {fleet} start-up to ready",
@@ -191,7 +207,15 @@ def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
             "baseline": f"slowest bare import {max(floors.values(), default=0) * 1e3:.0f} ms",
             "ratio": ready / max(floors.values()) if floors else float("nan"),
             "goal": f"<= {START_GOAL_MS[fleet]:.0f} ms",
-        }
+        },
+        {
+            "figure": f"  {fleet} CPU of all its processes to ready",
+            "median_ms": cpu * 1e3,
+            "p99_ms": float("nan"),
+            "baseline": f"CPU of the bare imports {cpu_floor * 1e3:.0f} ms",
+            "ratio": cpu / cpu_floor if cpu_floor > 0 else float("nan"),
+            "goal": "-",
+        },
     ]
     for name, took in per_service.items():
         rows.append(
@@ -204,6 +228,22 @@ def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
                 "goal": "-",
             }
         )
+    return rows
+
+
+def median_rows(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Figure by figure (in the first run's order), the median value and ratio of several runs
+    of the same figures."""
+    by_figure: dict[str, list[dict[str, Any]]] = {}
+    for run in runs:
+        for row in run:
+            by_figure.setdefault(row["figure"], []).append(row)
+    rows = []
+    for same in by_figure.values():
+        row = dict(same[0])
+        row["median_ms"] = statistics.median(r["median_ms"] for r in same)
+        row["ratio"] = statistics.median(r["ratio"] for r in same)
+        rows.append(row)
     return rows
 
 
@@ -222,6 +262,8 @@ def main() -> int:
     parser.add_argument("--n", type=int, default=2000, help="calls per configuration")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     parser.add_argument("--no-fleet", action="store_true", help="skip the fleet start-up figure")
+    parser.add_argument("--start-only", action="store_true", help="only the fleet start-up figures")
+    parser.add_argument("--starts", type=int, default=3, help="fleet starts per robot (median)")
     args = parser.parse_args()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen(
@@ -239,10 +281,12 @@ def main() -> int:
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.05)
-        rows = bench_services(endpoint, args.n)
+        rows = [] if args.start_only else bench_services(endpoint, args.n)
         if not args.no_fleet:
             for fleet in ("ur10", "baxter"):
-                rows += bench_fleet_start(endpoint, fleet)
+                rows += median_rows(
+                    [bench_fleet_start(endpoint, fleet) for _ in range(args.starts)]
+                )
     finally:
         router.terminate()
         router.wait(10)

@@ -5,10 +5,12 @@
   limits (each motion's minimum rest-to-rest time, no path constraint), motion by motion from
   the joint_states of the run; the dead time between motions; the gripper's own actuation time;
 * wall-clock time of the same cycle at ``--rate max``, and simulation speed (× real time);
-* success rate and final pose error over N random block poses per robot (picked at one random
-  pose on the table, placed at another).
+* success rate and final pose error over N random pick-and-places per robot and seed, run in
+  sequence as a cell would (the world is reset once; each trial picks the block where the
+  previous one left it and places it at a new random pose on the table).
 
-    python bench/cycle.py [--robots ur10 baxter] [--n 50] [--json out.json]
+    python bench/cycle.py [--robots ur10 baxter] [--n 200] [--seeds 7 8] [--random-only]
+                          [--json out.json]
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -36,10 +39,11 @@ from objectgrabber.demo import SimClock  # noqa: E402
 from objectgrabber.example_task import PICK, PLACE  # noqa: E402
 from objectgrabber.sdk import ObjectGrabber, SimClient, TaskFailed, object_pose  # noqa: E402
 from objectgrabber.sdk.arm import ArmMotionCommander  # noqa: E402
+from objectgrabber.sdk.gripper import GripperClient  # noqa: E402
 from objectgrabber.sdk.manip_query import ManipQueryClient  # noqa: E402
 from robots.spec import load_robot  # noqa: E402
 from schemas.codes import QueryCode  # noqa: E402
-from schemas.geometry import PoseStamped  # noqa: E402
+from schemas.geometry import Header, PoseStamped  # noqa: E402
 from services.cart_move.timing import Limits, minimum_time  # noqa: E402
 from services.object_grabber.keyposes import key_poses  # noqa: E402
 
@@ -80,7 +84,10 @@ def cycle_at_real_time(robot: str, repeats: int = 5) -> dict[str, Any]:
     """The example's grab and drop-off at real time, ``repeats`` times: the median cycle, its
     motion and dead time, against the bound of the same key configurations."""
     runs: list[dict[str, float]] = []
-    with Fleet(robot, overrides={"executor.rate": "realtime"}, ready_timeout=120) as fleet:
+    name = f"cycle-rt-{robot}-{os.getpid()}"
+    with Fleet(
+        robot, name=name, overrides={"executor.rate": "realtime"}, ready_timeout=120
+    ) as fleet:
         session = open_client([fleet.endpoint])
         try:
             sim = SimClient(session, fleet.name)
@@ -173,8 +180,19 @@ def random_pose(rng: np.random.Generator) -> PoseStamped:
     )
 
 
-def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
-    """Pick at a random pose, place at another; success rate and pose errors; wall clock."""
+def next_place(rng: np.random.Generator, block: PoseStamped) -> PoseStamped:
+    """A random place pose at least 0.12 m from where the block is (the fingers clear it)."""
+    place = random_pose(rng)
+    while math.dist(block.pose.position.as_list()[:2], place.pose.position.as_list()[:2]) < 0.12:
+        place = random_pose(rng)
+    return place
+
+
+def random_trials(robot: str, n: int, seed: int, trace: Path | None = None) -> dict[str, Any]:
+    """``n`` pick-and-places in sequence, as a cell would run them: the world is reset once, then
+    each trial picks the block where the previous one left it (its pose in the simulator) and
+    places it at a new random pose. Success rate, pose errors, the block's shift in the fingers
+    between the pick pose and the lift, wall clock."""
     rng = np.random.default_rng(seed)
     ok = precise = 0
     failures: dict[str, int] = {}
@@ -182,30 +200,37 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
     errors_deg: list[float] = []
     wall: list[float] = []
     speed: list[float] = []
-    with Fleet(robot, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
+    misses: list[dict[str, Any]] = []
+    name = f"cycle-{robot}-{os.getpid()}"
+    with Fleet(robot, name=name, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
         session = open_client([fleet.endpoint])
         try:
             sim = SimClient(session, fleet.name)
             grabber = ObjectGrabber(session, fleet.name)
+            gripper = GripperClient(session, fleet.name)
             clock = SimClock(session, fleet.name)
-            for _ in range(n):
-                sim.reset()
-                pick, place = random_pose(rng), random_pose(rng)
-                while (
-                    math.dist(pick.pose.position.as_list()[:2], place.pose.position.as_list()[:2])
-                    < 0.12
-                ):
-                    place = random_pose(rng)
-                rest = tf.from_pose(pick.pose)
-                rest[2, 3] = 0.7925
-                sim.set_model_state("toy_block", tf.to_pose(rest))
-                time.sleep(0.05)
+            sim.reset()
+            first = tf.from_pose(random_pose(rng).pose)
+            first[2, 3] = 0.7925
+            sim.set_model_state("toy_block", tf.to_pose(first))
+            time.sleep(0.05)
+            for trial in range(n):
+                pick = PoseStamped(sim.get_model_state("toy_block"), Header("world"))
+                place = next_place(rng, pick)
                 started, sim0 = time.monotonic(), clock.now()
+                stage = "grab"
                 try:
                     grabber.grab(1000, pick)
+                    lifted = shift_in_hand(sim, pick)
+                    stage = "dropoff"
                     grabber.dropoff(1000, place)
                 except TaskFailed as exc:
                     failures[exc.name] = failures.get(exc.name, 0) + 1
+                    misses.append(
+                        {"trial": trial, "task": stage, "failure": exc.name, "message": str(exc)}
+                    )
+                    if not recover(grabber, gripper, rng, pick):
+                        break
                     continue
                 elapsed = time.monotonic() - started
                 wall.append(elapsed)
@@ -215,6 +240,30 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
                 errors_deg.append(math.degrees(angle))
                 if position <= 0.002 and angle <= math.radians(1):
                     precise += 1
+                else:
+                    misses.append(
+                        {
+                            "trial": trial,
+                            "error_mm": round(position * 1000, 2),
+                            "error_deg": round(math.degrees(angle), 2),
+                            "lift_shift_mm": round(lifted[0] * 1000, 2),
+                            "lift_shift_deg": round(math.degrees(lifted[1]), 2),
+                        }
+                    )
+                if trace is not None:
+                    record = {
+                        "robot": robot,
+                        "seed": seed,
+                        "trial": trial,
+                        "pick": pick.pose.position.as_list(),
+                        "place": place.pose.position.as_list(),
+                        "error_mm": position * 1000,
+                        "error_deg": math.degrees(angle),
+                        "lift_shift_mm": lifted[0] * 1000,
+                        "lift_shift_deg": math.degrees(lifted[1]),
+                    }
+                    with trace.open("a") as f:
+                        f.write(json.dumps(record) + "\n")
                 if position <= 0.01 and angle <= math.radians(3):
                     ok += 1
                 else:
@@ -225,16 +274,54 @@ def random_trials(robot: str, n: int, seed: int) -> dict[str, Any]:
     return {
         "robot": robot,
         "trials": n,
+        "seed": seed,
+        "in_sequence": True,
         "success_rate": ok / n,
         "precise_rate": precise / n,
         "failures": failures,
+        "misses": misses,
         "position_error_mm_median": statistics.median(errors_mm) if errors_mm else math.nan,
+        "position_error_mm_p95": percentile(errors_mm, 95),
         "position_error_mm_max": max(errors_mm, default=math.nan),
         "yaw_error_deg_median": statistics.median(errors_deg) if errors_deg else math.nan,
+        "yaw_error_deg_p95": percentile(errors_deg, 95),
         "yaw_error_deg_max": max(errors_deg, default=math.nan),
         "wall_s_median": statistics.median(wall) if wall else math.nan,
         "sim_speed_median": statistics.median(speed) if speed else math.nan,
     }
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The ``q``-th percentile of ``values`` (nan if empty)."""
+    return float(np.percentile(values, q)) if values else math.nan
+
+
+def shift_in_hand(sim: SimClient, pick: PoseStamped) -> tuple[float, float]:
+    """After a grab (the arm at rest at its depart pose, straight above the pick pose): how far
+    the block moved in the fingers, horizontally [m] and about the vertical [rad]."""
+    block = tf.from_pose(sim.get_model_state("toy_block"))
+    target = tf.from_pose(pick.pose)
+    angle = tf.rotation_error(block, target)
+    return math.dist(block[:2, 3], target[:2, 3]), min(angle, abs(math.pi - angle))
+
+
+def recover(
+    grabber: ObjectGrabber, gripper: GripperClient, rng: np.random.Generator, pick: PoseStamped
+) -> bool:
+    """After a failed task, as a cell would: still holding the block, drop it off at another
+    random pose (up to 3 tries); then back to the waiting pose. False if that fails too."""
+    for _ in range(3):
+        if not gripper.holding():
+            break
+        try:
+            grabber.dropoff(1000, next_place(rng, pick))
+        except TaskFailed:
+            continue
+    try:
+        grabber.move_to_waiting_pose()
+    except TaskFailed:
+        return False
+    return not gripper.holding()
 
 
 def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> None:
@@ -254,22 +341,25 @@ def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> 
             f"{c['yaw_error_deg']:>8.2f}{c['cycle_wall_s']:>7.3f}{c['real_time_factor']:>6.2f}"
         )
     print()
-    print("random poses (fleet at --rate max)")
+    print("random poses in sequence, no reset between trials (fleet at --rate max)")
     print(
-        f"{'robot':<8}{'trials':>7}{'success':>9}{'precise':>9}{'mm med':>8}{'mm max':>8}"
-        f"{'deg med':>8}{'deg max':>8}{'wall s':>8}{'x real':>8}"
-        "   success: <= 1 cm, 3 deg (the tests' tolerance); precise: <= 2 mm, 1 deg;"
-        " goal >= 98 %"
+        f"{'robot':<8}{'seed':>5}{'trials':>7}{'success':>9}{'precise':>9}{'mm med':>8}"
+        f"{'mm p95':>8}{'mm max':>8}{'deg med':>8}{'deg p95':>8}{'deg max':>8}{'wall s':>8}"
+        f"{'x real':>8}   success: <= 1 cm, 3 deg (the tests' tolerance);"
+        " precise: <= 2 mm, 1 deg, goal >= 99 % over >= 200 in sequence, every seed"
     )
     for t in trials:
         print(
-            f"{t['robot']:<8}{t['trials']:>7}{t['success_rate'] * 100:>8.1f}%"
+            f"{t['robot']:<8}{t['seed']:>5}{t['trials']:>7}{t['success_rate'] * 100:>8.1f}%"
             f"{t['precise_rate'] * 100:>8.1f}%"
-            f"{t['position_error_mm_median']:>8.2f}{t['position_error_mm_max']:>8.2f}"
-            f"{t['yaw_error_deg_median']:>8.2f}{t['yaw_error_deg_max']:>8.2f}"
+            f"{t['position_error_mm_median']:>8.2f}{t['position_error_mm_p95']:>8.2f}"
+            f"{t['position_error_mm_max']:>8.2f}{t['yaw_error_deg_median']:>8.2f}"
+            f"{t['yaw_error_deg_p95']:>8.2f}{t['yaw_error_deg_max']:>8.2f}"
             f"{t['wall_s_median']:>8.2f}{t['sim_speed_median']:>8.1f}"
             + (f"   failures: {t['failures']}" if t["failures"] else "")
         )
+        for miss in t["misses"]:
+            print(f"{'':<8}  miss {miss}")
 
 
 def main() -> int:
@@ -277,12 +367,23 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
-    parser.add_argument("--n", type=int, default=50, help="random trials per robot")
-    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument(
+        "--n", type=int, default=200, help="random trials in sequence per robot and seed"
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[7, 8])
+    parser.add_argument("--repeats", type=int, default=5, help="cycles at real time per robot")
+    parser.add_argument(
+        "--random-only", action="store_true", help="skip the real-time cycles (precision only)"
+    )
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--trace", type=Path, help="append one JSON line per random trial here")
     args = parser.parse_args()
-    cycles = [cycle_at_real_time(r) for r in args.robots]
-    trials = [random_trials(r, args.n, args.seed) for r in args.robots] if args.n else []
+    cycles = [] if args.random_only else [cycle_at_real_time(r, args.repeats) for r in args.robots]
+    trials = (
+        [random_trials(r, args.n, s, args.trace) for r in args.robots for s in args.seeds]
+        if args.n
+        else []
+    )
     print_report(cycles, trials)
     if args.json:
         Path(args.json).write_text(json.dumps({"cycle": cycles, "random": trials}, indent=2))

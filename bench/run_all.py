@@ -3,7 +3,8 @@ in one JSON file (default ``out/bench.json``).
 
     python bench/run_all.py [--quick] [--json out/bench.json]
 
-``--quick`` runs fewer repetitions, 10 random trials per robot instead of 50, 20 / 10
+``--quick`` runs fewer repetitions, 20 random pick-and-places in sequence per robot (one seed)
+instead of 200 for each of two seeds, 20 / 10
 perception scenes instead of 100 / 30, 20 obstacle scenes per robot instead of 100 and 20
 coordinator trials instead of 500.
 """
@@ -73,7 +74,7 @@ def main() -> int:
     )
     run(
         "pick-and-place cycle, simulation speed, random poses",
-        ["cycle.py", "--n", "10" if args.quick else "50"],
+        ["cycle.py", *(["--n", "20", "--seeds", "7"] if args.quick else ["--n", "200"])],
         results,
     )
     run(

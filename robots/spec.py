@@ -109,8 +109,10 @@ class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_un
     """Parallel-jaw fingers, per finger joint [m] = multiplier · gap [m] + offset [m].
 
     ``min_gap`` / ``max_gap`` [m] bound the gap between the finger pads; ``max_effort`` is the
-    force limit per finger [N] (commands are clamped to it); ``speed`` is the gap's closing and
-    opening speed [m/s]; ``friction`` the fingers' lateral friction coefficient in simulation.
+    force limit per finger [N] (commands are clamped to it); ``holding_force`` [N] per finger is
+    what the motor pushes with once the closing fingers have stopped on an object (at most the
+    commanded force; ``None``: the commanded force); ``speed`` is the gap's closing and opening
+    speed [m/s]; ``friction`` the fingers' lateral friction coefficient in simulation.
     """
 
     joints: list[str]
@@ -127,9 +129,15 @@ class FingersHardware(msgspec.Struct, tag_field="kind", tag="fingers", forbid_un
     #: cling to the box when they open.
     spinning_friction: float = 0.1
     rolling_friction: float = 0.0
+    holding_force: float | None = None
 
     def __post_init__(self) -> None:
         n = len(self.joints)
+        if self.holding_force is not None and not 0.0 < self.holding_force <= self.max_effort:
+            raise ValueError(
+                f"fingers: expected 0 < holding_force <= max_effort ({self.max_effort} N), "
+                f"got {self.holding_force}"
+            )
         if len(self.multipliers) != n or len(self.offsets) != n:
             raise ValueError(f"fingers: {n} joints need {n} multipliers and {n} offsets")
         if any(m == 0.0 for m in self.multipliers):

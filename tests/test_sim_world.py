@@ -649,6 +649,36 @@ def test_held_block_stays_put_through_fast_moves_and_is_let_go(world: SimWorld) 
     assert _pad_friction(world) == [hardware.friction] * len(world.fingers.pad_links)
 
 
+def test_held_block_does_not_creep_over_repeated_swings(world: SimWorld) -> None:
+    """Four swings of the shoulder, elbow and wrist within Baxter's acceleration limit leave the
+    block where it was in the fingers, which hold it with the hardware's holding force (squeezed
+    at the full 20 N, Bullet's solver residue turned it by 3.9° over these swings)."""
+    fingers = world.fingers
+    if fingers is None:
+        pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
+    pick_block(world)
+    holding = fingers.force()
+    high = ik(world, *tool_target(world, "toy_block", 0.0, 0.15))  # clear of the table
+    move_to(world, high, 1.0)
+    offset0, rotation0 = _block_in_tool(world)
+    rng = np.random.default_rng(0)
+    limits = world.robot.limits
+    for _ in range(4):
+        swing = high.copy()
+        swing[[0, 1, 3]] += rng.uniform([-0.5, -0.2, -0.3], [0.5, 0.2, 0.3])
+        swing[4:7] += rng.uniform(-1.0, 1.0, 3)
+        swing = np.clip(swing, limits.lower + 0.05, limits.upper - 0.05)
+        duration = max(0.5, math.sqrt(5.78 * np.max(np.abs(swing - high)) / 2.0))  # 2 rad/s²
+        move_to(world, swing, duration)
+        move_to(world, high, duration)
+    offset1, rotation1 = _block_in_tool(world)
+    assert np.linalg.norm(offset1 - offset0) < 5e-4
+    assert math.degrees((rotation0.inv() * rotation1).magnitude()) < 0.5
+    assert holding == fingers.hardware.holding_force
+    world.set_fingers(fingers.hardware.max_gap)
+    assert fingers.force() == fingers.hardware.max_effort  # opens with the full force
+
+
 def _pad_friction(world: SimWorld) -> list[float]:
     fingers = world.fingers
     assert fingers is not None

@@ -170,6 +170,7 @@ class Fingers:
         self.max_effort = hardware.max_effort
         self.stalled = False
         self.moving = False
+        self._holding = False
         self._since_command = 0.0
         self._stall_gap = hardware.max_gap
         self._still_for = 0.0
@@ -251,14 +252,24 @@ class Fingers:
         self._since_command = 0.0
         self._still_for = 0.0
         self.stalled = False
+        self._holding = False
         self._stall_gap = self.gap()
         self.moving = abs(self.gap() - self.target) > self.ARRIVED
         self.apply()
         return self.state()
 
+    def force(self) -> float:
+        """What the motor pushes with per finger now [N]: the commanded force, or the hardware's
+        holding force while the closing fingers hold an object."""
+        holding = self.hardware.holding_force
+        if self._holding and holding is not None:
+            return min(self.max_effort, holding)
+        return self.max_effort
+
     def apply(self) -> None:
-        """Send the motor commands (every physics step)."""
+        """Send the motor commands (at a command, and when the fingers start or stop holding)."""
         p = pybullet()
+        force = self.force()
         speed = self.hardware.speed * np.abs(self._multipliers)
         for joint, target, v_max in zip(
             self.joints, self.joint_targets(self.target), speed, strict=True
@@ -268,7 +279,7 @@ class Fingers:
                 joint,
                 p.POSITION_CONTROL,
                 targetPosition=target,
-                force=self.max_effort,
+                force=force,
                 maxVelocity=float(v_max),
             )
 
@@ -291,6 +302,10 @@ class Fingers:
         ):
             self.stalled = True
             self._stall_gap = gap
+        holding = self.stalled and self.target < gap  # stopped on something while closing
+        if holding != self._holding:
+            self._holding = holding
+            self.apply()
         self.moving = not arrived and not self.stalled
         if arrived:
             self._set_slippery(False)

@@ -652,7 +652,9 @@ def test_held_block_stays_put_through_fast_moves_and_is_let_go(world: SimWorld) 
 def test_held_block_does_not_creep_over_repeated_swings(world: SimWorld) -> None:
     """Four swings of the shoulder, elbow and wrist within Baxter's acceleration limit leave the
     block where it was in the fingers, which hold it with the hardware's holding force (squeezed
-    at the full 20 N, Bullet's solver residue turned it by 3.9° over these swings)."""
+    at the full 20 N, Bullet's solver residue turned it by 3.9° over these swings); put down,
+    the fingers open off it without pushing it (cached pad contacts kept the normals of earlier
+    hand poses and pushed it along them)."""
     fingers = world.fingers
     if fingers is None:
         pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
@@ -677,6 +679,46 @@ def test_held_block_does_not_creep_over_repeated_swings(world: SimWorld) -> None
     assert holding == fingers.hardware.holding_force
     world.set_fingers(fingers.hardware.max_gap)
     assert fingers.force() == fingers.hardware.max_effort  # opens with the full force
+
+
+def _tool_over(x: float, y: float, yaw: float, above: float) -> tuple:
+    """Tool pose from above holding the block at rest at (x, y) [m] and ``yaw`` [rad], ``above``
+    [m] higher (as :func:`tool_target` for a pose the block is not at yet)."""
+    r_tool = Rotation.from_euler("z", yaw) * Rotation.from_quat([0.0, 1.0, 0.0, 0.0]).inv()
+    return np.array([x, y, BLOCK_REST[2] - 0.0004 + above]), r_tool.as_quat()
+
+
+def test_fingers_open_off_a_placed_block_without_pushing_it(world: SimWorld) -> None:
+    """Three pick-and-places in sequence (each picks the block where the last one left it): the
+    opening fingers move no block by more than 0.2 mm. Bullet updates a cached contact point's
+    normal only when a new point lands on it; as the hand turned, some of the pads' points kept
+    older normals (up to 120° off), and in the third of these a pad opening off the block pushed
+    it 0.53 mm along one (6 mm in one fleet trial of 47)."""
+    fingers = world.fingers
+    if fingers is None:
+        pytest.skip("this robot has no fingers (its gripper hardware is a vacuum)")
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        approach = ik(world, *tool_target(world, "toy_block", 0.0, 0.1))
+        move_to(world, approach, 2.0)
+        move_to(world, ik(world, *tool_target(world, "toy_block", 0.0, 0.0)), 1.0)
+        world.set_fingers(0.0, 20.0)
+        assert world.step_until(lambda: world.fingers_state().stalled, 1.0)
+        move_to(world, approach, 1.0)
+        x, y, yaw = (
+            rng.uniform(0.5, 0.72),
+            rng.uniform(-0.35, -0.05),
+            rng.uniform(-math.pi, math.pi),
+        )
+        above = ik(world, *_tool_over(x, y, yaw, 0.1))
+        move_to(world, above, 2.0)
+        move_to(world, ik(world, *_tool_over(x, y, yaw, 0.0)), 1.0)
+        world.step(24)
+        put_down = block_position(world)
+        world.set_fingers(fingers.hardware.max_gap)
+        assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
+        assert np.linalg.norm(np.subtract(block_position(world), put_down)[:2]) < 2e-4
+        move_to(world, above, 1.0)
 
 
 def _pad_friction(world: SimWorld) -> list[float]:

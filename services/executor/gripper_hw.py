@@ -215,6 +215,25 @@ class Fingers:
             "rollingFriction": 0.0 if off else hw.rolling_friction,
         }
 
+    def _drop_pad_contacts(self) -> None:
+        """Forget the contact points cached between the pads and what they touch (the pairs off
+        for one collision pass, no time step): a held block turns with the hand, but Bullet
+        updates a cached point's normal only when a new point lands on it, so some keep the
+        normal of an older hand pose (seen up to 120° off), and a pad opening off the block
+        pushed it along that stale normal by up to 6 mm."""
+        c, body = self.client, self.robot.body
+        touching = {
+            (pad, point[2], point[4])
+            for pad in self.pad_links
+            for point in c.getContactPoints(bodyA=body, linkIndexA=pad)
+            if point[2] != body
+        }
+        for pad, other, link in touching:
+            c.setCollisionFilterPair(body, other, pad, link, 0)
+        c.performCollisionDetection()
+        for pad, other, link in touching:
+            c.setCollisionFilterPair(body, other, pad, link, 1)
+
     def _set_slippery(self, slippery: bool) -> None:
         """Pads without friction (lateral, torsional, rolling) or with the hardware's."""
         if slippery == self._slippery:
@@ -246,7 +265,10 @@ class Fingers:
     def command(self, gap: float, max_effort: float) -> FingersState:
         """Move toward ``gap`` [m] (clamped to the hardware's range) pushing at most
         ``max_effort`` [N] per finger."""
-        self._set_slippery(gap > self.gap() + self.ARRIVED)  # opening
+        opening = gap > self.gap() + self.ARRIVED
+        if opening:
+            self._drop_pad_contacts()
+        self._set_slippery(opening)
         self.target = float(np.clip(gap, self.hardware.min_gap, self.hardware.max_gap))
         self.max_effort = float(max_effort)
         self._since_command = 0.0

@@ -325,22 +325,23 @@ def recover(
 
 
 def print_report(cycles: list[dict[str, Any]], trials: list[dict[str, Any]]) -> None:
-    print("example grab + drop-off (fleet at real time; simulated seconds; median of 5 runs)")
-    print(
-        f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
-        f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}{'wall':>7}"
-        f"{'rtf':>6}   goals: ratio <= 1.15; c-b-grip (cycle - bound - gripper actuation) <= 0.3;"
-        " wall: the same cycle in wall-clock s; rtf: simulated / wall-clock time"
-    )
-    for c in cycles:
+    if cycles:
+        print("example grab + drop-off (fleet at real time; simulated seconds; median of the runs)")
         print(
-            f"{c['robot']:<8}{c['cycle_sim_s']:>8.3f}{c['planned_motion_s']:>8.3f}"
-            f"{c['bound_s']:>8.3f}{c['motion_ratio']:>7.3f}{c['dead_time_s']:>7.3f}"
-            f"{c['cycle_over_bound_s']:>8.3f}{c['gripper_actuation_s']:>7.3f}"
-            f"{c['cycle_over_bound_and_actuation_s']:>9.3f}{c['position_error_mm']:>8.2f}"
-            f"{c['yaw_error_deg']:>8.2f}{c['cycle_wall_s']:>7.3f}{c['real_time_factor']:>6.2f}"
+            f"{'robot':<8}{'cycle':>8}{'planned':>8}{'bound':>8}{'ratio':>7}{'dead':>7}"
+            f"{'c-bound':>8}{'grip':>7}{'c-b-grip':>9}{'err mm':>8}{'err deg':>8}{'wall':>7}"
+            f"{'rtf':>6}   goals: ratio <= 1.15; c-b-grip (cycle - bound - gripper actuation)"
+            " <= 0.3; wall: the same cycle in wall-clock s; rtf: simulated / wall-clock time"
         )
-    print()
+        for c in cycles:
+            print(
+                f"{c['robot']:<8}{c['cycle_sim_s']:>8.3f}{c['planned_motion_s']:>8.3f}"
+                f"{c['bound_s']:>8.3f}{c['motion_ratio']:>7.3f}{c['dead_time_s']:>7.3f}"
+                f"{c['cycle_over_bound_s']:>8.3f}{c['gripper_actuation_s']:>7.3f}"
+                f"{c['cycle_over_bound_and_actuation_s']:>9.3f}{c['position_error_mm']:>8.2f}"
+                f"{c['yaw_error_deg']:>8.2f}{c['cycle_wall_s']:>7.3f}{c['real_time_factor']:>6.2f}"
+            )
+        print()
     print("random poses in sequence, no reset between trials (fleet at --rate max)")
     print(
         f"{'robot':<8}{'seed':>5}{'trials':>7}{'success':>9}{'precise':>9}{'mm med':>8}"

@@ -14,7 +14,11 @@
   (until they arrive or are commanded again): a pad that moves away from what it held no longer
   touches it, but PyBullet keeps the contact's friction anchor for a few steps, and a pad
   opening off a block that rested on the table dragged it along by up to 6.5 mm (3 of 30
-  random drop-offs traced stage by stage; none of 53 since).
+  random drop-offs traced stage by stage; none of 53 since). When they start opening, the pads'
+  cached contact points are dropped (some kept the normals of earlier hand poses). Once the
+  closing fingers stall on an object, the motor holds it with the hardware's ``holding_force``
+  (Rethink's electric gripper has one): a full squeeze on a light object left a solver residue
+  that turned it in the fingers (docs/robots.md).
 """
 
 from __future__ import annotations

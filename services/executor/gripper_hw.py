@@ -14,7 +14,11 @@
   (until they arrive or are commanded again): a pad that moves away from what it held no longer
   touches it, but PyBullet keeps the contact's friction anchor for a few steps, and a pad
   opening off a block that rested on the table dragged it along by up to 6.5 mm (3 of 30
-  random drop-offs traced stage by stage; none of 53 since).
+  random drop-offs traced stage by stage; none of 53 since). When they start opening, the pads'
+  cached contact points are dropped (some kept the normals of earlier hand poses). Once the
+  closing fingers stall on an object, the motor holds it with the hardware's ``holding_force``
+  (Rethink's electric gripper has one): a full squeeze on a light object left a solver residue
+  that turned it in the fingers (docs/robots.md).
 """
 
 from __future__ import annotations
@@ -170,6 +174,7 @@ class Fingers:
         self.max_effort = hardware.max_effort
         self.stalled = False
         self.moving = False
+        self._holding = False
         self._since_command = 0.0
         self._stall_gap = hardware.max_gap
         self._still_for = 0.0
@@ -214,6 +219,25 @@ class Fingers:
             "rollingFriction": 0.0 if off else hw.rolling_friction,
         }
 
+    def _drop_pad_contacts(self) -> None:
+        """Forget the contact points cached between the pads and what they touch (the pairs off
+        for one collision pass, no time step): a held block turns with the hand, but Bullet
+        updates a cached point's normal only when a new point lands on it, so some keep the
+        normal of an older hand pose (seen up to 120° off), and a pad opening off the block
+        pushed it along that stale normal by up to 6 mm."""
+        c, body = self.client, self.robot.body
+        touching = {
+            (pad, point[2], point[4])
+            for pad in self.pad_links
+            for point in c.getContactPoints(bodyA=body, linkIndexA=pad)
+            if point[2] != body
+        }
+        for pad, other, link in touching:
+            c.setCollisionFilterPair(body, other, pad, link, 0)
+        c.performCollisionDetection()
+        for pad, other, link in touching:
+            c.setCollisionFilterPair(body, other, pad, link, 1)
+
     def _set_slippery(self, slippery: bool) -> None:
         """Pads without friction (lateral, torsional, rolling) or with the hardware's."""
         if slippery == self._slippery:
@@ -245,20 +269,33 @@ class Fingers:
     def command(self, gap: float, max_effort: float) -> FingersState:
         """Move toward ``gap`` [m] (clamped to the hardware's range) pushing at most
         ``max_effort`` [N] per finger."""
-        self._set_slippery(gap > self.gap() + self.ARRIVED)  # opening
+        opening = gap > self.gap() + self.ARRIVED
+        if opening:
+            self._drop_pad_contacts()
+        self._set_slippery(opening)
         self.target = float(np.clip(gap, self.hardware.min_gap, self.hardware.max_gap))
         self.max_effort = float(max_effort)
         self._since_command = 0.0
         self._still_for = 0.0
         self.stalled = False
+        self._holding = False
         self._stall_gap = self.gap()
         self.moving = abs(self.gap() - self.target) > self.ARRIVED
         self.apply()
         return self.state()
 
+    def force(self) -> float:
+        """What the motor pushes with per finger now [N]: the commanded force, or the hardware's
+        holding force while the closing fingers hold an object."""
+        holding = self.hardware.holding_force
+        if self._holding and holding is not None:
+            return min(self.max_effort, holding)
+        return self.max_effort
+
     def apply(self) -> None:
-        """Send the motor commands (every physics step)."""
+        """Send the motor commands (at a command, and when the fingers start or stop holding)."""
         p = pybullet()
+        force = self.force()
         speed = self.hardware.speed * np.abs(self._multipliers)
         for joint, target, v_max in zip(
             self.joints, self.joint_targets(self.target), speed, strict=True
@@ -268,7 +305,7 @@ class Fingers:
                 joint,
                 p.POSITION_CONTROL,
                 targetPosition=target,
-                force=self.max_effort,
+                force=force,
                 maxVelocity=float(v_max),
             )
 
@@ -291,6 +328,10 @@ class Fingers:
         ):
             self.stalled = True
             self._stall_gap = gap
+        holding = self.stalled and self.target < gap  # stopped on something while closing
+        if holding != self._holding:
+            self._holding = holding
+            self.apply()
         self.moving = not arrived and not self.stalled
         if arrived:
             self._set_slippery(False)

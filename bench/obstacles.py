@@ -10,7 +10,8 @@ spawn); it checks, over 48 IK restarts, whether the direct joint move is blocked
 solution, and keeps at most half of the scenes where it is not. Each scene's approach from the
 waiting pose is planned by cart_move's planner (direct when free, else OMPL) and executed in the
 executor's simulation with the obstacles spawned (posts and boxes with mass); any contact of the
-robot with anything during execution, or an obstacle moved by more than 1 mm, is a contact.
+robot with anything during execution, or an obstacle moved by more than 1 mm, is a contact (a
+scene in which an obstacle touches the robot at rest is not kept).
 
 Baseline in the same run: the planning time of the scenes whose direct move is free. Goals:
 ≥ 99 % of solvable scenes planned, planning p50 ≤ 100 ms and p95 ≤ 500 ms, zero contacts.
@@ -139,7 +140,9 @@ class RobotBench:
         return [*self.table, block, *(Obstacle(n, s, z, p) for n, s, z, _, p in scene.obstacles)]
 
     def spawn(self, scene: Scene) -> bool:
-        """Put the scene into the simulator; False when the executor refuses an obstacle."""
+        """Put the scene into the simulator; False when the executor refuses an obstacle or
+        one touches the robot at rest (the executor accepts up to 1 mm: measured, two bars
+        resting 0.4–0.9 mm in Baxter's torso counted as contacts before the arm moved)."""
         for name in self.world.list_models()[3:]:
             self.world.delete_model(name)
         self.world.reset()
@@ -149,7 +152,8 @@ class RobotBench:
                 self.world.spawn_model(name, shape, size, mass, wire_pose(pose))
             except ModelOverlapError:
                 return False
-        return True
+        self.world.step(1)
+        return not [c for c in self.world.robot_contacts() if c != "ground"]
 
     def classify(self, scene: Scene) -> bool | None:
         """None: no collision-free goal configuration (unsolvable); else whether the direct

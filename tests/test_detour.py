@@ -19,7 +19,7 @@ from services.cart_move.collision import CollisionChecker
 from services.cart_move.detour import PLANNER_NAME, find_detour
 from services.cart_move.errors import CollisionError, NoPathError, PlanningTimeoutError
 from services.cart_move.kinematics import arm_kinematics
-from services.cart_move.planner import DIRECT, MotionPlanner
+from services.cart_move.planner import DETOUR_CLEARANCE, DETOUR_SWEEP, DIRECT, MotionPlanner
 from services.cart_move.timing import joint_profile
 from services.cart_move.world import Obstacle, obstacles_from_world
 
@@ -104,3 +104,26 @@ def test_an_enclosed_goal_ends_within_the_budget() -> None:
     # an open shell is passed
     detour = find_detour(lambda q: True, np.zeros(3), [goal], lower, upper, budget=0.3)
     assert np.allclose(detour.waypoints[[0, -1]], [np.zeros(3), goal])
+
+
+def test_a_thin_post_between_two_joint_resolution_samples_is_caught_by_the_swept_check() -> None:
+    """A 6 mm post that Baxter's hand passes through between two samples 0.02 rad apart: the
+    check by joint resolution alone misses it (the fingers move ~3 cm per 0.02 rad in every
+    joint), the check that detours get (no point moves more than DETOUR_SWEEP between samples,
+    DETOUR_CLEARANCE kept at them) finds it."""
+    kin = arm_kinematics("baxter")
+    checker = CollisionChecker(kin.spec)
+    q0 = np.asarray(kin.waiting_pose, dtype=float)
+    q1 = q0 + 0.5 * np.array([1.0, 0.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    path = np.linspace(q0, q1, 26)  # 0.02 rad per step in each moving joint
+    post = Obstacle("post", "cylinder", (0.006, 0.3), translation(0.3685, -0.5998, 1.1278))
+    checker.set_world([post])
+    with pytest.raises(CollisionError, match="post"):
+        checker.check_path(path, resolution=0.001)  # the hand does pass through it
+    checker.check_path(path, resolution=0.02)  # … between two samples
+    with pytest.raises(CollisionError, match="post"):
+        checker.check_path(path, clearance=DETOUR_CLEARANCE, sweep=DETOUR_SWEEP)
+    # the bound it rests on: no point of the arm moves more than Σ lever_i |Δq_i|
+    levers = checker.lever_arms()
+    assert levers.shape == (7,) and np.all(np.diff(levers) <= 0.0) and levers[0] < 2.0
+    checker.close()

@@ -54,6 +54,8 @@ _ALWAYS_SHARE = 0.95
 _PAIRS_FILE = Path(__file__).with_name("self_collision.toml")
 #: Where unused held-object bodies wait, far from everything [m].
 _PARKED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -1000.0], [0, 0, 0, 1.0]])
+#: Random configurations over which :meth:`CollisionChecker.lever_arms` are measured.
+_LEVER_SAMPLES = 64
 #: Contacts closer than this are reported by PyBullet at all [m] (bounds ``clearance``).
 _BREAKING_THRESHOLD = 0.02
 
@@ -131,6 +133,7 @@ class CollisionChecker:
         self._set_defaults(other_joints or {})
         self._filter_robot_pairs()
         self._obstacles: dict[str, _Body] = {}
+        self._levers: FloatArray | None = None
         self._attached: _Body | None = None
         self._held_bodies: dict[tuple[str, tuple[float, ...]], _Body] = {}
         self._attached_offset: tuple[list[float], list[float]] = ([0.0] * 3, [0.0, 0.0, 0.0, 1.0])
@@ -177,6 +180,7 @@ class CollisionChecker:
                 group[link] = group[parent[link]]
         self._group = group
         self._group_parent = group_parent
+        self._parents = parent
         last = self._arm[-1]
         self.gripper_links: frozenset[str] = frozenset(
             self.link_names[link] for link in range(count) if _descends(link, last, parent)
@@ -379,7 +383,7 @@ class CollisionChecker:
         pybullet.resetJointStatesMultiDof(
             self._robot,
             self._arm,
-            [[float(v)] for v in q],
+            [[v] for v in np.asarray(q, dtype=float).tolist()],
             physicsClientId=self._client,
         )
 
@@ -472,14 +476,37 @@ class CollisionChecker:
         attached: AttachedObject | None = None,
         allowed: AllowedContacts | None = None,
         resolution: float = DEFAULT_RESOLUTION,
+        clearance: float | None = None,
+        sweep: float | None = None,
     ) -> None:
         """Check joint path ``path`` (n×dof, [rad]) at ``resolution`` [rad]: samples closer
         than that to a checked one are skipped, samples farther apart are interpolated linearly
         (no joint moves more than ``resolution`` between two checked configurations).
-        Raises :class:`CollisionError` at the first contact that ``allowed`` does not permit.
+
+        With ``sweep`` [m] the samples are also spaced so that no point of the arm (or of
+        ``attached``) moves more than ``sweep`` between two checked configurations (a bound by
+        :meth:`lever_arms`): a path whose checked samples keep ``clearance`` [m] (default: the
+        checker's) from every obstacle then keeps ``clearance − sweep / 2`` everywhere between
+        them. A joint step of 0.02 rad moves Baxter's fingertips up to ~3 cm: a thin bar can
+        pass between two samples checked by joint resolution alone.
+
+        Raises :class:`CollisionError` at a contact that ``allowed`` does not permit; the
+        samples are checked coarse to fine (every 2^k-th first), which finds a collision in a
+        few checks where checking in order would go most of the way to it first.
         """
         rules = allowed or AllowedContacts()
-        qs = _densify(_thin(np.atleast_2d(np.asarray(path, dtype=float)), resolution), resolution)
+        limit = self.clearance if clearance is None else clearance
+        if not 0.0 <= limit < _BREAKING_THRESHOLD:
+            raise MotionError(f"clearance must be in [0, {_BREAKING_THRESHOLD}) m, got {limit}")
+        weights = None
+        if sweep is not None:
+            if not sweep > 0.0:
+                raise MotionError(f"sweep must be positive [m], got {sweep}")
+            weights = self.lever_arms(attached) / sweep
+        points = np.atleast_2d(np.asarray(path, dtype=float))
+        qs = _densify(_thin(points, resolution, weights), resolution, weights)
+        robot = set(self.link_names.values())
+        own_limit = self.clearance - self.tolerance
         with self._lock:
             self._set_attached(attached)
             always = self._expand(rules.always, attached)
@@ -491,8 +518,13 @@ class CollisionChecker:
                 start_pos = self._tool_pose()[:3, 3]
                 self._set_arm(qs[-1])
                 end_pos = self._tool_pose()[:3, 3]
-            for index, q in enumerate(qs):
-                contacts = self._contacts(q, attached)
+            for index in _coarse_first(len(qs)).tolist():
+                q = qs[index]
+                contacts = [
+                    c
+                    for c in self._contacts(q, attached, max(limit, self.clearance))
+                    if not (c.a in robot and c.b in robot and c.distance >= own_limit)
+                ]
                 if not contacts:
                     continue
                 permitted = always
@@ -510,11 +542,62 @@ class CollisionChecker:
                         f"{contact.a} and {contact.b} collide at {fraction:.0%} of the path "
                         f"(distance {contact.distance * 1e3:.1f} mm at "
                         f"({contact.position[0]:.3f}, {contact.position[1]:.3f}, "
-                        f"{contact.position[2]:.3f}) m; required ≥ {self.clearance * 1e3:.1f} mm)"
+                        f"{contact.position[2]:.3f}) m; required ≥ {limit * 1e3:.1f} mm)"
                         f"; allowed contacts: {_describe(rules)}",
                         sample=index,
                         pair=(contact.a, contact.b),
                     )
+
+    def lever_arms(self, attached: AttachedObject | None = None) -> FloatArray:
+        """For each arm joint, a bound [m] on the distance from its axis to any point of the
+        geometry it moves (links after it, and ``attached``): a joint step Δq_i moves no point
+        farther than Σ_i lever_i · |Δq_i|. Measured once over random configurations (link
+        bounding boxes, 10 % added), plus the held object's reach from the tool."""
+        with self._lock:
+            if self._levers is None:
+                self._levers = self._measure_levers()
+            levers = self._levers.copy()
+        if attached is not None:
+            offset = attached.T_tool_object[:3, 3]
+            levers += float(np.linalg.norm(offset)) + 0.5 * float(np.linalg.norm(attached.size))
+        return levers
+
+    def _measure_levers(self) -> FloatArray:
+        client, robot = self._client, self._robot
+        lower, upper = self._arm_limits()
+        rng = np.random.default_rng(1)
+        levers = np.zeros(len(self._arm))
+        children = [
+            [
+                link
+                for link in self._has_geometry
+                if link == joint or _descends(link, joint, self._parents)
+            ]
+            for joint in self._arm
+        ]
+        for index in range(_LEVER_SAMPLES):
+            q = (
+                np.asarray(self.spec.arm.waiting_pose, dtype=float)
+                if index == 0
+                else rng.uniform(lower, upper)
+            )
+            self._set_arm(q)
+            for i, joint in enumerate(self._arm):
+                state = pybullet.getLinkState(
+                    robot, joint, computeForwardKinematics=True, physicsClientId=client
+                )
+                # the joint's axis passes through its link frame's origin (URDF joint frame)
+                origin = np.asarray(state[4], dtype=float)
+                for link in children[i]:
+                    low, high = (
+                        np.asarray(v, dtype=float)
+                        for v in pybullet.getAABB(robot, link, physicsClientId=client)
+                    )
+                    corners = np.array(list(itertools.product(*zip(low, high, strict=True))))
+                    reach = float(np.max(np.linalg.norm(corners - origin, axis=1)))
+                    levers[i] = max(levers[i], reach)
+        self._set_arm(np.asarray(self.spec.arm.waiting_pose, dtype=float))
+        return levers * 1.1
 
     def validity(
         self,
@@ -581,33 +664,62 @@ def _descends(link: int, ancestor: int, parent: Mapping[int, int]) -> bool:
     return False
 
 
-def _thin(path: FloatArray, resolution: float) -> FloatArray:
+def _step_sizes(delta: FloatArray, resolution: float, weights: FloatArray | None) -> FloatArray:
+    """Each step of ``delta`` (n×dof) in units of the allowed step: the largest joint change
+    over ``resolution`` [rad], and (``weights`` [1/rad]) the weighted sum Σ w_i |Δq_i| if
+    that is larger."""
+    by_joint = np.max(np.abs(delta), axis=1) / resolution
+    if weights is None:
+        return by_joint
+    return np.maximum(by_joint, np.abs(delta) @ weights)
+
+
+def _thin(path: FloatArray, resolution: float, weights: FloatArray | None = None) -> FloatArray:
     """``path`` without the samples it does not need at ``resolution`` [rad]: the first and
     last samples and as few between as keep every stretch of dropped samples within
     ``resolution`` (largest joint travel along the path) of a kept one (a trajectory sampled
     finely in time holds many more samples than its joint travel needs)."""
     if path.shape[0] < 3:
         return path
-    steps = np.max(np.abs(np.diff(path, axis=0)), axis=1)
+    steps = _step_sizes(np.diff(path, axis=0), resolution, weights)
     travel = np.concatenate(([0.0], np.cumsum(steps)))
     last = path.shape[0] - 1
     keep = [0]
     while keep[-1] < last:
-        reach = int(np.searchsorted(travel, travel[keep[-1]] + resolution, side="right")) - 1
+        reach = int(np.searchsorted(travel, travel[keep[-1]] + 1.0, side="right")) - 1
         keep.append(min(last, max(reach, keep[-1] + 1)))
     return path[keep]
 
 
-def _densify(path: FloatArray, resolution: float) -> FloatArray:
-    """``path`` with samples added so consecutive samples differ by ≤ ``resolution`` [rad]."""
+def _coarse_first(n: int) -> NDArray[np.int64]:
+    """Indices 0 … n−1 coarse to fine: both ends, then every 2^k-th index for falling k
+    (a van der Corput order: each pass halves the largest gap between checked samples)."""
+    index = np.arange(n, dtype=np.int64)
+    if n < 3:
+        return index
+    inner = index[1:-1]
+    level = np.zeros(inner.size, dtype=np.int64)  # trailing zeros of each inner index
+    rest = inner.copy()
+    while np.any(even := (rest % 2 == 0)):
+        level += even
+        rest = np.where(even, rest // 2, 1)
+    order = inner[np.argsort(-level, kind="stable")]
+    return np.concatenate(([0, n - 1], order))
+
+
+def _densify(path: FloatArray, resolution: float, weights: FloatArray | None = None) -> FloatArray:
+    """``path`` with samples added so consecutive samples differ by ≤ ``resolution`` [rad]
+    (with ``weights``: by a weighted step ≤ 1, see :func:`_step_sizes`)."""
     if path.shape[0] < 2:
         return path
-    out = [path[0]]
-    for a, b in itertools.pairwise(path):
-        steps = max(1, int(np.ceil(np.max(np.abs(b - a)) / resolution)))
-        for k in range(1, steps + 1):
-            out.append(a + (b - a) * (k / steps))
-    return np.stack(out)
+    delta = np.diff(path, axis=0)
+    steps = np.maximum(1, np.ceil(_step_sizes(delta, resolution, weights) - 1e-9)).astype(int)
+    segment = np.repeat(np.arange(steps.size), steps)
+    # k / steps for k = 1 … steps within each segment
+    first = np.concatenate(([0], np.cumsum(steps)[:-1]))
+    fraction = (np.arange(segment.size) - first[segment] + 1) / steps[segment]
+    added = path[segment] + delta[segment] * fraction[:, None]
+    return np.vstack((path[:1], added))
 
 
 def _place(client: int, uid: int, pose: Matrix) -> None:

@@ -62,6 +62,13 @@ DEFAULT_PLANNING_BUDGET = 1.0
 #: Distances a search around obstacles keeps from them [m], the largest that start and goal
 #: allow (the executed arm lags its plan by millimetres).
 DETOUR_MARGINS = (0.015, 0.005, 0.0)
+#: Clearance [m] the timed path around obstacles keeps at its checked samples (at most the
+#: search's margin), and the farthest any point of the arm moves between two of them [m]: the
+#: path then keeps ≥ clearance − sweep / 2 = 1 mm everywhere, more than the executed arm lags
+#: (0.2 mm measured on Baxter). Checked by joint resolution alone (0.02 rad), Baxter's fingers
+#: passed through a 4 cm bar between two samples (1 of 100 scenes in bench/obstacles.py).
+DETOUR_CLEARANCE = 0.006
+DETOUR_SWEEP = 0.01
 #: IK restarts looking for more goal configurations before a search around obstacles.
 DETOUR_IK_RESTARTS = 40
 #: The planner name of a plan that moves directly (no search).
@@ -308,11 +315,9 @@ class MotionPlanner:
         deadline = started + (self.planning_budget if budget is None else budget)
         query = self._query(collision)
         # the largest margin from obstacles that the start and the goal allow
-        margins = [
-            self.checker.validity(query.attached, query.allowed, margin)
-            for margin in DETOUR_MARGINS
-        ]
-        valid = margins.pop(0)
+        margins = list(DETOUR_MARGINS)
+        margin = margins.pop(0)
+        valid = self.checker.validity(query.attached, query.allowed, margin)
         limits = self.limits.scaled(speed_factor)
         targets = [np.asarray(g, dtype=float) for g in goals]
         while True:
@@ -323,7 +328,8 @@ class MotionPlanner:
                 )
             except NoPathError as exc:
                 if margins:
-                    valid = margins.pop(0)
+                    margin = margins.pop(0)
+                    valid = self.checker.validity(query.attached, query.allowed, margin)
                     continue
                 if more_goals is None:
                     raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
@@ -331,7 +337,7 @@ class MotionPlanner:
                 more_goals = None  # asked once
                 continue
             try:
-                trajectory = self._time_detour(detour, limits, query)
+                trajectory = self._time_detour(detour, limits, query, min(margin, DETOUR_CLEARANCE))
                 break
             except CollisionError as exc:
                 # the search checks more coarsely than the final check: search again
@@ -345,15 +351,30 @@ class MotionPlanner:
         plan = self._plan(kind, trajectory, q0, q1, limits, speed_factor)
         return replace(plan, planner=detour.planner, planning_time=time.perf_counter() - started)
 
-    def _time_detour(self, detour: Detour, limits: Limits, query: CollisionQuery) -> Trajectory:
+    def _time_detour(
+        self, detour: Detour, limits: Limits, query: CollisionQuery, clearance: float
+    ) -> Trajectory:
         """Time the detour segment by segment, each straight in joint space and rest to rest
-        at its time-optimal bound, and check it again at the collision resolution."""
+        at its time-optimal bound, and check it again: ``clearance`` [m] from obstacles at
+        samples no point of the arm moves more than :data:`DETOUR_SWEEP` between (and at
+        the collision resolution)."""
+        assert self.checker is not None
         segments = [
             _segment_profile(a, b, limits, self.dt) for a, b in itertools.pairwise(detour.waypoints)
         ]
         trajectory = _chain(segments, self.dt)
         what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
-        self._check(trajectory.positions, query, what)
+        try:
+            self.checker.check_path(
+                trajectory.positions,
+                query.attached,
+                query.allowed,
+                resolution=self.collision_resolution,
+                clearance=clearance,
+                sweep=DETOUR_SWEEP,
+            )
+        except CollisionError as exc:
+            raise CollisionError(f"{what}: {exc}", exc.sample, exc.pair) from exc
         return trajectory
 
     def plan_waiting(

@@ -32,6 +32,7 @@ from services.cart_move.errors import (
     MotionError,
     NoPathError,
     PlanningTimeoutError,
+    UnreachableError,
 )
 from services.cart_move.kinematics import ArmKinematics, Joints
 from services.cart_move.timing import (
@@ -69,8 +70,11 @@ DETOUR_MARGINS = (0.015, 0.005, 0.0)
 #: passed through a 4 cm bar between two samples (1 of 100 scenes in bench/obstacles.py).
 DETOUR_CLEARANCE = 0.006
 DETOUR_SWEEP = 0.01
-#: IK restarts looking for more goal configurations before a search around obstacles.
+#: IK restarts looking for more goal configurations before a search around obstacles, asked
+#: in batches until one gives a collision-free goal (measured: 40 at once cost ~100 ms of CPU
+#: in a third of the UR10's blocked benchmark scenes).
 DETOUR_IK_RESTARTS = 40
+DETOUR_IK_BATCH = 8
 #: The planner name of a plan that moves directly (no search).
 DIRECT = "direct"
 
@@ -277,8 +281,8 @@ class MotionPlanner:
         more_goals: Callable[[], Sequence[Joints]] | None = None,
     ) -> Plan:
         """The direct move to the first of ``goals`` it reaches without collision, else a
-        path around the obstacles to any of them (or of ``more_goals()``, asked when every one
-        of ``goals`` is itself in collision)."""
+        path around the obstacles to any of them (or of ``more_goals()``, asked batch by batch
+        while every one of ``goals`` is itself in collision)."""
         limits = self.limits.scaled(speed_factor)
         failures: list[CollisionError] = []
         for q1 in goals:
@@ -320,6 +324,7 @@ class MotionPlanner:
         valid = self.checker.validity(query.attached, query.allowed, margin)
         limits = self.limits.scaled(speed_factor)
         targets = [np.asarray(g, dtype=float) for g in goals]
+        asks = 0 if more_goals is None else DETOUR_IK_RESTARTS // DETOUR_IK_BATCH
         while True:
             remaining = deadline - time.perf_counter()
             try:
@@ -331,10 +336,10 @@ class MotionPlanner:
                     margin = margins.pop(0)
                     valid = self.checker.validity(query.attached, query.allowed, margin)
                     continue
-                if more_goals is None:
+                if more_goals is None or asks == 0:
                     raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
+                asks -= 1
                 targets += [np.asarray(g, dtype=float) for g in more_goals()]
-                more_goals = None  # asked once
                 continue
             try:
                 trajectory = self._time_detour(detour, limits, query, min(margin, DETOUR_CLEARANCE))
@@ -404,11 +409,17 @@ class MotionPlanner:
         q0 = self.kin.check_joints(q_start, "q_start")
         solutions = self.kin.ik_solutions(goal, q0, restarts=self.ik_restarts, rng=self._rng)
         try:
+            known = [s.q for s in solutions]
 
             def more() -> list[Joints]:
-                # a search may reach solutions the nearest few missed: look for more of them
-                found = self.kin.ik_solutions(goal, q0, restarts=DETOUR_IK_RESTARTS, rng=self._rng)
-                return [f.q for f in found if not any(np.allclose(f.q, s.q) for s in solutions)]
+                # a search may reach solutions the nearest few missed: one more batch of them
+                try:
+                    found = self.kin.ik_solutions(goal, q0, DETOUR_IK_BATCH, rng=self._rng)
+                except UnreachableError:
+                    return []
+                new = [f.q for f in found if not any(np.allclose(f.q, k) for k in known)]
+                known.extend(new)
+                return new
 
             plan = self._joint_move(
                 q0, [s.q for s in solutions], speed_factor, collision, PlanKind.JOINT, budget, more

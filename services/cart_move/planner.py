@@ -44,6 +44,7 @@ from services.cart_move.timing import (
     joint_minimum_times,
     joint_profile,
     minimum_time,
+    passing_profile,
     path_profile,
     sample,
     time_rescale,
@@ -70,6 +71,9 @@ DETOUR_MARGINS = (0.015, 0.005, 0.0)
 #: passed through a 4 cm bar between two samples (1 of 100 scenes in bench/obstacles.py).
 DETOUR_CLEARANCE = 0.006
 DETOUR_SWEEP = 0.01
+#: Share of the velocity limits at which a path around obstacles passes a corner that it does
+#: not turn at (scaled down by the turn; see MotionPlanner._blend).
+CORNER_SPEED = 0.5
 #: IK restarts looking for more goal configurations before a search around obstacles, asked
 #: in batches until one gives a collision-free goal (measured: 40 at once cost ~100 ms of CPU
 #: in a third of the UR10's blocked benchmark scenes).
@@ -364,22 +368,71 @@ class MotionPlanner:
         samples no point of the arm moves more than :data:`DETOUR_SWEEP` between (and at
         the collision resolution)."""
         assert self.checker is not None
+        what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
+        blended = self._blend(detour.waypoints, limits)
+        if blended is not None:
+            try:
+                self._check_detour(blended, query, clearance)
+                return blended
+            except CollisionError:
+                pass  # the corners cut too close: stop at them instead
         segments = [
             _segment_profile(a, b, limits, self.dt) for a, b in itertools.pairwise(detour.waypoints)
         ]
         trajectory = _chain(segments, self.dt)
-        what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
         try:
-            self.checker.check_path(
-                trajectory.positions,
-                query.attached,
-                query.allowed,
-                resolution=self.collision_resolution,
-                clearance=clearance,
-                sweep=DETOUR_SWEEP,
-            )
+            self._check_detour(trajectory, query, clearance)
         except CollisionError as exc:
             raise CollisionError(f"{what}: {exc}", exc.sample, exc.pair) from exc
+        return trajectory
+
+    def _check_detour(
+        self, trajectory: Trajectory, query: CollisionQuery, clearance: float
+    ) -> None:
+        assert self.checker is not None
+        self.checker.check_path(
+            trajectory.positions,
+            query.attached,
+            query.allowed,
+            resolution=self.collision_resolution,
+            clearance=clearance,
+            sweep=DETOUR_SWEEP,
+        )
+
+    def _blend(self, waypoints: FloatArray, limits: Limits) -> Trajectory | None:
+        """The polyline timed without stopping at its corners: at each corner the arm passes
+        at a velocity along the bisector of the two segments, :data:`CORNER_SPEED` of the
+        limits scaled down by how sharply the path turns (none where it turns back); each
+        piece one jerk-limited ruckig profile. None when there is no corner, or the result
+        leaves the joint limits (the caller then stops at the corners)."""
+        if len(waypoints) < 3:
+            return None
+        directions = np.diff(waypoints, axis=0)
+        lengths = np.linalg.norm(directions, axis=1)
+        if np.any(lengths <= 1e-9):
+            return None
+        units = directions / lengths[:, None]
+        velocities = [np.zeros(waypoints.shape[1])]
+        for u_in, u_out in itertools.pairwise(units):
+            bisector = u_in + u_out
+            norm = float(np.linalg.norm(bisector))
+            turn = 0.5 * (1.0 + float(u_in @ u_out))  # 1 straight on, 0 turning back
+            if norm <= 1e-9 or turn <= 0.0:
+                velocities.append(np.zeros_like(bisector))
+                continue
+            bisector /= norm
+            speed = CORNER_SPEED * turn / float(np.max(np.abs(bisector) / limits.velocity))
+            velocities.append(bisector * speed)
+        velocities.append(np.zeros(waypoints.shape[1]))
+        parts = [
+            passing_profile(a, va, b, vb, limits, self.dt)
+            for (a, va), (b, vb) in itertools.pairwise(zip(waypoints, velocities, strict=True))
+        ]
+        trajectory = _chain(parts, self.dt)
+        lower, upper = self.kin.lower, self.kin.upper
+        q = trajectory.positions
+        if np.any(q < lower - LIMIT_ROUNDING) or np.any(q > upper + LIMIT_ROUNDING):
+            return None
         return trajectory
 
     def plan_waiting(

@@ -217,6 +217,38 @@ def joint_profile(
     return sample(_ruckig_evaluator(traj, dof), float(traj.duration), 1.0, dt)
 
 
+def passing_profile(
+    start: FloatArray,
+    start_velocity: FloatArray,
+    goal: FloatArray,
+    goal_velocity: FloatArray,
+    limits: Limits,
+    dt: float = DEFAULT_DT,
+) -> Trajectory:
+    """Time-synchronised jerk-limited move from ``start`` at ``start_velocity`` to ``goal`` at
+    ``goal_velocity`` [rad, rad/s], zero acceleration at both ends (a segment of a path that
+    passes its corners without stopping; between them the joints need not move in a straight
+    line, so the caller checks the result)."""
+    dof = int(start.size)
+    otg = ruckig.Ruckig(dof)
+    inp = ruckig.InputParameter(dof)
+    inp.current_position = start.tolist()
+    inp.current_velocity = start_velocity.tolist()
+    inp.current_acceleration = [0.0] * dof
+    inp.target_position = goal.tolist()
+    inp.target_velocity = goal_velocity.tolist()
+    inp.target_acceleration = [0.0] * dof
+    inp.max_velocity = limits.velocity.tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    inp.synchronization = ruckig.Synchronization.Time
+    traj = ruckig.Trajectory(dof)
+    result = _calculate(otg, inp, traj)
+    if result not in _OK:
+        raise TimingError(f"ruckig could not time the move {start} → {goal}: {result}")
+    return sample(_ruckig_evaluator(traj, dof), float(traj.duration), 1.0, dt)
+
+
 def minimum_time(
     start: Sequence[float] | FloatArray, goal: Sequence[float] | FloatArray, limits: Limits
 ) -> float:

@@ -157,22 +157,29 @@ def time_rescale(
 
 
 def _rest_to_rest(
-    start: FloatArray, goal: FloatArray, limits: Limits
+    start: FloatArray,
+    goal: FloatArray,
+    limits: Limits,
+    start_velocity: FloatArray | None = None,
+    goal_velocity: FloatArray | None = None,
 ) -> tuple[ruckig.Trajectory, int]:
+    """One time-synchronised ruckig profile ``start`` → ``goal``, at rest at both ends unless
+    ``start_velocity`` / ``goal_velocity`` [rad/s] are given (accelerations zero)."""
     dof = int(start.size)
     if goal.size != dof or limits.velocity.size != dof:
         raise TimingError(
             f"start has {dof} joints, goal {goal.size}, limits {limits.velocity.size}: "
             "expected the same number"
         )
+    rest = [0.0] * dof
     otg = ruckig.Ruckig(dof)
     inp = ruckig.InputParameter(dof)
     inp.current_position = start.tolist()
-    inp.current_velocity = [0.0] * dof
-    inp.current_acceleration = [0.0] * dof
+    inp.current_velocity = rest if start_velocity is None else start_velocity.tolist()
+    inp.current_acceleration = rest
     inp.target_position = goal.tolist()
-    inp.target_velocity = [0.0] * dof
-    inp.target_acceleration = [0.0] * dof
+    inp.target_velocity = rest if goal_velocity is None else goal_velocity.tolist()
+    inp.target_acceleration = rest
     inp.max_velocity = limits.velocity.tolist()
     inp.max_acceleration = limits.acceleration.tolist()
     inp.max_jerk = limits.jerk.tolist()
@@ -229,23 +236,7 @@ def passing_profile(
     ``goal_velocity`` [rad, rad/s], zero acceleration at both ends (a segment of a path that
     passes its corners without stopping; between them the joints need not move in a straight
     line, so the caller checks the result)."""
-    dof = int(start.size)
-    otg = ruckig.Ruckig(dof)
-    inp = ruckig.InputParameter(dof)
-    inp.current_position = start.tolist()
-    inp.current_velocity = start_velocity.tolist()
-    inp.current_acceleration = [0.0] * dof
-    inp.target_position = goal.tolist()
-    inp.target_velocity = goal_velocity.tolist()
-    inp.target_acceleration = [0.0] * dof
-    inp.max_velocity = limits.velocity.tolist()
-    inp.max_acceleration = limits.acceleration.tolist()
-    inp.max_jerk = limits.jerk.tolist()
-    inp.synchronization = ruckig.Synchronization.Time
-    traj = ruckig.Trajectory(dof)
-    result = _calculate(otg, inp, traj)
-    if result not in _OK:
-        raise TimingError(f"ruckig could not time the move {start} → {goal}: {result}")
+    traj, dof = _rest_to_rest(start, goal, limits, start_velocity, goal_velocity)
     return sample(_ruckig_evaluator(traj, dof), float(traj.duration), 1.0, dt)
 
 

@@ -8,6 +8,7 @@ bar still fails naming it; a goal the search cannot reach ends within its budget
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -127,3 +128,24 @@ def test_a_thin_post_between_two_joint_resolution_samples_is_caught_by_the_swept
     levers = checker.lever_arms()
     assert levers.shape == (7,) and np.all(np.diff(levers) <= 0.0) and levers[0] < 2.0
     checker.close()
+
+
+def test_a_path_around_obstacles_passes_its_corners_without_stopping() -> None:
+    """The blended timing of a bent joint polyline: shorter than stopping at the corner, through
+    the corner configuration, at rest only at the ends, within the velocity limits."""
+    kin = arm_kinematics("ur10")
+    planner = MotionPlanner(kin, None)
+    q0 = np.asarray(kin.waiting_pose, dtype=float)
+    corner = q0 + np.array([0.6, -0.3, 0.3, 0.0, 0.2, 0.0])
+    waypoints = np.array([q0, corner, corner + np.array([0.4, 0.2, -0.4, 0.1, 0.0, 0.2])])
+    blended = planner._blend(waypoints, planner.limits)
+    assert blended is not None
+    stopped = sum(
+        joint_profile(a, b, planner.limits).duration for a, b in itertools.pairwise(waypoints)
+    )
+    assert blended.duration < 0.95 * stopped
+    assert np.allclose(blended.positions[[0, -1]], waypoints[[0, -1]], atol=1e-9)
+    assert np.min(np.linalg.norm(blended.positions - corner, axis=1)) < 0.01
+    speed = np.linalg.norm(blended.velocities[1:-1], axis=1)
+    assert np.all(speed > 1e-3)  # never at rest between the ends
+    assert np.all(np.abs(blended.velocities) <= planner.limits.velocity * 1.001)

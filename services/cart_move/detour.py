@@ -5,9 +5,9 @@ here: RRTConnect searches the arm's joint space from the start to any of the goa
 (several IK solutions are one goal region), with a configuration test (the collision checker
 with the plan's intended contacts) as OMPL's state validity checker; OMPL's path simplifier then
 shortens the path (vertex reduction and rope shortcutting, one pass each). The result is a
-polyline of joint waypoints, which the planner times segment by segment (measured: one profile
-of a path parameter along a smoothed polyline takes 2–5 times longer than the segments, since
-the tightest corner limits the whole path).
+polyline of joint waypoints, which the planner times passing its corners (one ruckig profile per
+segment; measured: one profile of a path parameter along a smoothed polyline took 2–5 times
+longer than the segments, since the tightest corner limits the whole path).
 
 OMPL's objects live only inside :func:`find_detour` (its nanobind layer reports objects still
 alive at interpreter exit as leaks).

@@ -4,8 +4,8 @@ A :class:`MotionPlanner` ties the pieces together: IK (:mod:`.kinematics`), stra
 (:mod:`.cartesian_path`), ruckig timing (:mod:`.timing`) and, when it has a
 :class:`~services.cart_move.collision.CollisionChecker`, a collision check of every plan against
 the checker's world. A joint move whose direct profile collides for every goal configuration is
-planned around the obstacles (:mod:`.detour`: OMPL's RRTConnect, simplified, timed segment by
-segment and checked again); straight lines stay straight and fail when they collide. Every plan
+planned around the obstacles (:mod:`.detour`: OMPL's RRTConnect, simplified, timed through
+its corners and checked again); straight lines stay straight and fail when they collide. Every plan
 starts at a given ``q_start`` (the caller passes the current joints or a plan's end) and is a
 :class:`Plan`: sampled times, positions, velocities and accelerations at a uniform step ≤ ``dt``.
 
@@ -363,10 +363,10 @@ class MotionPlanner:
     def _time_detour(
         self, detour: Detour, limits: Limits, query: CollisionQuery, clearance: float
     ) -> Trajectory:
-        """Time the detour segment by segment, each straight in joint space and rest to rest
-        at its time-optimal bound, and check it again: ``clearance`` [m] from obstacles at
-        samples no point of the arm moves more than :data:`DETOUR_SWEEP` between (and at
-        the collision resolution)."""
+        """Time the detour through its corners (:meth:`_blend`), else segment by segment, each
+        straight in joint space and rest to rest at its time-optimal bound; check it again:
+        ``clearance`` [m] from obstacles at samples no point of the arm moves more than
+        :data:`DETOUR_SWEEP` between (and at the collision resolution)."""
         assert self.checker is not None
         what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
         blended = self._blend(detour.waypoints, limits)

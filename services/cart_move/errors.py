@@ -34,7 +34,8 @@ class CollisionError(MotionError):
 
     def __init__(self, message: str, sample: int | None = None, pair: tuple[str, str] = ("", "")):
         super().__init__(message)
-        #: Index of the first colliding sample of the checked path.
+        #: Index of the colliding sample found in the checked path (checked coarse to fine:
+        #: not necessarily the first along it).
         self.sample = sample
         #: The two bodies in contact (link or obstacle names).
         self.pair = pair

@@ -8,6 +8,7 @@ bar still fails naming it; a goal the search cannot reach ends within its budget
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -19,7 +20,7 @@ from services.cart_move.collision import CollisionChecker
 from services.cart_move.detour import PLANNER_NAME, find_detour
 from services.cart_move.errors import CollisionError, NoPathError, PlanningTimeoutError
 from services.cart_move.kinematics import arm_kinematics
-from services.cart_move.planner import DIRECT, MotionPlanner
+from services.cart_move.planner import DETOUR_CLEARANCE, DETOUR_SWEEP, DIRECT, MotionPlanner
 from services.cart_move.timing import joint_profile
 from services.cart_move.world import Obstacle, obstacles_from_world
 
@@ -104,3 +105,47 @@ def test_an_enclosed_goal_ends_within_the_budget() -> None:
     # an open shell is passed
     detour = find_detour(lambda q: True, np.zeros(3), [goal], lower, upper, budget=0.3)
     assert np.allclose(detour.waypoints[[0, -1]], [np.zeros(3), goal])
+
+
+def test_a_thin_post_between_two_joint_resolution_samples_is_caught_by_the_swept_check() -> None:
+    """A 6 mm post that Baxter's hand passes through between two samples 0.02 rad apart: the
+    check by joint resolution alone misses it (the fingers move ~3 cm per 0.02 rad in every
+    joint), the check that detours get (no point moves more than DETOUR_SWEEP between samples,
+    DETOUR_CLEARANCE kept at them) finds it."""
+    kin = arm_kinematics("baxter")
+    checker = CollisionChecker(kin.spec)
+    q0 = np.asarray(kin.waiting_pose, dtype=float)
+    q1 = q0 + 0.5 * np.array([1.0, 0.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    path = np.linspace(q0, q1, 26)  # 0.02 rad per step in each moving joint
+    post = Obstacle("post", "cylinder", (0.006, 0.3), translation(0.3685, -0.5998, 1.1278))
+    checker.set_world([post])
+    with pytest.raises(CollisionError, match="post"):
+        checker.check_path(path, resolution=0.001)  # the hand does pass through it
+    checker.check_path(path, resolution=0.02)  # … between two samples
+    with pytest.raises(CollisionError, match="post"):
+        checker.check_path(path, clearance=DETOUR_CLEARANCE, sweep=DETOUR_SWEEP)
+    # the bound it rests on: no point of the arm moves more than Σ lever_i |Δq_i|
+    levers = checker.lever_arms()
+    assert levers.shape == (7,) and np.all(np.diff(levers) <= 0.0) and levers[0] < 2.0
+    checker.close()
+
+
+def test_a_path_around_obstacles_passes_its_corners_without_stopping() -> None:
+    """The blended timing of a bent joint polyline: shorter than stopping at the corner, through
+    the corner configuration, at rest only at the ends, within the velocity limits."""
+    kin = arm_kinematics("ur10")
+    planner = MotionPlanner(kin, None)
+    q0 = np.asarray(kin.waiting_pose, dtype=float)
+    corner = q0 + np.array([0.6, -0.3, 0.3, 0.0, 0.2, 0.0])
+    waypoints = np.array([q0, corner, corner + np.array([0.4, 0.2, -0.4, 0.1, 0.0, 0.2])])
+    blended = planner._blend(waypoints, planner.limits)
+    assert blended is not None
+    stopped = sum(
+        joint_profile(a, b, planner.limits).duration for a, b in itertools.pairwise(waypoints)
+    )
+    assert blended.duration < 0.95 * stopped
+    assert np.allclose(blended.positions[[0, -1]], waypoints[[0, -1]], atol=1e-9)
+    assert np.min(np.linalg.norm(blended.positions - corner, axis=1)) < 0.01
+    speed = np.linalg.norm(blended.velocities[1:-1], axis=1)
+    assert np.all(speed > 1e-3)  # never at rest between the ends
+    assert np.all(np.abs(blended.velocities) <= planner.limits.velocity * 1.001)

@@ -4,8 +4,8 @@ A :class:`MotionPlanner` ties the pieces together: IK (:mod:`.kinematics`), stra
 (:mod:`.cartesian_path`), ruckig timing (:mod:`.timing`) and, when it has a
 :class:`~services.cart_move.collision.CollisionChecker`, a collision check of every plan against
 the checker's world. A joint move whose direct profile collides for every goal configuration is
-planned around the obstacles (:mod:`.detour`: OMPL's RRTConnect, simplified, timed segment by
-segment and checked again); straight lines stay straight and fail when they collide. Every plan
+planned around the obstacles (:mod:`.detour`: OMPL's RRTConnect, simplified, timed through
+its corners and checked again); straight lines stay straight and fail when they collide. Every plan
 starts at a given ``q_start`` (the caller passes the current joints or a plan's end) and is a
 :class:`Plan`: sampled times, positions, velocities and accelerations at a uniform step ≤ ``dt``.
 
@@ -32,6 +32,7 @@ from services.cart_move.errors import (
     MotionError,
     NoPathError,
     PlanningTimeoutError,
+    UnreachableError,
 )
 from services.cart_move.kinematics import ArmKinematics, Joints
 from services.cart_move.timing import (
@@ -43,6 +44,7 @@ from services.cart_move.timing import (
     joint_minimum_times,
     joint_profile,
     minimum_time,
+    passing_profile,
     path_profile,
     sample,
     time_rescale,
@@ -62,8 +64,21 @@ DEFAULT_PLANNING_BUDGET = 1.0
 #: Distances a search around obstacles keeps from them [m], the largest that start and goal
 #: allow (the executed arm lags its plan by millimetres).
 DETOUR_MARGINS = (0.015, 0.005, 0.0)
-#: IK restarts looking for more goal configurations before a search around obstacles.
+#: Clearance [m] the timed path around obstacles keeps at its checked samples (at most the
+#: search's margin), and the farthest any point of the arm moves between two of them [m]: the
+#: path then keeps ≥ clearance − sweep / 2 = 1 mm everywhere, more than the executed arm lags
+#: (0.2 mm measured on Baxter). Checked by joint resolution alone (0.02 rad), Baxter's fingers
+#: passed through a 4 cm bar between two samples (1 of 100 scenes in bench/obstacles.py).
+DETOUR_CLEARANCE = 0.006
+DETOUR_SWEEP = 0.01
+#: Share of the velocity limits at which a path around obstacles passes a corner that it does
+#: not turn at (scaled down by the turn; see MotionPlanner._blend).
+CORNER_SPEED = 0.5
+#: IK restarts looking for more goal configurations before a search around obstacles, asked
+#: in batches until one gives a collision-free goal (measured: 40 at once cost ~100 ms of CPU
+#: in a third of the UR10's blocked benchmark scenes).
 DETOUR_IK_RESTARTS = 40
+DETOUR_IK_BATCH = 8
 #: The planner name of a plan that moves directly (no search).
 DIRECT = "direct"
 
@@ -270,8 +285,8 @@ class MotionPlanner:
         more_goals: Callable[[], Sequence[Joints]] | None = None,
     ) -> Plan:
         """The direct move to the first of ``goals`` it reaches without collision, else a
-        path around the obstacles to any of them (or of ``more_goals()``, asked when every one
-        of ``goals`` is itself in collision)."""
+        path around the obstacles to any of them (or of ``more_goals()``, asked batch by batch
+        while every one of ``goals`` is itself in collision)."""
         limits = self.limits.scaled(speed_factor)
         failures: list[CollisionError] = []
         for q1 in goals:
@@ -308,13 +323,12 @@ class MotionPlanner:
         deadline = started + (self.planning_budget if budget is None else budget)
         query = self._query(collision)
         # the largest margin from obstacles that the start and the goal allow
-        margins = [
-            self.checker.validity(query.attached, query.allowed, margin)
-            for margin in DETOUR_MARGINS
-        ]
-        valid = margins.pop(0)
+        margins = list(DETOUR_MARGINS)
+        margin = margins.pop(0)
+        valid = self.checker.validity(query.attached, query.allowed, margin)
         limits = self.limits.scaled(speed_factor)
         targets = [np.asarray(g, dtype=float) for g in goals]
+        asks = 0 if more_goals is None else DETOUR_IK_RESTARTS // DETOUR_IK_BATCH
         while True:
             remaining = deadline - time.perf_counter()
             try:
@@ -323,15 +337,16 @@ class MotionPlanner:
                 )
             except NoPathError as exc:
                 if margins:
-                    valid = margins.pop(0)
+                    margin = margins.pop(0)
+                    valid = self.checker.validity(query.attached, query.allowed, margin)
                     continue
-                if more_goals is None:
+                if more_goals is None or asks == 0:
                     raise NoPathError(f"{direct}; {exc}", direct.sample, direct.pair) from exc
+                asks -= 1
                 targets += [np.asarray(g, dtype=float) for g in more_goals()]
-                more_goals = None  # asked once
                 continue
             try:
-                trajectory = self._time_detour(detour, limits, query)
+                trajectory = self._time_detour(detour, limits, query, min(margin, DETOUR_CLEARANCE))
                 break
             except CollisionError as exc:
                 # the search checks more coarsely than the final check: search again
@@ -345,15 +360,79 @@ class MotionPlanner:
         plan = self._plan(kind, trajectory, q0, q1, limits, speed_factor)
         return replace(plan, planner=detour.planner, planning_time=time.perf_counter() - started)
 
-    def _time_detour(self, detour: Detour, limits: Limits, query: CollisionQuery) -> Trajectory:
-        """Time the detour segment by segment, each straight in joint space and rest to rest
-        at its time-optimal bound, and check it again at the collision resolution."""
+    def _time_detour(
+        self, detour: Detour, limits: Limits, query: CollisionQuery, clearance: float
+    ) -> Trajectory:
+        """Time the detour through its corners (:meth:`_blend`), else segment by segment, each
+        straight in joint space and rest to rest at its time-optimal bound; check it again:
+        ``clearance`` [m] from obstacles at samples no point of the arm moves more than
+        :data:`DETOUR_SWEEP` between (and at the collision resolution)."""
+        assert self.checker is not None
+        what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
+        blended = self._blend(detour.waypoints, limits)
+        if blended is not None:
+            try:
+                self._check_detour(blended, query, clearance)
+                return blended
+            except CollisionError:
+                pass  # the corners cut too close: stop at them instead
         segments = [
             _segment_profile(a, b, limits, self.dt) for a, b in itertools.pairwise(detour.waypoints)
         ]
         trajectory = _chain(segments, self.dt)
-        what = f"path around obstacles to {np.round(detour.waypoints[-1], 4).tolist()}"
-        self._check(trajectory.positions, query, what)
+        try:
+            self._check_detour(trajectory, query, clearance)
+        except CollisionError as exc:
+            raise CollisionError(f"{what}: {exc}", exc.sample, exc.pair) from exc
+        return trajectory
+
+    def _check_detour(
+        self, trajectory: Trajectory, query: CollisionQuery, clearance: float
+    ) -> None:
+        assert self.checker is not None
+        self.checker.check_path(
+            trajectory.positions,
+            query.attached,
+            query.allowed,
+            resolution=self.collision_resolution,
+            clearance=clearance,
+            sweep=DETOUR_SWEEP,
+        )
+
+    def _blend(self, waypoints: FloatArray, limits: Limits) -> Trajectory | None:
+        """The polyline timed without stopping at its corners: at each corner the arm passes
+        at a velocity along the bisector of the two segments, :data:`CORNER_SPEED` of the
+        limits scaled down by how sharply the path turns (none where it turns back); each
+        piece one jerk-limited ruckig profile. None when there is no corner, or the result
+        leaves the joint limits (the caller then stops at the corners)."""
+        if len(waypoints) < 3:
+            return None
+        directions = np.diff(waypoints, axis=0)
+        lengths = np.linalg.norm(directions, axis=1)
+        if np.any(lengths <= 1e-9):
+            return None
+        units = directions / lengths[:, None]
+        velocities = [np.zeros(waypoints.shape[1])]
+        for u_in, u_out in itertools.pairwise(units):
+            bisector = u_in + u_out
+            norm = float(np.linalg.norm(bisector))
+            turn = 0.5 * (1.0 + float(u_in @ u_out))  # 1 straight on, 0 turning back
+            if norm <= 1e-9 or turn <= 0.0:
+                velocities.append(np.zeros_like(bisector))
+                continue
+            bisector /= norm
+            speed = CORNER_SPEED * turn / float(np.max(np.abs(bisector) / limits.velocity))
+            velocities.append(bisector * speed)
+        velocities.append(np.zeros(waypoints.shape[1]))
+        parts = [
+            passing_profile(a, va, b, vb, limits, self.dt)
+            for (a, va), (b, vb) in itertools.pairwise(zip(waypoints, velocities, strict=True))
+        ]
+        trajectory = _chain(parts, self.dt)
+        lower, upper = self.kin.lower, self.kin.upper
+        q = trajectory.positions
+        if np.any(q < lower - LIMIT_ROUNDING) or np.any(q > upper + LIMIT_ROUNDING):
+            return None
         return trajectory
 
     def plan_waiting(
@@ -383,11 +462,17 @@ class MotionPlanner:
         q0 = self.kin.check_joints(q_start, "q_start")
         solutions = self.kin.ik_solutions(goal, q0, restarts=self.ik_restarts, rng=self._rng)
         try:
+            known = [s.q for s in solutions]
 
             def more() -> list[Joints]:
-                # a search may reach solutions the nearest few missed: look for more of them
-                found = self.kin.ik_solutions(goal, q0, restarts=DETOUR_IK_RESTARTS, rng=self._rng)
-                return [f.q for f in found if not any(np.allclose(f.q, s.q) for s in solutions)]
+                # a search may reach solutions the nearest few missed: one more batch of them
+                try:
+                    found = self.kin.ik_solutions(goal, q0, DETOUR_IK_BATCH, rng=self._rng)
+                except UnreachableError:
+                    return []
+                new = [f.q for f in found if not any(np.allclose(f.q, k) for k in known)]
+                known.extend(new)
+                return new
 
             plan = self._joint_move(
                 q0, [s.q for s in solutions], speed_factor, collision, PlanKind.JOINT, budget, more

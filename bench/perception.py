@@ -123,6 +123,23 @@ class Cell:
         else:
             self.sim.spawn_model(SpawnModel(name, shape, list(size), mass, pose))  # type: ignore[arg-type]
 
+    def settle(self, names: list[str], timeout: float = 10.0) -> None:
+        """Wait until the models stop moving (two reads 50 ms apart within 0.1 mm and
+        0.1 mrad): the image and the truth must show the same scene."""
+        deadline = time.monotonic() + timeout
+        last = self._poses(names)
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
+            now = self._poses(names)
+            if np.abs(now - last).max() < 1e-4:
+                return
+            last = now
+        raise RuntimeError(f"{names} still moving after {timeout} s")
+
+    def _poses(self, names: list[str]) -> np.ndarray:
+        states = self.sim.get_model_states(names)
+        return np.array([[*states[n].position.as_list(), yaw_of(states[n])] for n in names])
+
     def hide(self, *names: str) -> None:
         """Move models off the table, out of the camera's view."""
         for k, name in enumerate(names):
@@ -219,12 +236,11 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
         x, y, a = rng.uniform(0.55, 0.8), rng.uniform(-0.28, 0.05), rng.uniform(-math.pi, math.pi)
         c, s = math.cos(a), math.sin(a)
         if touching:  # side by side, shifted along; the can against one end (+x or -x)
-            along = rng.uniform(-0.08, 0.08)
-            b = (
-                x - s * 0.0352 + c * along,
-                y + c * 0.0352 + s * along,
-                a + rng.uniform(-0.03, 0.03),
-            )
+            along, turn = rng.uniform(-0.08, 0.08), rng.uniform(-0.03, 0.03)
+            # apart by the width, and by what the turn swings a corner in (sim/spawn_model
+            # refuses blocks sunk into each other); 0.5 mm more
+            gap = BLOCK[1] + BLOCK[0] / 2 * abs(math.sin(turn)) + 0.0005
+            b = (x - s * gap + c * along, y + c * gap + s * along, a + turn)
             end = 0.1 + CAN[0] / 2 + 0.0002
             side = 1.0 if rng.random() < 0.5 else -1.0
             can = (x + side * c * end, y + side * s * end)
@@ -240,9 +256,11 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
                     and math.dist(can, b[:2]) > 0.15
                 ):
                     break
+        cell.hide("toy_block", "block_b", "can")  # off the table: no collision with the last
         cell.place("toy_block", "box", x, y, a)
         cell.place("block_b", "box", *b)
         cell.place("can", "cylinder", *can, 0.0)
+        cell.settle(["toy_block", "block_b", "can"])
         t0 = time.perf_counter()
         reply = cell.finder.find(0)
         request.append(time.perf_counter() - t0)

@@ -201,19 +201,32 @@ def test_several_objects_at_once(fleet: tuple[Bus, str]) -> None:
 
 
 def test_touching_objects(fleet: tuple[Bus, str]) -> None:
+    """Two blocks side by side (long faces touching, 40 mm along) and a can against one block's
+    end: away from the camera, then toward it, where the can's shadow hides both blocks' ends
+    (the finder took a block slid along its axis, or missed it, before it used the space the
+    camera saw through)."""
     bus, name = fleet
     sim = SimClient(bus.session, name)
     x, y, yaw = 0.62, -0.2, 0.3
     c, s = math.cos(yaw), math.sin(yaw)
-    sim.set_model_state("toy_block", tf.yaw_pose(x, y, BLOCK_Z, yaw))
-    # a second block side by side (long faces touching, 40 mm along), a can against the block's
-    # end away from the camera (a can in front would hide most of the blocks' tops)
-    spawn(bus, name, "block_b", "box", x - s * 0.0352 + c * 0.04, y + c * 0.0352 + s * 0.04, yaw)
-    spawn(bus, name, "can", "cylinder", x - c * 0.1332, y - s * 0.1332, 0.0)
     try:
-        every = find(bus, name, 0)
-        truth = sim.get_model_states(["toy_block", "block_b", "can"])
-        check_three(every, truth, 0.005, 3.0)
+        for side in (1.0, -1.0):  # the can at the end away from the camera (+x), then nearer
+            remove(bus, name, "block_b", "can")
+            sim.set_model_state("toy_block", tf.yaw_pose(x, y, BLOCK_Z, yaw))
+            along = 0.04 * side
+            spawn(
+                bus,
+                name,
+                "block_b",
+                "box",
+                x - s * 0.0352 + c * along,
+                y + c * 0.0352 + s * along,
+                yaw,
+            )
+            spawn(bus, name, "can", "cylinder", x - side * c * 0.1332, y - side * s * 0.1332, 0.0)
+            every = find(bus, name, 0)
+            truth = sim.get_model_states(["toy_block", "block_b", "can"])
+            check_three(every, truth, 0.005, 3.0)
     finally:
         remove(bus, name, "block_b", "can")
 

@@ -13,6 +13,8 @@ import logging
 import sys
 import time
 
+import numpy as np
+
 from compose.fleet import FleetSpec
 from objectgrabber.bus.errors import BusError, ServiceError
 from objectgrabber.bus.node import Node
@@ -58,7 +60,14 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             raise ServiceError(ErrorCode.NO_DEPTH, str(exc)) from exc
         except BadImageError as exc:
             raise ServiceError(ErrorCode.INTERNAL, f"{keys.CAMERA_DEPTH} sent {exc}") from exc
-        reply = finder.find(points, request.object_id, request.surface_ht, image.header.stamp)
+        eye = info.pose.pose.position
+        reply = finder.find(
+            points,
+            request.object_id,
+            request.surface_ht,
+            image.header.stamp,
+            np.array([eye.x, eye.y, eye.z]),
+        )
         log.debug(
             "object %d: image %.0f ms, fit %.0f ms: %s",
             request.object_id,

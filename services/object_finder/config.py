@@ -44,6 +44,7 @@ class MatchConfig(msgspec.Struct, forbid_unknown_fields=True):
     layer: Length
     yaw_step: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
     min_coverage: Fraction
+    min_area: Fraction
     border: Length
     free_weight: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)]
     border_weight: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)]
@@ -57,6 +58,8 @@ class RefineConfig(msgspec.Struct, forbid_unknown_fields=True):
     margin: Length
     loss_scale: Length
     max_fit_error: Length
+    max_shift: Length
+    max_turn: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
 
 
 class FinderConfig(msgspec.Struct, forbid_unknown_fields=True):

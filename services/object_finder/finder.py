@@ -14,7 +14,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,6 +44,8 @@ class Match:
     placement: Placement
     coverage: float
     fit_error: float = 0.0
+    #: where the camera saw through the top face's height near it, (x, y) [m]
+    through: Array = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 class ObjectFinder:
@@ -77,9 +79,11 @@ class ObjectFinder:
         object_id: int,
         surface_ht: float | None = None,
         stamp: float = 0.0,
+        eye: Array | None = None,
     ) -> FindReply:
         """Answer an object_finder request from ``points`` [m] in ``system_ref_frame``, seen at
-        ``stamp`` [s, simulated]."""
+        ``stamp`` [s, simulated] by a camera at ``eye`` (x, y, z) [m] in the same frame (None:
+        free space is only where the surface itself is seen)."""
         if not self.recognises(object_id):
             return self.unrecognised(object_id)
         surface = find_surface(points, self.config.surface, surface_ht)
@@ -104,7 +108,8 @@ class ObjectFinder:
             )
         wanted = list(self.models.values()) if object_id == 0 else [self.models[object_id]]
         xyh = self._resting_points(points, surface)
-        matches = self._match(wanted, xyh)
+        viewpoint = None if eye is None else self._viewpoint(np.asarray(eye, float), surface)
+        matches = self._match(wanted, xyh, viewpoint)
         found = [self._report(m, surface, stamp) for m in matches]
         if object_id == 0:
             found.sort(key=lambda f: (f.object_id, f.fit_error))
@@ -142,20 +147,58 @@ class ObjectFinder:
         xyh = np.column_stack([points[near, :2], h[near]])
         return xyh[surface.over(xyh)]
 
-    def _match(self, models: list[ObjectModel], xyh: Array) -> list[Match]:
+    @staticmethod
+    def _viewpoint(eye: Array, surface: Surface) -> Array:
+        """The camera's (x, y, h) [m] in surface coordinates."""
+        return np.array([eye[0], eye[1], float(surface.heights(eye[None, :])[0])])
+
+    def _free(self, xyh: Array, base: float, top: float, viewpoint: Array | None) -> Array:
+        """Where the camera saw through the height ``top`` [m], (x, y) [m]: every ray to a point
+        lower than that crosses it on its way, so no top face can be there. Without a
+        ``viewpoint``, where the level ``base`` [m] itself shows (which misses the edges
+        hidden in an object's own shadow)."""
+        layer = self.config.match.layer
+        if viewpoint is None:
+            return xyh[np.abs(xyh[:, 2] - base) < layer, :2]
+        below = xyh[xyh[:, 2] < top - layer]
+        t = (viewpoint[2] - top) / (viewpoint[2] - below[:, 2])
+        return np.asarray(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]))
+
+    def _match(
+        self, models: list[ObjectModel], xyh: Array, viewpoint: Array | None = None
+    ) -> list[Match]:
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
         for base in self._bases:
-            # what an object resting at this height would hide: the level it rests on
-            free = cells(xyh[np.abs(xyh[:, 2] - base) < match_cfg.layer, :2], seg.cell)
             for model in models:
                 layer = np.abs(xyh[:, 2] - base - model.height) < match_cfg.layer
                 top = xyh[layer, :2]
-                for group in clusters(top, 2 * seg.cell, seg.min_cluster_points):
+                groups = clusters(top, 2 * seg.cell, seg.min_cluster_points)
+                if not groups:
+                    continue
+                # where a top face at this height would have hidden what the camera saw
+                through = self._free(xyh, base, base + model.height, viewpoint)
+                # only what a placement over these points (or the fit's shift) can reach
+                reach = float(np.hypot(*model.half_extents[:2])) + match_cfg.border + seg.cell
+                reach += self.config.refine.max_shift
+                low, high = top.min(axis=0) - reach, top.max(axis=0) + reach
+                through = through[((through >= low) & (through <= high)).all(axis=1)]
+                free = cells(through, seg.cell)
+                for group in groups:
                     for candidate in search(model, top[group], free, seg.cell, match_cfg):
                         placement = replace(candidate.placement, base=base)
-                        matches.append(Match(model, placement, candidate.coverage))
+                        match = Match(model, placement, candidate.coverage)
+                        match.through = self._near(match, through)
+                        matches.append(match)
         return [m for m in self._fit(matches, xyh) if not self._floating(m, xyh)]
+
+    def _near(self, match: Match, through: Array) -> Array:
+        """Of the points ``through`` (x, y) [m] the camera saw through at the match's top face,
+        those over its footprint grown by the fit's ``max_shift`` (where the fit may move it)."""
+        local = match.model.local(
+            np.column_stack([through, np.zeros(len(through))]), match.placement
+        )
+        return through[match.model.inside_footprint(local, self.config.refine.max_shift)]
 
     def _floating(self, match: Match, xyh: Array) -> bool:
         """Whether the surface shows through the match's footprint (it does not rest on it)."""
@@ -183,7 +226,9 @@ class ObjectFinder:
         owned = np.isfinite(distances.min(axis=0))
         kept = []
         for k, m in enumerate(matches):
-            placement, error = refine(m.model, m.placement, body[owned & (owner == k)], refine_cfg)
+            placement, error = refine(
+                m.model, m.placement, body[owned & (owner == k)], refine_cfg, m.through
+            )
             if error <= refine_cfg.max_fit_error:
                 kept.append(Match(m.model, placement, m.coverage, error))
         return kept

@@ -101,6 +101,16 @@ class ObjectModel:
         outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
         return np.asarray(outside + np.minimum(q.max(axis=1), 0.0))
 
+    def footprint_distance(self, local: Array) -> Array:
+        """Signed distance [m] of points in the object frame to the footprint's outline in x, y
+        (< 0 over the footprint)."""
+        half = self.half_extents
+        if self.round:
+            return np.asarray(np.hypot(local[:, 0], local[:, 1]) - half[0])
+        q = np.abs(local[:, :2]) - half[:2]
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        return np.asarray(outside + np.minimum(q.max(axis=1), 0.0))
+
     def inside_footprint(self, local: Array, grow: float = 0.0) -> NDArray[np.bool_]:
         """Which points lie over the footprint grown by ``grow`` [m] (negative: shrunk)."""
         half = self.half_extents

@@ -3,12 +3,15 @@
 Per candidate yaw the top-layer points are turned into the model's axes and binned into an
 occupancy grid; a box filter the size of the footprint counts the occupied cells under every
 placement, and a larger one the occupied cells in the ring around it. A third counts the cells
-inside the footprint (less a cell at its edge) where the *surface* shows: free space, which a
-resting object would hide. The score is the covered fraction minus ``free_weight`` times the free
-fraction minus ``border_weight`` times the ring's occupied fraction: a placement straddling two
-touching objects covers surface seen between them, and of two flush ones the placement flush with
-the outer edges wins over one straddling the seam. Cells hidden from the camera (behind a taller
-object) are neither covered nor free: occlusion lowers the coverage only.
+inside the footprint (less a cell at its edge) that the camera saw *through* at the top face's
+height (a ray to something lower crossed it there): free space, which a resting object would
+fill. The score is the covered fraction minus ``free_weight`` times the free fraction minus
+``border_weight`` times the ring's occupied fraction: a placement straddling two touching
+objects covers space seen through between them, a placement slid past a block's end covers
+space seen through beyond it, and of two flush ones the placement flush with the outer edges
+wins over one straddling the seam. Cells hidden from the camera (in a taller object's shadow)
+are neither covered nor free: a placement's coverage is the covered fraction of its *visible*
+cells, and at least ``min_area`` of its whole area must be covered.
 """
 
 from __future__ import annotations
@@ -27,11 +30,14 @@ from services.object_finder.models import Array, ObjectModel, Placement
 
 @dataclass(frozen=True)
 class Candidate:
-    """A placement found by the search and the fraction of its footprint covered (0–1)."""
+    """A placement found by the search and the fraction of its footprint's visible cells that
+    its top face covers (0–1)."""
 
     placement: Placement
     coverage: float
     score: float
+    #: the fraction of the footprint's area covered (0–1), hidden cells counting as empty
+    area: float = 0.0
 
 
 def _disk(radius_cells: float) -> NDArray[np.float64]:
@@ -60,19 +66,32 @@ def cells(points: Array, cell: float) -> Array:
 
 
 def best_placement(
-    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    cell: float,
+    config: MatchConfig,
+    seen: Array | None = None,
 ) -> Candidate | None:
     """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
-    with ``free`` (x, y) [m] the centres of the cells where the surface itself was seen
-    (:func:`cells`)."""
-    found = placements(model, top, free, cell, config)
+    with ``free`` (x, y) [m] the centres of the cells the camera saw through at the top face's
+    height (:func:`cells`)."""
+    found = placements(model, top, free, cell, config, seen)
     return found[0] if found else None
 
 
 def placements(
-    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    cell: float,
+    config: MatchConfig,
+    seen: Array | None = None,
 ) -> list[Candidate]:
-    """The best placement of each searched yaw, best score first (see :func:`best_placement`)."""
+    """The best placement of each searched yaw, best score first (see :func:`best_placement`);
+    ``seen`` (x, y) [m]: every top-layer point seen, ``top`` and those other placements took
+    (default ``top``)."""
+    seen = top if seen is None else seen
     if len(top) == 0:
         return []
     half = model.half_extents
@@ -85,14 +104,16 @@ def placements(
         c, s = math.cos(yaw), math.sin(yaw)
         turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
         grid, origin = _grid(turned, cell, pad)
-        seen = _occupancy(free, c, s, origin, grid.shape, cell)
+        through = _occupancy(free, c, s, origin, grid.shape, cell)
+        visible = np.maximum(through, _occupancy(seen, c, s, origin, grid.shape, cell))
         if model.round:
             inner = _disk(half[0] / cell)
             outer = _disk(half[0] / cell + ring)
             core = _disk(max(half[0] / cell - 1.0, 0.5))
             covered = ndimage.correlate(grid, inner, mode="constant")
+            known = ndimage.correlate(visible, inner, mode="constant")
             around = ndimage.correlate(grid, outer, mode="constant") - covered
-            surface = ndimage.correlate(seen, core, mode="constant")
+            surface = ndimage.correlate(through, core, mode="constant")
             area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
         else:
             size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
@@ -101,9 +122,10 @@ def placements(
             area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
             core_area = small[0] * small[1]
             covered = ndimage.uniform_filter(grid, size, mode="constant") * area
+            known = ndimage.uniform_filter(visible, size, mode="constant") * area
             around = ndimage.uniform_filter(grid, big, mode="constant") * (big[0] * big[1])
             around -= covered
-            surface = ndimage.uniform_filter(seen, small, mode="constant") * core_area
+            surface = ndimage.uniform_filter(through, small, mode="constant") * core_area
         score = (
             covered / area
             - config.free_weight * surface / core_area
@@ -115,9 +137,16 @@ def placements(
             u -= cell / 2 if size[0] % 2 == 0 else 0.0
             v -= cell / 2 if size[1] % 2 == 0 else 0.0
         x, y = c * u - s * v, s * u + c * v
-        coverage = float(covered[i, j] / area)
+        if covered[i, j] < config.min_area * area:
+            continue
+        # of the footprint's cells the camera could see (a top face or the camera's view
+        # through its height), the fraction covered: what a taller object's shadow hides
+        # lowers neither
+        coverage = float(covered[i, j] / max(known[i, j], 1.0))
         placement = Placement(float(x), float(y), float(yaw))
-        found.append(Candidate(placement, coverage, float(score[i, j])))
+        found.append(
+            Candidate(placement, coverage, float(score[i, j]), float(covered[i, j] / area))
+        )
     return sorted(found, key=lambda c: -c.score)
 
 
@@ -173,11 +202,12 @@ def search(
     model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
 ) -> list[Candidate]:
     """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m]: take the best
-    one covering at least ``min_coverage``, drop the points under it, repeat. A cluster larger
-    than one object tries the :data:`ALTERNATIVES` best distinct first placements and keeps
-    the sequence covering the most (a first placement straddling two touching objects takes
-    both's points and leaves the second unfound). ``free`` (x, y) [m]: the centres of the cells
-    where the surface itself was seen."""
+    one covering at least ``min_coverage`` of its visible cells, drop the points under it,
+    repeat. A cluster larger than one object tries the :data:`ALTERNATIVES` best distinct first
+    placements and keeps the sequence whose placements cover the most area (a first placement
+    straddling two touching objects takes both's points and leaves the second unfound).
+    ``free`` (x, y) [m]: the centres of the cells the camera saw through at the top face's
+    height."""
     firsts = placements(model, top, free, cell, config)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
@@ -192,7 +222,7 @@ def search(
         if len(distinct) == ALTERNATIVES:
             break
     runs = [_greedy(model, top, free, cell, config, first) for first in distinct]
-    return max(runs, key=lambda run: sum(c.coverage for c in run))
+    return max(runs, key=lambda run: sum(c.area for c in run))
 
 
 def _same(model: ObjectModel, a: Placement, b: Placement) -> bool:
@@ -220,5 +250,5 @@ def _greedy(
         remaining = remaining[~model.inside_footprint(local, config.border)]
         if len(found) >= config.max_objects or len(remaining) == 0:
             break
-        candidate = best_placement(model, remaining, free, cell, config)
+        candidate = best_placement(model, remaining, free, cell, config, top)
     return found

@@ -666,3 +666,26 @@ def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     fingers = world.fingers_state()
     assert not fingers.stalled
     assert fingers.position == pytest.approx(world.fingers.hardware.min_gap, abs=1e-3)
+
+
+def test_depth_keeps_the_still_bodies_and_renders_what_moves(world: SimWorld) -> None:
+    """The camera keeps the robot's and the table's depth while they keep still and renders
+    only the window where the moving models are: the depth equals a full render's (to float
+    rounding, far below the 1 mm quantum) after a block moves and after the arm moves."""
+    camera = world.camera
+    assert camera is not None
+    floor = world._ground
+
+    def check() -> None:
+        fast = camera.depth_metres(world.capture_depth())
+        full = camera.depth_metres(camera.capture(world.client, world.sim_time, floor=floor))
+        assert np.abs(fast - full).max() < 5e-5
+
+    check()
+    before = camera.depth_metres(world.capture_depth())
+    world.set_model_state("toy_block", Pose(Point(0.75, -0.1, 0.7925), Quaternion()))
+    world.step(2)
+    check()
+    assert (np.abs(camera.depth_metres(world.capture_depth()) - before) > 0.01).sum() > 500
+    world.robot.reset_arm(np.array(world.spec.arm.waiting_pose) + 0.2)
+    check()

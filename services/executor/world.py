@@ -73,7 +73,7 @@ from services.executor.bullet import (
     quiet_stdout,
     to_bullet,
 )
-from services.executor.depth_camera import DepthCamera
+from services.executor.depth_camera import Capture, DepthCamera
 from services.executor.errors import (
     ArmBusyError,
     InvalidModelError,
@@ -669,12 +669,21 @@ class SimWorld:
             pose=PoseStamped(pose, Header("system_ref_frame", self.sim_time)),
         )
 
-    def depth_image(self, with_rgb: bool = False) -> DepthImage:
-        """A depth image of the world now (rendered under the lock, noise added outside it)."""
+    def capture_depth(self, with_rgb: bool = False) -> Capture:
+        """The camera's depth buffer now (and colours, if asked), rendered under the lock."""
         camera = self._camera()
         with self.lock:
             floor = self._ground if self.world.physics.ground else None
-            capture = camera.capture(self.client, self.sim_time, with_rgb, floor)
+            # the robot and the static models keep their rendered depth while they keep still
+            still = [self.robot.body, *(m.body for m in self._models.values() if m.spec.mass == 0)]
+            bodies = [self.client.getBodyUniqueId(i) for i in range(self.client.getNumBodies())]
+            moving = [b for b in bodies if b not in still and b != floor]
+            return camera.capture(self.client, self.sim_time, with_rgb, floor, still, moving)
+
+    def depth_image(self, with_rgb: bool = False) -> DepthImage:
+        """A depth image of the world now (rendered under the lock, noise added outside it)."""
+        camera = self._camera()
+        capture = self.capture_depth(with_rgb)
         depth, png = camera.encode(capture)
         return DepthImage(
             header=ImageHeader(OPTICAL_FRAME, capture.stamp),

@@ -9,6 +9,8 @@ import signal
 import sys
 from typing import Any
 
+import msgspec
+
 from objectgrabber.cli.common import EXIT_ERROR_REPLY, EXIT_USAGE, CliExit, session
 from objectgrabber.viewer import DEFAULT_PORT
 from schemas import keys
@@ -19,6 +21,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     # Imported here: the other commands need not load pinocchio, coal and meshcat.
     from objectgrabber.viewer.errors import ViewerBindError, ViewerError
     from objectgrabber.viewer.viewer import Viewer, load_fleet_spec
+    from objectgrabber.viewer.world_model import load_world_spec
 
     logging.basicConfig(
         level=args.log_level.upper(), stream=sys.stderr, format="%(levelname)s %(message)s"
@@ -32,6 +35,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     except ViewerError as exc:
         hint = "" if args.fleet_file else " (a renamed fleet: give its file with --fleet-file)"
         raise CliExit(EXIT_USAGE, f"{exc}{hint}") from exc
+    if args.world:  # the world a fleet was started with (`grabber up F --world W`)
+        try:
+            load_world_spec(args.world)
+        except ViewerError as exc:
+            raise CliExit(EXIT_USAGE, str(exc)) from exc
+        spec = msgspec.structs.replace(spec, world=args.world)
     with session(args) as s:
         try:
             viewer = Viewer(
@@ -80,6 +89,11 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--fleet-file", help="fleet file naming robot and world (default compose/FLEET.toml)"
+    )
+    p.add_argument(
+        "--world",
+        help="world file to draw, as given to `grabber up FLEET --world` (default: the fleet "
+        "file's `world`)",
     )
     p.add_argument(
         "--rate", type=float, default=30.0, help="redraws per second at most (default 30)"

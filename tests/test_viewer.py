@@ -428,3 +428,23 @@ def test_browser_shows_the_robot_and_follows_it_through_the_example_task(tmp_pat
         assert code == 0, viewer.lines[-20:]
     phase("fleet stopped")
     print(f"seconds since the start: {phases}")
+
+
+def test_drawing_shows_the_depth_cameras_frustum() -> None:
+    """Lines from the world file's camera eye to the image's corners, which straddle its
+    optical axis (the target) symmetrically."""
+    recorder = Recorder()
+    world = load_world_spec("cafe_table")
+    assert world.camera is not None
+    drawing = Drawing(Scene(recorder), RobotModel(load_robot("ur10"), derived_urdf("ur10")), {})
+    drawing.draw_camera(world.camera)
+    [(_, path, obj)] = [c for c in recorder.commands if c[0] == "set_object"]
+    assert path == "/objectgrabber/camera/frustum"
+    position = obj["object"]["geometries"][0]["data"]["attributes"]["position"]["array"]
+    points = np.frombuffer(position.data, dtype=np.float32).reshape(-1, 3)
+    assert points.shape == (16, 3) and np.allclose(points[0], world.camera.eye, atol=1e-6)
+    far = points[1::4]  # the four far corners
+    axis = np.subtract(world.camera.target, world.camera.eye)
+    centre = far.mean(axis=0) - np.asarray(world.camera.eye)
+    assert np.allclose(np.cross(centre, axis), 0.0, atol=1e-5)
+    assert np.linalg.norm(centre) == pytest.approx(1.3 * np.linalg.norm(axis), rel=1e-5)

@@ -12,15 +12,22 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
+from objectgrabber import transforms as tf
 from objectgrabber.transforms import Matrix
 from objectgrabber.viewer import shapes
 from objectgrabber.viewer.robot_model import RobotModel, Visual
 from objectgrabber.viewer.scene import Scene
 from objectgrabber.viewer.world_model import ModelShape
 from robots.catalogue import BoxShape, ObjectSpec
+from robots.world_file import CameraSpec
 
 ROOT = "/objectgrabber"
+#: The depth camera's frustum is drawn to this many times its distance to its target.
+FRUSTUM_REACH = 1.3
+#: Colour of the frustum's lines (RGBA).
+FRUSTUM_COLOUR = (0.1, 0.6, 0.9, 1.0)
 #: Camera position and the point it looks at, in ``world`` [m].
 CAMERA_EYE = (1.25, -1.45, 1.5)
 CAMERA_TARGET = (0.35, -0.05, 0.95)
@@ -98,6 +105,23 @@ class Drawing:
         dx, dy, dz = (e - t for e, t in zip(CAMERA_EYE, CAMERA_TARGET, strict=True))
         # meshcat's camera sits in a frame turned +90 deg about x (three.js is y-up).
         self.scene.set_property("/Cameras/default/rotated/<object>", "position", [dx, dz, -dy])
+
+    def draw_camera(self, camera: CameraSpec) -> None:
+        """The depth camera's frustum: lines from its eye to the image's corners and the
+        rectangle they reach, at :data:`FRUSTUM_REACH` times the distance to its target."""
+        pose = tf.look_at(camera.eye, camera.target)
+        depth = FRUSTUM_REACH * float(np.linalg.norm(np.subtract(camera.target, camera.eye)))
+        half_w, half_h = camera.width / (2.0 * camera.focal), camera.height / (2.0 * camera.focal)
+        corners = [
+            pose[:3, :3] @ (depth * np.array([u, v, 1.0])) + pose[:3, 3]
+            for u, v in ((-half_w, -half_h), (half_w, -half_h), (half_w, half_h), (-half_w, half_h))
+        ]
+        points: list[NDArray[np.float64]] = []
+        for k, corner in enumerate(corners):
+            points += [pose[:3, 3], corner, corner, corners[(k + 1) % 4]]
+        self.scene.set_object(
+            f"{ROOT}/camera/frustum", shapes.line_segments(np.array(points), FRUSTUM_COLOUR)
+        )
 
     def draw_robot(self) -> int:
         """Every visual of the robot, at the joints' current values; returns how many."""

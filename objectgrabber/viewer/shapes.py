@@ -154,7 +154,12 @@ def grid(
     for t in ticks:
         points += [(cx + t, cy - half, 0.0), (cx + t, cy + half, 0.0)]
         points += [(cx - half, cy + t, 0.0), (cx + half, cy + t, 0.0)]
-    positions = np.asarray(points, dtype=np.float32)
+    return line_segments(np.asarray(points, dtype=np.float32), rgba)
+
+
+def line_segments(points: NDArray[np.float32], rgba: Sequence[float]) -> SceneObject:
+    """Lines between ``points`` N×3 [m] taken two by two (N even)."""
+    positions = np.ascontiguousarray(points, dtype=np.float32)
     geometry = {
         "uuid": _uuid(),
         "type": "BufferGeometry",

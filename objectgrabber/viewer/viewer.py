@@ -99,6 +99,8 @@ class Viewer:
         """Serve the page, draw the scene, follow the fleet; returns the URL."""
         self.server.start()
         self.drawing.draw_setup()
+        if self.world.camera is not None:
+            self.drawing.draw_camera(self.world.camera)
         waiting = self.robot.spec.arm
         self.robot.set_joints(waiting.joints, waiting.waiting_pose)  # where the executor starts
         count = self.drawing.draw_robot()

@@ -24,6 +24,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+# one BLAS thread before numpy loads, as in the service (services/object_finder/__init__.py):
+# the in-process fit's CPU time would count a spinning second thread
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -36,10 +40,13 @@ import services.object_finder  # noqa: E402, F401  (one BLAS thread, as in the s
 from objectgrabber import transforms as tf  # noqa: E402
 from objectgrabber.bus.session import open_client  # noqa: E402
 from objectgrabber.sdk import ObjectFinder, SimClient  # noqa: E402
+from robots.catalogue import load_object_catalogue  # noqa: E402
+from schemas.camera import CameraInfo, DepthImage  # noqa: E402
 from schemas.geometry import Pose  # noqa: E402
 from schemas.sim import SpawnModel  # noqa: E402
 from services.object_finder.cloud import point_cloud  # noqa: E402
 from services.object_finder.config import load_config  # noqa: E402
+from services.object_finder.finder import ObjectFinder as LocalFinder  # noqa: E402
 from services.object_finder.surface import find_surface  # noqa: E402
 
 TABLE_TOP = 0.775  # [m]
@@ -51,6 +58,8 @@ CAN_Z = TABLE_TOP + CAN[1] / 2
 MATCH_RADIUS = 0.02
 GOALS = {"found": 0.99, "pos_p95": 0.002, "yaw_p95": 1.0, "touch_pos": 0.005, "touch_yaw": 3.0}
 LATENCY_GOAL = 0.150  # [s]
+#: object_finder's method in this process, to time its CPU on the benchmark's images.
+LOCAL = LocalFinder(load_object_catalogue(), load_config())
 
 
 def yaw_of(pose: Pose) -> float:
@@ -158,31 +167,43 @@ class Cell:
                 proc.wait()
 
 
-def baseline_block(cell: Cell) -> tuple[Pose | None, float]:
+def fit_cpu(info: CameraInfo, image: DepthImage) -> float:
+    """CPU time [s] of object_finder's work on one image in this process (point cloud and a
+    find of everything): the fit's cost without the waiting a loaded machine adds."""
+    start = time.process_time()
+    eye = info.pose.pose.position
+    LOCAL.find(point_cloud(image, info), 0, eye=np.array([eye.x, eye.y, eye.z]))
+    return time.process_time() - start
+
+
+def baseline_block(cell: Cell) -> tuple[Pose | None, float, float]:
     """The plain top-face fit: the centroid and principal axis of the points at the block's top
-    height over the surface; and its time [s] after the depth image arrived."""
+    height over the surface; its time [s] after the depth image arrived; and the finder's CPU
+    time on the same image (:func:`fit_cpu`)."""
     info = cell.finder.camera_info()
     image = cell.finder.depth_image()
+    cpu = fit_cpu(info, image)
     start = time.perf_counter()
     points = point_cloud(image, info)
     surface = find_surface(points, load_config().surface)
     if surface is None:
-        return None, time.perf_counter() - start
+        return None, time.perf_counter() - start, cpu
     h = surface.heights(points)
     top = points[(np.abs(h - BLOCK[2]) < 0.008) & surface.over(points[:, :2])]
     if len(top) < 10:
-        return None, time.perf_counter() - start
+        return None, time.perf_counter() - start, cpu
     centre = top[:, :2].mean(axis=0)
     _, _, axes = np.linalg.svd(top[:, :2] - centre, full_matrices=False)
     yaw = math.atan2(axes[0][1], axes[0][0])
     x, y = (float(v) for v in centre)
-    return tf.yaw_pose(x, y, surface.height + BLOCK[2] / 2, yaw), time.perf_counter() - start
+    pose = tf.yaw_pose(x, y, surface.height + BLOCK[2] / 2, yaw)
+    return pose, time.perf_counter() - start, cpu
 
 
 def single_scenes(cell: Cell, n: int, rng: np.random.Generator) -> dict[str, Any]:
     """Random single-block scenes: errors, false positives, latency; and the baseline's."""
     found, fp, pos, yaw, render, fit = 0, 0, [], [], [], []
-    base_pos, base_yaw, base_time = [], [], []
+    base_pos, base_yaw, base_time, fit_cpus = [], [], [], []
     for _ in range(n):
         x, y, a = rng.uniform(0.5, 0.85), rng.uniform(-0.34, 0.1), rng.uniform(-math.pi, math.pi)
         cell.sim.set_model_state("toy_block", tf.yaw_pose(x, y, BLOCK_Z, a))
@@ -207,8 +228,9 @@ def single_scenes(cell: Cell, n: int, rng: np.random.Generator) -> dict[str, Any
             pose = best.object_pose.pose
             pos.append(float(np.linalg.norm(np.array(pose.position.as_list()) - true_xyz)))
             yaw.append(math.degrees(wrap(yaw_of(pose) - yaw_of(truth), math.pi)))
-        guess, seconds = baseline_block(cell)
+        guess, seconds, cpu = baseline_block(cell)
         base_time.append(seconds)
+        fit_cpus.append(cpu)
         if guess is not None:
             base_pos.append(float(np.linalg.norm(np.array(guess.position.as_list()) - true_xyz)))
             base_yaw.append(math.degrees(wrap(yaw_of(guess) - yaw_of(truth), math.pi)))
@@ -221,6 +243,7 @@ def single_scenes(cell: Cell, n: int, rng: np.random.Generator) -> dict[str, Any
         "render_s": summary(render),
         "fit_s": summary(fit),
         "request_s": summary([r + f for r, f in zip(render, fit, strict=True)]),
+        "fit_cpu_s": summary(fit_cpus),
         "baseline": {
             "position_m": summary(base_pos),
             "yaw_deg": summary(base_yaw),
@@ -326,6 +349,7 @@ def print_robot(robot: str, fig: dict[str, Any]) -> None:
     lat = [
         ("render (camera/depth call)", single["render_s"]),
         ("fit (object_finder call - render)", single["fit_s"]),
+        ("fit, CPU time in process", single["fit_cpu_s"]),
         ("object_finder request, single", single["request_s"]),
         ("object_finder request, clutter", fig["clutter"]["request_s"]),
         ("baseline fit after the image", base["fit_s"]),

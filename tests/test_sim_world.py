@@ -689,3 +689,28 @@ def test_depth_keeps_the_still_bodies_and_renders_what_moves(world: SimWorld) ->
     assert (np.abs(camera.depth_metres(world.capture_depth()) - before) > 0.01).sum() > 500
     world.robot.reset_arm(np.array(world.spec.arm.waiting_pose) + 0.2)
     check()
+
+
+def test_the_arm_at_its_waiting_pose_hides_none_of_the_table(world: SimWorld) -> None:
+    """The premise of object_finder's robot filtering by region (docs/perception.md): every
+    pixel where the camera sees the table with the robot hidden still shows the table with the
+    robot there (segmentation masks of TinyRenderer)."""
+    from services.executor.bullet import pybullet
+    from services.executor.depth_camera import _hidden
+
+    camera, client, p = world.camera, world.client, pybullet()
+    assert camera is not None
+    table = world._models["table"].body
+
+    def segmentation() -> np.ndarray:
+        w, h = camera.spec.width, camera.spec.height
+        seg = client.getCameraImage(
+            w, h, camera._view, camera._projection, renderer=p.ER_TINY_RENDERER, shadow=0
+        )[4]
+        return np.asarray(seg).reshape(h, w) & ((1 << 24) - 1)
+
+    with _hidden(client, [world.robot.body]):
+        alone = segmentation() == table
+    shown = segmentation()
+    assert alone.sum() > 50_000 and (shown[alone] == table).all()
+    assert (shown == world.robot.body).sum() > 5_000  # the robot is in view, behind the table

@@ -184,8 +184,11 @@ class ObjectFinder:
                 low, high = top.min(axis=0) - reach, top.max(axis=0) + reach
                 through = through[((through >= low) & (through <= high)).all(axis=1)]
                 free = cells(through, seg.cell)
+                higher = xyh[xyh[:, 2] > base + model.height + match_cfg.layer, :2]
+                above = cells(higher[((higher >= low) & (higher <= high)).all(axis=1)], seg.cell)
                 for group in groups:
-                    for candidate in search(model, top[group], free, seg.cell, match_cfg):
+                    found = search(model, top[group], free, seg.cell, match_cfg, above)
+                    for candidate in found:
                         placement = replace(candidate.placement, base=base)
                         match = Match(model, placement, candidate.coverage)
                         match.through = self._near(match, through)

@@ -89,8 +89,8 @@ def placements(
     seen: Array | None = None,
 ) -> list[Candidate]:
     """The best placement of each searched yaw, best score first (see :func:`best_placement`);
-    ``seen`` (x, y) [m]: every top-layer point seen, ``top`` and those other placements took
-    (default ``top``)."""
+    ``seen`` (x, y) [m]: where the camera saw something at or above the top face's height (the
+    top-layer points, those other placements took, what is higher), default ``top``."""
     seen = top if seen is None else seen
     if len(top) == 0:
         return []
@@ -199,7 +199,12 @@ DISTINCT = (0.015, math.radians(12.0))
 
 
 def search(
-    model: ObjectModel, top: Array, free: Array, cell: float, config: MatchConfig
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    cell: float,
+    config: MatchConfig,
+    above: Array | None = None,
 ) -> list[Candidate]:
     """Every placement of ``model`` over the top-layer points ``top`` (x, y) [m]: take the best
     one covering at least ``min_coverage`` of its visible cells, drop the points under it,
@@ -207,21 +212,25 @@ def search(
     placements and keeps the sequence whose placements cover the most area (a first placement
     straddling two touching objects takes both's points and leaves the second unfound).
     ``free`` (x, y) [m]: the centres of the cells the camera saw through at the top face's
-    height."""
-    firsts = placements(model, top, free, cell, config)
+    height. ``above`` (x, y) [m]: where something higher than the top face was seen (another
+    object on it, an arm over it); those cells are visible and not covered, so an object
+    hidden under another one is not reported (a shadow, with no points, hides nothing).
+    """
+    seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
+    firsts = placements(model, top, free, cell, config, seen)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
         return []
     area = occupied(top, cell)[0].sum() * cell * cell
     if area <= SINGLE_AREA * model.footprint_area:
-        return _greedy(model, top, free, cell, config, firsts[0])
+        return _greedy(model, top, free, cell, config, firsts[0], seen)
     distinct: list[Candidate] = []
     for c in firsts:
         if all(not _same(model, c.placement, d.placement) for d in distinct):
             distinct.append(c)
         if len(distinct) == ALTERNATIVES:
             break
-    runs = [_greedy(model, top, free, cell, config, first) for first in distinct]
+    runs = [_greedy(model, top, free, cell, config, first, seen) for first in distinct]
     return max(runs, key=lambda run: sum(c.area for c in run))
 
 
@@ -238,8 +247,10 @@ def _greedy(
     cell: float,
     config: MatchConfig,
     first: Candidate,
+    seen: Array,
 ) -> list[Candidate]:
-    """``first``, then greedily the best placement over the points no placement covers yet."""
+    """``first``, then greedily the best placement over the points no placement covers yet
+    (``seen``: every cell visible at the top face's height, see :func:`placements`)."""
     found: list[Candidate] = []
     remaining = top
     candidate: Candidate | None = first
@@ -250,5 +261,5 @@ def _greedy(
         remaining = remaining[~model.inside_footprint(local, config.border)]
         if len(found) >= config.max_objects or len(remaining) == 0:
             break
-        candidate = best_placement(model, remaining, free, cell, config, top)
+        candidate = best_placement(model, remaining, free, cell, config, seen)
     return found

@@ -738,3 +738,51 @@ def test_fingers_close_fully_on_nothing(world: SimWorld) -> None:
     fingers = world.fingers_state()
     assert not fingers.stalled
     assert fingers.position == pytest.approx(world.fingers.hardware.min_gap, abs=1e-3)
+
+
+def test_depth_keeps_the_still_bodies_and_renders_what_moves(world: SimWorld) -> None:
+    """The camera keeps the robot's and the table's depth while they keep still and renders
+    only the window where the moving models are: the depth equals a full render's (to float
+    rounding, far below the 1 mm quantum) after a block moves and after the arm moves."""
+    camera = world.camera
+    assert camera is not None
+    floor = world._ground
+
+    def check() -> None:
+        fast = camera.depth_metres(world.capture_depth())
+        full = camera.depth_metres(camera.capture(world.client, world.sim_time, floor=floor))
+        assert np.abs(fast - full).max() < 5e-5
+
+    check()
+    before = camera.depth_metres(world.capture_depth())
+    world.set_model_state("toy_block", Pose(Point(0.75, -0.1, 0.7925), Quaternion()))
+    world.step(2)
+    check()
+    assert (np.abs(camera.depth_metres(world.capture_depth()) - before) > 0.01).sum() > 500
+    world.robot.reset_arm(np.array(world.spec.arm.waiting_pose) + 0.2)
+    check()
+
+
+def test_the_arm_at_its_waiting_pose_hides_none_of_the_table(world: SimWorld) -> None:
+    """The premise of object_finder's robot filtering by region (docs/perception.md): every
+    pixel where the camera sees the table with the robot hidden still shows the table with the
+    robot there (segmentation masks of TinyRenderer)."""
+    from services.executor.bullet import pybullet
+    from services.executor.depth_camera import _hidden
+
+    camera, client, p = world.camera, world.client, pybullet()
+    assert camera is not None
+    table = world._models["table"].body
+
+    def segmentation() -> np.ndarray:
+        w, h = camera.spec.width, camera.spec.height
+        seg = client.getCameraImage(
+            w, h, camera._view, camera._projection, renderer=p.ER_TINY_RENDERER, shadow=0
+        )[4]
+        return np.asarray(seg).reshape(h, w) & ((1 << 24) - 1)
+
+    with _hidden(client, [world.robot.body]):
+        alone = segmentation() == table
+    shown = segmentation()
+    assert alone.sum() > 50_000 and (shown[alone] == table).all()
+    assert (shown == world.robot.body).sum() > 5_000  # the robot is in view, behind the table

@@ -33,6 +33,9 @@ def recorded_processes(state: dict[str, Any]) -> list[tuple[str, int, float | No
     router = state.get("router") or {}
     if router.get("pid"):
         found.append(("router", int(router["pid"]), router.get("create_time")))
+    zygote = state.get("zygote") or {}
+    if zygote.get("pid"):
+        found.append(("zygote", int(zygote["pid"]), zygote.get("create_time")))
     return found
 
 

@@ -49,3 +49,7 @@ class ReadinessTimeoutError(ServiceStartError):
 
 class StopTimeoutError(SupervisorError):
     """A supervisor did not stop within the bound given to ``grabber down``."""
+
+
+class ZygoteError(SupervisorError):
+    """The zygote could not start, import its modules, or fork (it may have died)."""

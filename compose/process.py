@@ -17,11 +17,29 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
+from typing import IO, Protocol
 
 PR_SET_PDEATHSIG = 1
 _libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 # Looked up once here: a forked child must not call dlsym/dlopen.
 _prctl = _libc.prctl if _libc is not None else None
+
+
+class ChildProcess(Protocol):
+    """What the supervisor needs of a service's process: a :class:`subprocess.Popen`, or a
+    :class:`compose.zygote_client.ForkedProcess` (a child of the zygote)."""
+
+    pid: int
+    returncode: int | None
+    stdout: IO[bytes] | None
+
+    def poll(self) -> int | None:
+        """The exit code, or None while it runs."""
+        ...
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait (bounded) for the exit code."""
+        ...
 
 
 def _die_with_parent(parent_pid: int) -> Callable[[], None]:
@@ -40,8 +58,10 @@ def spawn(
     *,
     die_with_parent: bool = True,
     stdout: int | None = subprocess.PIPE,
+    pass_fds: Sequence[int] = (),
 ) -> subprocess.Popen[bytes]:
-    """Start ``argv`` in a new process group, stdout and stderr merged into one pipe."""
+    """Start ``argv`` in a new process group, stdout and stderr merged into one pipe (and
+    ``pass_fds`` kept open in it)."""
     return subprocess.Popen(
         list(argv),
         stdin=subprocess.DEVNULL,
@@ -51,6 +71,7 @@ def spawn(
         process_group=0,
         preexec_fn=_die_with_parent(os.getpid()) if die_with_parent else None,
         close_fds=True,
+        pass_fds=tuple(pass_fds),
     )
 
 
@@ -83,7 +104,7 @@ def _signal_group(pgid: int, sig: signal.Signals) -> None:
 
 
 def stop_group(
-    proc: subprocess.Popen[bytes],
+    proc: ChildProcess,
     grace: float = 5.0,
     hurry: Callable[[], bool] | None = None,
 ) -> int | None:

@@ -40,7 +40,6 @@ import json
 import os
 import shlex
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -58,15 +57,17 @@ from compose.errors import (
     ReadinessTimeoutError,
     ServiceStartError,
     SupervisorError,
+    ZygoteError,
 )
 from compose.fleet import FleetError, FleetSpec, ServiceSpec
 from compose.hosts import HOST_ENV, choose_host
 from compose.logs import Console, LogSink, pump
-from compose.process import create_time, describe_exit, spawn, stop_group
+from compose.process import ChildProcess, create_time, describe_exit, spawn, stop_group
 from compose.router_keeper import RouterKeeper
 from compose.runfolder import FleetLock, new_run, read_state, remove_state, write_state
 from compose.security import check_endpoints, client_settings, config_text, router_settings
 from compose.security import write_private as write_private_file
+from compose.zygote_client import Zygote
 from objectgrabber.bus.session import CONFIG_ENV, ENDPOINT_ENV, open_client
 from schemas import keys
 
@@ -100,7 +101,7 @@ class _Service:
     spec: ServiceSpec
     sink: LogSink
     state: ServiceState = ServiceState.WAITING
-    proc: subprocess.Popen[bytes] | None = None
+    proc: ChildProcess | None = None
     create_time: float | None = None
     pump: threading.Thread | None = None
     spawned_at: float = 0.0
@@ -127,6 +128,7 @@ class Supervisor:
         grace: float = DEFAULT_GRACE,
         console: TextIO | None = None,
         host: str | None = None,
+        zygote: bool = True,
     ) -> None:
         self.spec = spec
         self.name = keys.check_name(name or spec.name)
@@ -153,6 +155,11 @@ class Supervisor:
         self._declared: list[Any] = []
         self._router: RouterKeeper | None = None
         self._child_env: dict[str, str] = {}
+        #: Fork services from a zygote (see :mod:`compose.zygote`); False: ``python -m`` each.
+        self.use_zygote = zygote
+        self._zygote: Zygote | None = None
+        self._zygote_log: LogSink | None = None
+        self._zygote_pump: threading.Thread | None = None
         self._client_extra: dict[str, Any] = {}
         self._router_settings: dict[str, Any] = {}
         self._waiting_remote: set[tuple[str, str]] = set()
@@ -291,6 +298,7 @@ class Supervisor:
             f"run folder {self.run_dir}; supervisor pid {os.getpid()}"
         )
         try:
+            self._start_zygote()
             self._router.ensure()
             self._save()
             self._session = open_client(self.endpoints, self._client_extra)
@@ -378,6 +386,7 @@ class Supervisor:
                     self._dep_ready(svc, d) for d in svc.spec.depends
                 ):
                     svc.clock_from = now  # its ready_timeout starts once its dependencies are
+            now = time.monotonic()  # a first fork may have waited for the zygote's imports
         for svc in self._services.values():
             code = svc.proc.poll() if svc.proc is not None else None
             if svc.state == ServiceState.STARTING:
@@ -437,25 +446,68 @@ class Supervisor:
             self._on_exit(svc, stop_group(svc.proc, self.grace, lambda: self._hurry))
 
     def _spawn(self, svc: _Service) -> None:
-        argv = [
-            sys.executable, "-m", svc.spec.module,
-            "--fleet", self.name,
-            "--fleet-file", self.spec.path,
-            "--world", self.spec.world,
-        ]  # fmt: skip
+        args = ["--fleet", self.name, "--fleet-file", self.spec.path, "--world", self.spec.world]
         for ep in self.endpoints:
-            argv += ["--connect", ep]
-        argv += svc.spec.args
-        proc = spawn(argv, self._child_env)
+            args += ["--connect", ep]
+        args += svc.spec.args
+        proc = self._fork(svc, args)
+        how = "forked by the zygote" if proc is not None else "python -m"
+        if proc is None:
+            proc = spawn([sys.executable, "-m", svc.spec.module, *args], self._child_env)
         svc.proc, svc.spawned_at = proc, time.monotonic()
         svc.clock_from = svc.spawned_at
         svc.create_time = create_time(proc.pid)
-        svc.sink.write(f"--- pid {proc.pid}: {shlex.join(argv[1:])}")
+        svc.sink.write(f"--- pid {proc.pid} ({how}): {shlex.join(['-m', svc.spec.module, *args])}")
         svc.pump = threading.Thread(
             target=pump, args=(proc.stdout, svc.sink), name=f"log-{svc.name}", daemon=True
         )
         svc.pump.start()
         self._set_state(svc, ServiceState.STARTING, f"pid {proc.pid}")
+
+    # ------------------------------------------------------------ zygote
+
+    def _start_zygote(self) -> None:
+        """Start the zygote importing :mod:`services.runtime` (the bus, msgspec, Zenoh) and
+        every local service's ``services.*`` module (others are imported by their child); it
+        imports while the router starts, and the first fork waits for it."""
+        if not self.use_zygote:
+            return
+        mains = {f"{s.spec.module}.__main__" for s in self._services.values()}
+        modules = ["services.runtime", *sorted(m for m in mains if m.startswith("services."))]
+        try:
+            self._zygote = Zygote(modules, self._child_env)
+        except OSError as exc:
+            self._event(f"zygote did not start ({exc}); services start with python -m")
+            return
+        self._zygote_log = LogSink(self._run_path("zygote.log"), "zygote", self._console)
+        self._zygote_pump = threading.Thread(
+            target=pump,
+            args=(self._zygote.proc.stdout, self._zygote_log),
+            name="log-zygote",
+            daemon=True,
+        )
+        self._zygote_pump.start()
+        self._event(f"zygote pid {self._zygote.pid} importing {', '.join(modules)}")
+        self._save()
+
+    def _fork(self, svc: _Service, args: list[str]) -> ChildProcess | None:
+        """``svc`` forked by the zygote, or None if there is none (any more): a zygote that
+        died or cannot fork is stopped, said in the log, and not asked again."""
+        zygote = self._zygote
+        if zygote is None:
+            return None
+        first = zygote.import_s is None
+        try:
+            proc = zygote.fork(svc.spec.module, args, self._child_env)
+        except ZygoteError as exc:
+            self._event(f"{exc}; services start with python -m from now on")
+            self._zygote = None
+            zygote.stop(self.grace)
+            self._save()
+            return None
+        if first:
+            self._event(f"zygote pid {zygote.pid} imported its modules in {zygote.import_s:.2f} s")
+        return proc
 
     def _collect(self, svc: _Service, code: int | None) -> None:
         """Reap a finished process: drain its output and note how it ended."""
@@ -514,6 +566,10 @@ class Supervisor:
                 self._collect(svc, svc.proc.returncode if svc.proc else None)
             if svc.state != ServiceState.FAILED:
                 self._set_state(svc, ServiceState.STOPPED)
+        if self._zygote is not None:
+            self._event(f"stopping the zygote (pid {self._zygote.pid})")
+            self._zygote.stop(self.grace)
+            self._zygote = None
         if self._router is not None:
             self._router.stop(self.grace, hurry)
         for obj in reversed(self._declared):
@@ -525,8 +581,11 @@ class Supervisor:
         if self.status != "failed":
             self.status = "stopped"
         self._event(f"fleet {self.name} stopped")
-        for svc in self._services.values():
-            svc.sink.close()
+        if self._zygote_pump is not None:
+            self._zygote_pump.join(timeout=2.0)
+        for sink in [*(s.sink for s in self._services.values()), self._zygote_log]:
+            if sink is not None:
+                sink.close()
         if self._console.broken is not None and self._sink is not None:
             self._sink.write(f"(stdout went away: {self._console.broken})")
         if self._sink is not None:
@@ -580,6 +639,10 @@ class Supervisor:
                 "create_time": router.create_time if router is not None else None,
             },
             "services": services,
+            "zygote": {
+                "pid": self._zygote.pid if self._zygote is not None else None,
+                "create_time": self._zygote.create_time if self._zygote is not None else None,
+            },
         }
 
     def _save(self) -> None:

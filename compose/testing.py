@@ -220,8 +220,15 @@ class Fleet:
         router = self.state_file().get("router") or {}
         return int(router["pid"]) if router.get("owned") and router.get("pid") else None
 
+    @property
+    def zygote_pid(self) -> int | None:
+        """PID of the supervisor's zygote (services are its children), None if it has none."""
+        zygote = self.state_file().get("zygote") or {}
+        return int(zygote["pid"]) if zygote.get("pid") else None
+
     def all_pids(self) -> list[int]:
-        """Every process of the fleet: supervisor, services and (if it started it) the router."""
+        """Every process of the fleet: supervisor, zygote, services and (if it started it) the
+        router."""
         self._remember_pids()
         return [p for p, _ in self._seen_pids.values()]
 

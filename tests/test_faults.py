@@ -659,9 +659,11 @@ def test_no_process_outlives_a_killed_supervisor(cell: Cell) -> None:
     assert cell.fleet.supervisor_pid is not None
     router = cell.fleet.router_pid
     assert router is not None
-    pids = [cell.fleet.supervisor_pid, router, *cell.fleet.pids().values()]
+    zygote = cell.fleet.zygote_pid
+    assert zygote is not None
+    pids = [cell.fleet.supervisor_pid, router, zygote, *cell.fleet.pids().values()]
     services = load_fleet("ur10").services  # the file the cell was started from
-    assert len(pids) == 2 + len(services)  # supervisor, its router, every service
+    assert len(pids) == 3 + len(services)  # supervisor, its router, its zygote, every service
     os.kill(cell.fleet.supervisor_pid, signal.SIGKILL)
     killed = time.monotonic()
     wait_for(lambda: not [p for p in pids if _alive(p)], 15, "every process gone")

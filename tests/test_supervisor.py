@@ -173,7 +173,7 @@ def test_start_at_once_ready_in_dependency_order_then_clean_shutdown(tmp_path: P
         assert fleet.states() == {"a": "ready", "b": "ready", "c": "ready"}
         assert fleet.router_pid is not None  # nothing answered on the free port: it started one
         every = fleet.all_pids()
-        assert len(every) == 5  # supervisor, router, a, b, c
+        assert len(every) == 6  # supervisor, router, zygote, a, b, c
     log = fleet.log("supervisor")
     events = [ln.split(" ", 1)[1] for ln in log.splitlines() if "->" in ln]
     # every service is started before the first is ready (each loads while the others do) ...
@@ -420,7 +420,7 @@ def test_no_child_outlives_a_supervisor_killed_with_sigkill(pf: Path, tmp_path: 
     fleet = Fleet(str(pf), run_dir=tmp_path / "runs").start()
     try:
         every = fleet.all_pids()
-        assert len(every) == 4  # supervisor, router, params, frames
+        assert len(every) == 5  # supervisor, router, zygote, params, frames
         assert fleet.supervisor_pid is not None
         os.kill(fleet.supervisor_pid, signal.SIGKILL)
         assert wait_gone(every, 5.0) == []

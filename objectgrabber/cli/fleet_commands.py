@@ -63,7 +63,15 @@ def cmd_up(args: argparse.Namespace) -> int:
     root = run_root(args.run_dir)
     if args.detach:
         return _detach(args, spec, name, endpoints, root)
-    sup = Supervisor(spec, root, name=name, endpoints=endpoints, lease=args.lease, grace=args.grace)
+    sup = Supervisor(
+        spec,
+        root,
+        name=name,
+        endpoints=endpoints,
+        lease=args.lease,
+        grace=args.grace,
+        zygote=args.start == "zygote",
+    )
     try:
         return sup.run()
     except OverrideError as exc:
@@ -78,6 +86,7 @@ def _detach(
     """Run the supervisor in the background; return once the fleet is ready (or failed)."""
     argv = [sys.executable, "-m", "objectgrabber.cli.main", "up", args.fleet, "--name", name]
     argv += ["--run-dir", str(root), "--lease", str(args.lease), "--grace", str(args.grace)]
+    argv += ["--start", args.start]
     for ep in endpoints:
         argv += ["--connect", ep]
     for item in args.set or []:
@@ -222,6 +231,13 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
         default=DEFAULT_GRACE,
         help=f"stop grace per service [s]: SIGINT, SIGTERM at half, SIGKILL (default "
         f"{DEFAULT_GRACE:g})",
+    )
+    p.add_argument(
+        "--start",
+        choices=["zygote", "exec"],
+        default="zygote",
+        help="how services start: forked from a zygote that imported their modules once "
+        "(default), or each as its own `python -m` (exec)",
     )
     p.add_argument("--detach", action="store_true", help="run in the background once ready")
     p.add_argument("--run-dir", help=run_dir_help)

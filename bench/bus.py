@@ -1,8 +1,10 @@
 """Bus benchmark: a project Service call against a bare Zenoh queryable, in JSON and msgpack,
 through a real router; the round trip of an empty action goal; fleet start-up time, and each
-service's time to ready beside a bare process importing the same libraries.
+service's time to ready beside a bare process importing the same libraries, with services
+forked from the zygote (the default) and as one ``python -m`` each (``--start exec``), in the
+same run; with the summed PSS of the fleet's processes once it is ready.
 
-    python bench/bus.py [--n 2000] [--json out.json]
+    python bench/bus.py [--n 2000] [--json out.json] [--start-only] [--modes zygote exec]
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import re
 import resource
 import socket
@@ -175,23 +178,30 @@ def import_floor(module: str) -> tuple[float, float]:
     return wall, cpu
 
 
-def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
-    """The fleet's start-up to ready, and each service's time to ready as the supervisor prints
-    it, beside a bare process importing the same service's libraries (measured right after)."""
+def bench_fleet_start(endpoint: str, fleet: str, start: str = "zygote") -> list[dict[str, Any]]:
+    """The fleet's start-up to ready (services started as ``start``: ``zygote`` or ``exec``),
+    and each service's time to ready as the supervisor prints it, beside a bare process
+    importing the same service's libraries (measured right after)."""
     import psutil
 
     from compose.fleet import load_fleet
     from compose.testing import Fleet
 
     t = time.perf_counter()
-    with Fleet(fleet, endpoint=endpoint) as running:
+    with Fleet(
+        fleet, endpoint=endpoint, name=f"bench{fleet}{os.getpid()}", extra_args=["--start", start]
+    ) as running:
         ready = time.perf_counter() - t
         output = list(running.output)
         cpu = 0.0  # CPU of every process of the fleet up to ready [s]: the load-proof figure
+        pss = 0.0  # their summed proportional set size [MB]: shared pages split between users
         for pid in running.all_pids():
             with contextlib.suppress(psutil.Error):
-                times = psutil.Process(pid).cpu_times()
+                proc = psutil.Process(pid)
+                times = proc.cpu_times()
                 cpu += times.user + times.system
+                if pid != running.router_pid:  # the fleet's own processes, as with exec
+                    pss += proc.memory_full_info().pss / 2**20
     per_service = {
         m.group(1): float(m.group(2)) for m in map(READY_LINE.search, output) if m is not None
     }
@@ -199,9 +209,10 @@ def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
     measured = {n: import_floor(modules[n]) for n in per_service}
     floors = {n: wall for n, (wall, _) in measured.items()}
     cpu_floor = sum(cpu for _, cpu in measured.values())
+    tag = f" [{start}]"
     rows = [
         {
-            "figure": f"fleet {fleet} start-up to ready",
+            "figure": f"fleet {fleet} start-up to ready{tag}",
             "median_ms": ready * 1e3,
             "p99_ms": float("nan"),
             "baseline": f"slowest bare import {max(floors.values(), default=0) * 1e3:.0f} ms",
@@ -209,18 +220,27 @@ def bench_fleet_start(endpoint: str, fleet: str) -> list[dict[str, Any]]:
             "goal": f"<= {START_GOAL_MS[fleet]:.0f} ms",
         },
         {
-            "figure": f"  {fleet} CPU of all its processes to ready",
+            "figure": f"  {fleet} CPU of all its processes to ready{tag}",
             "median_ms": cpu * 1e3,
             "p99_ms": float("nan"),
             "baseline": f"CPU of the bare imports {cpu_floor * 1e3:.0f} ms",
             "ratio": cpu / cpu_floor if cpu_floor > 0 else float("nan"),
             "goal": "-",
         },
+        {
+            "figure": f"  {fleet} PSS of its processes at ready{tag}",
+            "median_ms": pss,
+            "p99_ms": float("nan"),
+            "unit": "MB",
+            "baseline": "supervisor, zygote (if any), services",
+            "ratio": float("nan"),
+            "goal": "-",
+        },
     ]
     for name, took in per_service.items():
         rows.append(
             {
-                "figure": f"  {fleet} {name} to ready",
+                "figure": f"  {fleet} {name} to ready{tag}",
                 "median_ms": took * 1e3,
                 "p99_ms": float("nan"),
                 "baseline": f"bare import {floors[name] * 1e3:.0f} ms",
@@ -264,6 +284,13 @@ def main() -> int:
     parser.add_argument("--no-fleet", action="store_true", help="skip the fleet start-up figure")
     parser.add_argument("--start-only", action="store_true", help="only the fleet start-up figures")
     parser.add_argument("--starts", type=int, default=3, help="fleet starts per robot (median)")
+    parser.add_argument(
+        "--modes",
+        nargs="+",
+        choices=["zygote", "exec"],
+        default=["zygote", "exec"],
+        help="how the services start (grabber up --start), each measured in the same run",
+    )
     args = parser.parse_args()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen(
@@ -281,16 +308,26 @@ def main() -> int:
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.05)
+        load_before = os.getloadavg()
         rows = [] if args.start_only else bench_services(endpoint, args.n)
         if not args.no_fleet:
             for fleet in ("ur10", "baxter"):
-                rows += median_rows(
-                    [bench_fleet_start(endpoint, fleet) for _ in range(args.starts)]
-                )
+                runs: dict[str, list[list[dict[str, Any]]]] = {m: [] for m in args.modes}
+                for _ in range(args.starts):  # interleaved: both modes see the same load
+                    for mode in args.modes:
+                        runs[mode].append(bench_fleet_start(endpoint, fleet, mode))
+                for mode in args.modes:
+                    rows += median_rows(runs[mode])
+        load = os.getloadavg()
     finally:
         router.terminate()
         router.wait(10)
     print_table(rows)
+    if not args.no_fleet:
+        print(
+            f"load average (1, 5, 15 min): before {' '.join(f'{x:.2f}' for x in load_before)}, "
+            f"after {' '.join(f'{x:.2f}' for x in load)}"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
     return 0

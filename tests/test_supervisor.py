@@ -218,7 +218,7 @@ def test_a_service_that_never_gets_ready_stops_the_fleet(
     run = latest_run("t", tmp_path)
     assert run is not None
     started = pids_in_log((run / "supervisor.log").read_text())
-    assert len(started) == 4  # supervisor, router, ok, slow
+    assert len(started) == 5  # supervisor, router, zygote, ok, slow
     assert wait_gone(started, 2.0) == []
 
 

@@ -105,6 +105,8 @@ class _Service:
     create_time: float | None = None
     pump: threading.Thread | None = None
     spawned_at: float = 0.0
+    #: When it was asked for [s, monotonic]: a fork may wait for the zygote's imports first.
+    asked_at: float = 0.0
     #: When its ready_timeout started [s, monotonic]: at spawn, or once its dependencies were
     #: ready if that came later.
     clock_from: float = 0.0
@@ -160,6 +162,7 @@ class Supervisor:
         self._zygote: Zygote | None = None
         self._zygote_log: LogSink | None = None
         self._zygote_pump: threading.Thread | None = None
+        self._zygote_told = False
         self._client_extra: dict[str, Any] = {}
         self._router_settings: dict[str, Any] = {}
         self._waiting_remote: set[tuple[str, str]] = set()
@@ -373,6 +376,7 @@ class Supervisor:
     def _tick(self, start_phase: bool) -> None:
         assert self._router is not None
         self._router.check(self._connected)
+        self._check_zygote()
         now = time.monotonic()
         if start_phase:
             for name in self.order:
@@ -419,13 +423,14 @@ class Supervisor:
         self, svc: _Service, code: int | None, now: float, start_phase: bool
     ) -> None:
         assert svc.proc is not None
-        if self._token_since(svc.name, svc.spawned_at):
-            svc.ready_at = now
+        seen = self._token_since(svc.name, svc.asked_at)
+        if seen is not None:
+            svc.ready_at = seen  # when its token came, though this loop may see it later
             again = f", restart {svc.restarts}" if svc.restarts else ""
             self._set_state(
                 svc,
                 ServiceState.READY,
-                f"in {now - svc.spawned_at:.2f} s, pid {svc.proc.pid}{again}",
+                f"in {max(seen - svc.spawned_at, 0.0):.2f} s, pid {svc.proc.pid}{again}",
             )
         elif code is not None:
             if start_phase:
@@ -450,6 +455,7 @@ class Supervisor:
         for ep in self.endpoints:
             args += ["--connect", ep]
         args += svc.spec.args
+        svc.asked_at = time.monotonic()  # a token from this moment on is the new process's
         proc = self._fork(svc, args)
         how = "forked by the zygote" if proc is not None else "python -m"
         if proc is None:
@@ -468,12 +474,13 @@ class Supervisor:
 
     def _start_zygote(self) -> None:
         """Start the zygote importing :mod:`services.runtime` (the bus, msgspec, Zenoh) and
-        every local service's ``services.*`` module (others are imported by their child); it
-        imports while the router starts, and the first fork waits for it."""
+        every local service's ``services.*`` module, in start order (others are imported by
+        their child); it imports while the router starts, and each fork waits for its module."""
         if not self.use_zygote:
             return
-        mains = {f"{s.spec.module}.__main__" for s in self._services.values()}
-        modules = ["services.runtime", *sorted(m for m in mains if m.startswith("services."))]
+        mains = [f"{self._services[n].spec.module}.__main__" for n in self.order]
+        mains = [m for m in dict.fromkeys(mains) if m.startswith("services.")]
+        modules = ["services.runtime", *mains]  # in start order: each forks once it has its own
         try:
             self._zygote = Zygote(modules, self._child_env)
         except OSError as exc:
@@ -496,7 +503,6 @@ class Supervisor:
         zygote = self._zygote
         if zygote is None:
             return None
-        first = zygote.import_s is None
         try:
             proc = zygote.fork(svc.spec.module, args, self._child_env)
         except ZygoteError as exc:
@@ -505,9 +511,14 @@ class Supervisor:
             zygote.stop(self.grace)
             self._save()
             return None
-        if first:
-            self._event(f"zygote pid {zygote.pid} imported its modules in {zygote.import_s:.2f} s")
         return proc
+
+    def _check_zygote(self) -> None:
+        """Say once how long the zygote's imports took."""
+        zygote = self._zygote
+        if zygote is not None and zygote.import_s is not None and not self._zygote_told:
+            self._zygote_told = True
+            self._event(f"zygote pid {zygote.pid} imported its modules in {zygote.import_s:.2f} s")
 
     def _collect(self, svc: _Service, code: int | None) -> None:
         """Reap a finished process: drain its output and note how it ended."""
@@ -665,10 +676,11 @@ class Supervisor:
         with self._lock:
             return name in self._tokens
 
-    def _token_since(self, name: str, since: float) -> bool:
+    def _token_since(self, name: str, since: float) -> float | None:
+        """When [s, monotonic] the token of ``name`` came, if it came at ``since`` or later."""
         with self._lock:
             seen = self._tokens.get(name)
-        return seen is not None and seen >= since
+        return seen if seen is not None and seen >= since else None
 
     @property
     def _state_key(self) -> str:

@@ -1,11 +1,13 @@
 """The zygote: one process that imports the services' modules once, then forks each service.
 
 ``python -m compose.zygote --control FD MODULE...`` (started by the supervisor, see
-:mod:`compose.zygote_client`) imports every ``MODULE`` (a service's ``services.<name>.__main__``)
-with no Zenoh session and no thread of its own, calls :func:`gc.freeze` (so the imported objects
-stay out of the collector and their pages stay shared copy-on-write), says ``ready`` on its
-control socket ``FD`` (a ``SOCK_SEQPACKET`` Unix socket, one JSON message per packet) and then
-serves requests on it:
+:mod:`compose.zygote_client`) says ``ready`` on its control socket ``FD`` (a ``SOCK_SEQPACKET``
+Unix socket, one JSON message per packet), then imports each ``MODULE`` in turn, in the
+order given (a service's ``services.<name>.__main__``; ``imported`` with the time it took once
+all are), with no Zenoh session and no thread of its own, and serves requests between them. A
+request waits until its module is imported; before each fork :func:`gc.freeze` keeps what was
+imported out of the collector, so its pages stay shared copy-on-write. So the light services
+start while the zygote still imports the heavy libraries of the others, on the other core.
 
 - ``{"id": N, "module": M, "argv": [...], "env": {...}}`` with one file descriptor attached
   (the child's stdout and stderr): fork a child, which calls :func:`os.setsid` (its own session
@@ -128,29 +130,47 @@ def _run_child(module: str, argv: list[str], env: dict[str, str], out: int, keep
 
 
 class _Server:
-    """The zygote's loop: fork on request, report exits."""
+    """The zygote's loop: import the modules one by one, fork on request (each as soon as its
+    module is imported), report exits."""
 
-    def __init__(self, control: socket.socket) -> None:
+    def __init__(self, control: socket.socket, modules: Sequence[str]) -> None:
         self.control = control
+        self.to_import = list(modules)
+        self.pending: list[tuple[dict[str, Any], int]] = []
         self.wake_r, self.wake_w = os.pipe()
         os.set_blocking(self.wake_w, False)
         os.set_blocking(self.wake_r, False)
         self.children: set[int] = set()
 
     def serve(self) -> int:
+        """Serve until the control socket closes (0) or an import fails (1)."""
         signal.set_wakeup_fd(self.wake_w)
         signal.signal(signal.SIGCHLD, lambda *_: None)  # a handler, so the wake-up fd is written
         for sig in (signal.SIGINT, signal.SIGTERM):  # stopped: leave at once, no finalization
             signal.signal(sig, lambda *_: os._exit(0))
+        started = time.perf_counter()
         try:
             while True:
-                ready, _, _ = select.select([self.control.fileno(), self.wake_r], [], [], 1.0)
+                wait = 0.0 if self.to_import else 1.0
+                ready, _, _ = select.select([self.control.fileno(), self.wake_r], [], [], wait)
                 if self.wake_r in ready:
                     with contextlib.suppress(BlockingIOError):
                         os.read(self.wake_r, 4096)
                 self._reap()
-                if self.control.fileno() in ready and not self._request():
+                if self.control.fileno() in ready and not self._receive():
                     return 0
+                if self.to_import:
+                    module = self.to_import.pop(0)
+                    try:
+                        importlib.import_module(module)
+                    except BaseException as exc:  # told to the supervisor (it falls back), logged
+                        traceback.print_exc()
+                        error = f"importing {module}: {type(exc).__name__}: {exc}"
+                        send(self.control, {"error": error})
+                        return 1
+                    if not self.to_import:
+                        send(self.control, {"imported": time.perf_counter() - started})
+                self._fork_ready()
         except (BrokenPipeError, ConnectionResetError):
             return 0
 
@@ -166,8 +186,8 @@ class _Server:
             self.children.discard(pid)
             send(self.control, {"exit": pid, "code": os.waitstatus_to_exitcode(status)})
 
-    def _request(self) -> bool:
-        """Serve one request; False once the control socket closed."""
+    def _receive(self) -> bool:
+        """Queue one request; False once the control socket closed."""
         data, fds, _, _ = socket.recv_fds(self.control, MAX_MESSAGE, 4)
         if not data:
             for fd in fds:
@@ -178,54 +198,71 @@ class _Server:
             request = json.loads(data)
             if len(fds) != 1:
                 raise ValueError(f"a fork request carries one fd (the output); got {len(fds)}")
-            me = os.getpid()
-            pid = os.fork()
-            if pid == 0:
-                self.control.close()
-                os.close(self.wake_r)
-                os.close(self.wake_w)
-                _run_child(
-                    str(request["module"]),
-                    [str(a) for a in request["argv"]],
-                    {str(k): str(v) for k, v in request["env"].items()},
-                    fds[0],
-                    me,
-                )
-            self.children.add(pid)
-            send(self.control, {"id": request.get("id"), "pid": pid})
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+            str(request["module"])
+        except (ValueError, KeyError, TypeError) as exc:
             send(self.control, {"id": request.get("id"), "error": f"{type(exc).__name__}: {exc}"})
-        finally:
             for fd in fds:
                 os.close(fd)
+            return True
+        self.pending.append((request, fds[0]))
         return True
+
+    def _fork_ready(self) -> None:
+        """Fork every queued request whose module is imported (or not one to import)."""
+        remaining, waiting = self.pending, []
+        while remaining:
+            request, out = remaining.pop(0)
+            module = str(request["module"])
+            if module in self.to_import or f"{module}.__main__" in self.to_import:
+                waiting.append((request, out))
+                continue
+            self.pending = waiting + remaining  # the other requests' fds: the child closes them
+            try:
+                send(self.control, {"id": request.get("id"), **self._fork(request, out)})
+            finally:
+                os.close(out)
+        self.pending = waiting
+
+    def _fork(self, request: dict[str, Any], out: int) -> dict[str, Any]:
+        threads = _threads()
+        if threads != 1:
+            return {"error": f"the zygote runs {threads} threads; a fork keeps only one"}
+        gc.freeze()  # what is imported so far stays out of the collector: its pages stay shared
+        me = os.getpid()
+        try:
+            pid = os.fork()
+        except OSError as exc:
+            return {"error": f"{type(exc).__name__}: {exc}"}
+        if pid == 0:
+            try:
+                self.control.close()
+                for fd in (self.wake_r, self.wake_w, *(fd for _, fd in self.pending)):
+                    os.close(fd)
+            except BaseException:  # never back into the zygote's loop
+                traceback.print_exc()
+                os._exit(1)
+            _run_child(
+                str(request["module"]),
+                [str(a) for a in request["argv"]],
+                {str(k): str(v) for k, v in request["env"].items()},
+                out,
+                me,
+            )
+        self.children.add(pid)
+        return {"pid": pid}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Import the modules, report ready on the control socket, serve until it closes."""
+    """Say ready on the control socket, then import the modules and serve until it closes."""
     parser = argparse.ArgumentParser(prog="python -m compose.zygote", description=__doc__)
     parser.add_argument("--control", type=int, required=True, help="control socket fd")
-    parser.add_argument("modules", nargs="*", help="modules to import before forking")
+    parser.add_argument("modules", nargs="*", help="modules to import, in this order")
     args = parser.parse_args(argv)
     for key, value in SINGLE_THREADED.items():
         os.environ.setdefault(key, value)
     control = socket.socket(fileno=args.control)
-    started = time.perf_counter()
-    try:
-        for module in args.modules:
-            importlib.import_module(module)
-    except BaseException as exc:  # told to the supervisor (which falls back) and logged
-        traceback.print_exc()
-        send(control, {"error": f"importing {module}: {type(exc).__name__}: {exc}"})
-        return 1
-    threads = _threads()
-    if threads != 1:
-        send(control, {"error": f"{threads} threads after the imports; a fork keeps only one"})
-        return 1
-    gc.collect()
-    gc.freeze()
-    send(control, {"ready": True, "import_s": time.perf_counter() - started, "pid": os.getpid()})
-    code = _Server(control).serve()
+    send(control, {"ready": True, "pid": os.getpid()})
+    code = _Server(control, args.modules).serve()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)  # skip finalizing the imported extensions (nanobind reports "leaks" then)

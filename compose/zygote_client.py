@@ -7,9 +7,9 @@ and environment with the write end of a fresh pipe attached (the service's stdou
 and returns a :class:`ForkedProcess`: a Popen-like handle (``pid``, ``stdout``, ``poll``,
 ``wait``, ``returncode``) whose exit code the zygote reports, since the supervisor is not the
 service's parent. If the zygote dies, the services it forked get SIGTERM (their
-``PR_SET_PDEATHSIG``); their handles then report :data:`LOST_EXIT` once their process group is
-gone, and :meth:`Zygote.fork` raises :class:`ZygoteError` (the supervisor then starts services
-with ``python -m`` again).
+``PR_SET_PDEATHSIG``); their handles then report :data:`LOST_EXIT` once the process is gone,
+and :meth:`Zygote.fork` raises :class:`ZygoteError` (the supervisor then starts services with
+``python -m`` again).
 """
 
 from __future__ import annotations
@@ -25,14 +25,15 @@ from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
 from compose.errors import ZygoteError
-from compose.process import create_time, group_alive, spawn, stop_group
+from compose.process import create_time, pid_alive, spawn, stop_group
 from compose.zygote import MAX_MESSAGE, send
 
 #: Exit code of a forked service whose zygote died before reporting it.
 LOST_EXIT = 255
-#: Longest wait for the zygote's imports [s] and for one fork's reply [s].
-READY_TIMEOUT = 60.0
-FORK_TIMEOUT = 10.0
+#: Longest wait for the zygote to serve [s], and for one fork's reply [s] (the zygote may
+#: first import that service's module, after those before it).
+READY_TIMEOUT = 30.0
+FORK_TIMEOUT = 60.0
 
 
 class ForkedProcess:
@@ -44,6 +45,7 @@ class ForkedProcess:
         self.returncode: int | None = None
         self._zygote = zygote
         self._done = threading.Event()
+        self._started = create_time(pid)
 
     def _exited(self, code: int) -> None:
         if self.returncode is None:
@@ -52,7 +54,11 @@ class ForkedProcess:
 
     def poll(self) -> int | None:
         """The exit code, or None while it runs."""
-        if self.returncode is None and not self._zygote.alive and not group_alive(self.pid):
+        if (
+            self.returncode is None
+            and not self._zygote.alive
+            and not pid_alive(self.pid, self._started)
+        ):
             self._exited(LOST_EXIT)
         return self.returncode
 
@@ -83,6 +89,7 @@ class Zygote:
             theirs.close()
         self.pid = self.proc.pid
         self.create_time = create_time(self.pid)
+        #: How long the zygote took to import all its modules [s], once it has.
         self.import_s: float | None = None
         self.error: str | None = None
         self._ready = threading.Event()
@@ -101,20 +108,17 @@ class Zygote:
         """Whether the zygote still answers (its socket is open and it did not fail)."""
         return not self._closed and self.error is None
 
-    def wait_ready(self, timeout: float = READY_TIMEOUT) -> float:
-        """Wait for the zygote's imports; their time [s]. Raises :class:`ZygoteError`."""
+    def wait_ready(self, timeout: float = READY_TIMEOUT) -> None:
+        """Wait until the zygote serves requests. Raises :class:`ZygoteError`."""
         if not self._ready.wait(timeout):
             raise ZygoteError(f"zygote pid {self.pid} not ready after {timeout:g} s")
-        if self.error is not None or self.import_s is None:
+        if not self.alive:
             raise ZygoteError(f"zygote pid {self.pid}: {self.error or 'exited'}")
-        return self.import_s
 
     def fork(self, module: str, argv: Sequence[str], env: Mapping[str, str]) -> ForkedProcess:
         """Fork a child that runs ``module`` as ``__main__`` with ``argv`` (after the program
         name) and ``env``; its stdout and stderr go to the handle's ``stdout`` pipe."""
         self.wait_ready()
-        if not self.alive:
-            raise ZygoteError(f"zygote pid {self.pid} is gone")
         read, write = os.pipe()
         try:
             with self._lock:
@@ -131,9 +135,9 @@ class Zygote:
             raise
         finally:
             os.close(write)
-        deadline = time.monotonic() + FORK_TIMEOUT
+        deadline = time.monotonic() + FORK_TIMEOUT  # it may first import the module
         with self._reply:
-            while rid not in self._replies and not self._closed:
+            while rid not in self._replies and self.alive:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
@@ -146,7 +150,7 @@ class Zygote:
                     child._exited(self._exits.pop(child.pid))
                 return child
         os.close(read)
-        why = reply["error"] if reply is not None else "no reply (gone?)"
+        why = reply["error"] if reply is not None else self.error or "no reply (gone?)"
         raise ZygoteError(f"zygote pid {self.pid} could not fork {module}: {why}")
 
     def stop(self, grace: float = 5.0) -> int | None:
@@ -172,8 +176,9 @@ class Zygote:
 
     def _dispatch(self, message: dict[str, Any]) -> None:
         if "ready" in message:
-            self.import_s = float(message["import_s"])
             self._ready.set()
+        elif "imported" in message:
+            self.import_s = float(message["imported"])
         elif "exit" in message:
             pid, code = int(message["exit"]), int(message["code"])
             with self._lock:
@@ -187,5 +192,7 @@ class Zygote:
                 self._replies[int(message["id"])] = message
                 self._reply.notify_all()
         elif "error" in message:
-            self.error = str(message["error"])
+            with self._reply:
+                self.error = str(message["error"])
+                self._reply.notify_all()
             self._ready.set()

@@ -80,10 +80,11 @@ def test_a_child_of_a_dead_zygote_is_lost_and_fork_refuses(zygote: Zygote) -> No
 
 
 def test_a_module_that_does_not_import_fails_the_zygote() -> None:
-    z = Zygote(["fleet_fixtures.no_such_module"], _env())
+    z = Zygote(["fleet_fixtures.no_such_module.__main__"], _env())
     try:
-        with pytest.raises(ZygoteError, match="no_such_module"):
-            z.wait_ready(60.0)
+        with pytest.raises(ZygoteError, match=r"importing fleet_fixtures\.no_such_module"):
+            z.fork("fleet_fixtures.no_such_module", [], _env())  # waits for its import
+        assert not z.alive
     finally:
         z.stop(2.0)
 

@@ -198,9 +198,15 @@ class _Server:
             request = json.loads(data)
             if len(fds) != 1:
                 raise ValueError(f"a fork request carries one fd (the output); got {len(fds)}")
-            str(request["module"])
-        except (ValueError, KeyError, TypeError) as exc:
-            send(self.control, {"id": request.get("id"), "error": f"{type(exc).__name__}: {exc}"})
+            request = {  # checked here: nothing may raise in a child before it runs the module
+                "id": request.get("id"),
+                "module": str(request["module"]),
+                "argv": [str(a) for a in request["argv"]],
+                "env": {str(k): str(v) for k, v in request["env"].items()},
+            }
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+            rid = request.get("id") if isinstance(request, dict) else None
+            send(self.control, {"id": rid, "error": f"{type(exc).__name__}: {exc}"})
             for fd in fds:
                 os.close(fd)
             return True
@@ -241,13 +247,7 @@ class _Server:
             except BaseException:  # never back into the zygote's loop
                 traceback.print_exc()
                 os._exit(1)
-            _run_child(
-                str(request["module"]),
-                [str(a) for a in request["argv"]],
-                {str(k): str(v) for k, v in request["env"].items()},
-                out,
-                me,
-            )
+            _run_child(request["module"], request["argv"], request["env"], out, me)
         self.children.add(pid)
         return {"pid": pid}
 

@@ -118,13 +118,18 @@ class Zygote:
     def fork(self, module: str, argv: Sequence[str], env: Mapping[str, str]) -> ForkedProcess:
         """Fork a child that runs ``module`` as ``__main__`` with ``argv`` (after the program
         name) and ``env``; its stdout and stderr go to the handle's ``stdout`` pipe."""
+        return self._request({"module": module, "argv": list(argv), "env": dict(env)})
+
+    def _request(self, request: dict[str, Any]) -> ForkedProcess:
+        """Send one fork request (``module``, ``argv``, ``env``) and wait for its reply."""
+        module = request.get("module")
         self.wait_ready()
         read, write = os.pipe()
         try:
             with self._lock:
                 self._next_id += 1
                 rid = self._next_id
-            request = {"id": rid, "module": module, "argv": list(argv), "env": dict(env)}
+            request = {"id": rid, **request}
             try:
                 send(self._sock, request, [write])
             except OSError as exc:

@@ -69,6 +69,13 @@ def test_a_forked_child_and_its_group_stop_by_signal(zygote: Zygote) -> None:
     assert not group_alive(proc.pid)
 
 
+def test_a_bad_request_gets_an_error_and_the_zygote_keeps_forking(zygote: Zygote) -> None:
+    with pytest.raises(ZygoteError, match="KeyError: 'argv'"):
+        zygote._request({"module": CHILD, "env": {}})  # no argv
+    proc = zygote.fork(CHILD, ["--exit", "0"], _env())
+    assert proc.wait(10.0) == 0
+
+
 def test_a_child_of_a_dead_zygote_is_lost_and_fork_refuses(zygote: Zygote) -> None:
     proc = zygote.fork(CHILD, ["--hold"], _env())
     assert proc.stdout is not None

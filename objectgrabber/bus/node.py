@@ -272,10 +272,12 @@ class Node:
                 keys.node_info_key(self.fleet, self.name), self._on_info_query
             )
         if self._token is None:
+            # logged first: whoever sees the token (the supervisor, a test reading the log
+            # once the service is ready) finds the line already written
+            log.info("%s ready on fleet %s", self.name, self.fleet)
             self._token = self.session.liveliness().declare_token(
                 keys.liveliness_key(self.fleet, self.name)
             )
-            log.info("%s ready on fleet %s", self.name, self.fleet)
 
     @property
     def stopping(self) -> bool:

@@ -24,6 +24,7 @@ from schemas.camera import CameraInfo, CameraInfoRequest, DepthImage, DepthReque
 from schemas.codes import ErrorCode
 from schemas.object_finder import FindReply, FindRequest
 from services.object_finder.cloud import point_cloud
+from services.object_finder.clusters import WARM_UP
 from services.object_finder.config import load_config
 from services.object_finder.errors import BadImageError, BlindCameraError
 from services.object_finder.finder import ObjectFinder
@@ -82,7 +83,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node(keys.OBJECT_FINDER, setup, description=__doc__ or "")
+    return run_node(keys.OBJECT_FINDER, setup, description=__doc__ or "", warm_up=WARM_UP)
 
 
 if __name__ == "__main__":

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from services.object_finder.models import Array
+
+#: scipy modules the finder imports at its first use, not with the service (~0.6 s of a
+#: start's CPU): the service imports them in the background once it is ready
+#: (``run_node(..., warm_up=...)``).
+WARM_UP = ("scipy.ndimage", "scipy.optimize", "scipy.spatial")
 
 
 def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.intp]]:
@@ -14,6 +18,8 @@ def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.int
     first; clusters with fewer than ``min_points`` points are left out."""
     if len(xy) == 0:
         return []
+    from scipy import ndimage  # at first use: see WARM_UP
+
     index = np.floor((xy - xy.min(axis=0)) / cell).astype(int)
     grid = np.zeros(index.max(axis=0) + 1, dtype=bool)
     grid[index[:, 0], index[:, 1]] = True

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from services.object_finder.config import RefineConfig
 from services.object_finder.models import Array, ObjectModel, Placement
@@ -46,6 +45,8 @@ def refine(
     reach = np.array([config.max_shift, config.max_shift, math.radians(config.max_turn)])
     reach = reach[: len(x0)]
     if len(xyh) >= len(x0):
+        from scipy.optimize import least_squares  # at first use (clusters.WARM_UP)
+
         fit = least_squares(
             residuals,
             x0,

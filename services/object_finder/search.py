@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
 from services.object_finder.clusters import occupied
 from services.object_finder.config import MatchConfig
@@ -94,6 +93,8 @@ def placements(
     seen = top if seen is None else seen
     if len(top) == 0:
         return []
+    from scipy import ndimage  # at first use (clusters.WARM_UP)
+
     half = model.half_extents
     pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import ConvexHull, Delaunay, QhullError
 
 from services.object_finder.cloud import Points
 from services.object_finder.clusters import clusters
@@ -124,6 +123,8 @@ def _region(
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]] | None:
     """The convex hull of ``xy`` [m] as a mask of REGION_CELL cells, and its corner; None when
     the cells lie on a line (no area: not a surface)."""
+    from scipy.spatial import ConvexHull, Delaunay, QhullError  # at first use (clusters.WARM_UP)
+
     origin = xy.min(axis=0)
     shape = np.floor((xy.max(axis=0) - origin) / REGION_CELL).astype(int) + 1
     index = np.floor((xy - origin) / REGION_CELL).astype(int)

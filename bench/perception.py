@@ -44,7 +44,7 @@ from robots.catalogue import load_object_catalogue  # noqa: E402
 from schemas.camera import CameraInfo, DepthImage  # noqa: E402
 from schemas.geometry import Pose  # noqa: E402
 from schemas.sim import SpawnModel  # noqa: E402
-from services.object_finder.cloud import point_cloud  # noqa: E402
+from services.object_finder.cloud import camera_key, point_cloud  # noqa: E402
 from services.object_finder.config import load_config  # noqa: E402
 from services.object_finder.finder import ObjectFinder as LocalFinder  # noqa: E402
 from services.object_finder.surface import find_surface  # noqa: E402
@@ -169,10 +169,13 @@ class Cell:
 
 def fit_cpu(info: CameraInfo, image: DepthImage) -> float:
     """CPU time [s] of object_finder's work on one image in this process (point cloud and a
-    find of everything): the fit's cost without the waiting a loaded machine adds."""
+    find of everything, the surface kept between images as the service does): the fit's cost
+    without the waiting a loaded machine adds."""
     start = time.process_time()
     eye = info.pose.pose.position
-    LOCAL.find(point_cloud(image, info), 0, eye=np.array([eye.x, eye.y, eye.z]))
+    LOCAL.find(
+        point_cloud(image, info), 0, eye=np.array([eye.x, eye.y, eye.z]), view=camera_key(info)
+    )
     return time.process_time() - start
 
 

@@ -57,6 +57,32 @@ def test_the_floor_alone_has_no_surface_and_a_flat_top_has() -> None:
     assert finder.find(top, 77).found_object_code == FindCode.OBJECT_CODE_NOT_RECOGNIZED
 
 
+def test_the_surface_is_kept_for_the_same_view_until_the_table_moves() -> None:
+    finder = ObjectFinder(load_object_catalogue(), load_config())
+    u, v = np.meshgrid(np.arange(600.0), np.arange(600.0))
+    xy = np.column_stack([0.5 + u.ravel() * 1e-3, -0.3 + v.ravel() * 1e-3])
+    noise = np.random.default_rng(3).normal(0.0, 0.001, len(xy))
+
+    def table(z: float, shift: float = 0.0) -> np.ndarray:
+        return np.column_stack([xy[:, 0] + shift, xy[:, 1], z + noise])
+
+    view = (0.8, 0.0, 1.5, 1.0, 0.0, 0.0, 0.0)
+    assert finder.find(table(0.775), 1002, view=view).surface_ht == pytest.approx(0.775, abs=2e-4)
+    kept = finder._kept
+    assert kept is not None
+    finder.find(table(0.775), 1002, view=view)
+    assert finder._kept is kept  # the same view and table: not fitted again
+    raised = finder.find(table(0.80), 1002, view=view)  # the table was raised: fitted anew
+    assert raised.surface_ht == pytest.approx(0.80, abs=2e-4) and finder._kept is not kept
+    kept = finder._kept
+    moved = finder.find(table(0.80, shift=0.1), 1002, view=view)  # slid by a sixth of its size
+    assert finder._kept is not kept
+    assert moved.object_pose is not None
+    assert moved.object_pose.pose.position.x == pytest.approx(0.8 + 0.1, abs=0.002)
+    finder.find(table(0.80, shift=0.1), 1002, view=(*view[:6], 1e-3))  # another view: refit
+    assert finder._kept is not None and finder._kept.key[0] != view
+
+
 def test_yaw_is_folded_by_the_symmetry() -> None:
     catalogue = load_object_catalogue()
     block, can = ObjectModel(catalogue[1000]), ObjectModel(catalogue[1001])

@@ -23,7 +23,7 @@ from schemas import keys
 from schemas.camera import CameraInfo, CameraInfoRequest, DepthImage, DepthRequest
 from schemas.codes import ErrorCode
 from schemas.object_finder import FindReply, FindRequest
-from services.object_finder.cloud import point_cloud
+from services.object_finder.cloud import camera_key, point_cloud
 from services.object_finder.clusters import WARM_UP
 from services.object_finder.config import load_config
 from services.object_finder.errors import BadImageError, BlindCameraError
@@ -68,6 +68,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             request.surface_ht,
             image.header.stamp,
             np.array([eye.x, eye.y, eye.z]),
+            camera_key(info),
         )
         log.debug(
             "object %d: image %.0f ms, fit %.0f ms: %s",

@@ -26,6 +26,24 @@ def _rays(
     return np.column_stack([((u - cx) / fx).ravel(), ((v - cy) / fy).ravel()])
 
 
+@lru_cache(maxsize=4)
+def _directions(
+    width: int,
+    height: int,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    rotation: tuple[float, ...],
+) -> NDArray[np.float64]:
+    """Per pixel, the ray in ``system_ref_frame`` per unit of depth, shape (h·w, 3), for the
+    camera's ``rotation`` (row-major 3 × 3): a point is its depth times this plus the camera's
+    position, one pass over the returns instead of a matrix product."""
+    rays = _rays(width, height, fx, fy, cx, cy)
+    optical = np.column_stack([rays, np.ones(len(rays))])
+    return np.ascontiguousarray(optical @ np.array(rotation).reshape(3, 3).T)
+
+
 def depth_array(image: DepthImage, info: CameraInfo) -> NDArray[np.uint16]:
     """The image's depths [units of ``depth_scale``] as a (height, width) array."""
     if image.encoding != DEPTH_ENCODING:
@@ -39,6 +57,27 @@ def depth_array(image: DepthImage, info: CameraInfo) -> NDArray[np.uint16]:
     if len(image.depth) != expected:
         raise BadImageError(f"depth image has {len(image.depth)} bytes; expected {expected}")
     return np.frombuffer(image.depth, dtype="<u2").reshape(info.height, info.width)
+
+
+def camera_key(info: CameraInfo) -> tuple[float, ...]:
+    """What identifies the camera's view: its pose [m, quaternion] and intrinsics [px]."""
+    pose = info.pose.pose
+    p, q = pose.position, pose.orientation
+    return (
+        p.x,
+        p.y,
+        p.z,
+        q.x,
+        q.y,
+        q.z,
+        q.w,
+        info.width,
+        info.height,
+        info.fx,
+        info.fy,
+        info.cx,
+        info.cy,
+    )
 
 
 def point_cloud(image: DepthImage, info: CameraInfo) -> Points:
@@ -56,7 +95,10 @@ def point_cloud(image: DepthImage, info: CameraInfo) -> Points:
             "everything too near)"
         )
     z = depth[seen].astype(np.float64) * info.depth_scale
-    rays = _rays(info.width, info.height, info.fx, info.fy, info.cx, info.cy)[seen]
-    camera = np.column_stack([rays * z[:, None], z])
     pose = tf.from_pose(info.pose.pose)
-    return camera @ pose[:3, :3].T + pose[:3, 3]
+    rotation = tuple(float(r) for r in pose[:3, :3].ravel())
+    directions = _directions(info.width, info.height, info.fx, info.fy, info.cx, info.cy, rotation)
+    points = directions[seen]
+    points *= z[:, None]
+    points += pose[:3, 3]
+    return points

@@ -27,6 +27,7 @@ class SurfaceConfig(msgspec.Struct, forbid_unknown_fields=True):
     inlier: Length
     min_points: Count
     max_tilt: Annotated[float, msgspec.Meta(ge=0.0, le=45.0)]
+    keep_tolerance: Fraction
 
 
 class SegmentConfig(msgspec.Struct, forbid_unknown_fields=True):

@@ -48,6 +48,16 @@ class Match:
     through: Array = field(default_factory=lambda: np.zeros((0, 2)))
 
 
+@dataclass(frozen=True)
+class _Kept:
+    """The surface last fitted, for which view and ``surface_ht``, and how many points lay on
+    it then."""
+
+    key: tuple[tuple[float, ...], float | None]
+    surface: Surface
+    support: int
+
+
 class ObjectFinder:
     """Finds the support surface and the catalogue's objects on it (robot-agnostic)."""
 
@@ -57,6 +67,7 @@ class ObjectFinder:
         self.models = {oid: ObjectModel(spec) for oid, spec in catalogue.items()}
         #: The heights [m] an object may rest at: the surface, or on top of a catalogue object.
         self._bases = (0.0, *sorted({m.height for m in self.models.values()}))
+        self._kept: _Kept | None = None
 
     def recognises(self, object_id: int) -> bool:
         """Whether ``object_id`` is 0 (everything), TABLE_SURFACE or a catalogue object."""
@@ -80,14 +91,17 @@ class ObjectFinder:
         surface_ht: float | None = None,
         stamp: float = 0.0,
         eye: Array | None = None,
+        view: tuple[float, ...] | None = None,
     ) -> FindReply:
         """Answer an object_finder request from ``points`` [m] in ``system_ref_frame``, seen at
         ``stamp`` [s, simulated] by a camera at ``eye`` (x, y, z) [m] in the same frame (None:
-        free space is only where the surface itself is seen)."""
+        free space is only where the surface itself is seen). ``view``: what identifies the
+        camera's view (:func:`.cloud.camera_key`); the surface is kept between requests of the
+        same view (None: fitted on every request)."""
         if not self.recognises(object_id):
             return self.unrecognised(object_id)
-        surface = find_surface(points, self.config.surface, surface_ht)
-        if surface is None:
+        located = self._locate(points, surface_ht, view)
+        if located is None:
             above = int(np.count_nonzero(points[:, 2] > self.config.surface.min_height))
             return FindReply(
                 int(FindCode.OBJECT_NOT_FOUND),
@@ -97,6 +111,7 @@ class ObjectFinder:
                     f"points, {above} of them above that height"
                 ),
             )
+        surface, xyh = located
         height = surface.height
         if object_id == ObjectId.TABLE_SURFACE:
             x, y, z = (float(v) for v in surface.centre)
@@ -107,7 +122,6 @@ class ObjectFinder:
                 message=f"surface at z {height:.3f} m ({surface.points} points)",
             )
         wanted = list(self.models.values()) if object_id == 0 else [self.models[object_id]]
-        xyh = self._resting_points(points, surface)
         viewpoint = None if eye is None else self._viewpoint(np.asarray(eye, float), surface)
         matches = self._match(wanted, xyh, viewpoint)
         found = [self._report(m, surface, stamp) for m in matches]
@@ -139,53 +153,96 @@ class ObjectFinder:
             message=f"found {len(found)} on the surface at z {height:.3f}: {names}",
         )
 
-    def _resting_points(self, points: Points, surface: Surface) -> Array:
+    def _resting_points(self, points: Points, surface: Surface) -> tuple[Array, int]:
         """(x, y, h) of the points over the surface's region, from just below it to
-        ``max_height`` above it."""
+        ``max_height`` above it; and how many of them lie on it (within ``inlier``)."""
         h = surface.heights(points)
         near = (h > -self.config.match.layer) & (h < self.config.segment.max_height)
         xyh = np.column_stack([points[near, :2], h[near]])
-        return xyh[surface.over(xyh)]
+        xyh = xyh[surface.over(xyh)]
+        return xyh, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
+
+    def _locate(
+        self, points: Points, surface_ht: float | None, view: tuple[float, ...] | None
+    ) -> tuple[Surface, Array] | None:
+        """The support surface and the points resting on it (:meth:`_resting_points`). The
+        surface fitted for the same ``view`` (the camera's pose and intrinsics) and
+        ``surface_ht`` is kept while the points on it stay within ``surface.keep_tolerance`` of
+        their number at its fit: a table that moved or changed height is fitted anew."""
+        kept = self._kept
+        if view is not None and kept is not None and kept.key == (view, surface_ht):
+            xyh, support = self._resting_points(points, kept.surface)
+            if abs(support - kept.support) <= self.config.surface.keep_tolerance * kept.support:
+                return kept.surface, xyh
+        self._kept = None
+        surface = find_surface(points, self.config.surface, surface_ht)
+        if surface is None:
+            return None
+        xyh, support = self._resting_points(points, surface)
+        if view is not None:
+            self._kept = _Kept((view, surface_ht), surface, support)
+        return surface, xyh
 
     @staticmethod
     def _viewpoint(eye: Array, surface: Surface) -> Array:
         """The camera's (x, y, h) [m] in surface coordinates."""
         return np.array([eye[0], eye[1], float(surface.heights(eye[None, :])[0])])
 
-    def _free(self, xyh: Array, base: float, top: float, viewpoint: Array | None) -> Array:
-        """Where the camera saw through the height ``top`` [m], (x, y) [m]: every ray to a point
-        lower than that crosses it on its way, so no top face can be there. Without a
-        ``viewpoint``, where the level ``base`` [m] itself shows (which misses the edges
-        hidden in an object's own shadow)."""
+    def _free(
+        self,
+        xyh: Array,
+        base: float,
+        top: float,
+        viewpoint: Array | None,
+        box: tuple[Array, Array],
+    ) -> Array:
+        """Where the camera saw through the height ``top`` [m], (x, y) [m] within ``box`` (its
+        low and high corners): every ray to a point lower than that crosses it on its way, so
+        no top face can be there. Without a ``viewpoint``, where the level ``base`` [m] itself
+        shows (which misses the edges hidden in an object's own shadow)."""
         layer = self.config.match.layer
+        low, high = box
         if viewpoint is None:
-            return xyh[np.abs(xyh[:, 2] - base) < layer, :2]
-        below = xyh[xyh[:, 2] < top - layer]
-        t = (viewpoint[2] - top) / (viewpoint[2] - below[:, 2])
-        return np.asarray(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]))
+            return _within(xyh[np.abs(xyh[:, 2] - base) < layer, :2], low, high)
+        h = xyh[:, 2]
+        # a ray to (x, y, h) crosses the height top at viewpoint + t·(point − viewpoint),
+        # t = (eye − top) / (eye − h) growing with h: only points in the box scaled about the
+        # viewpoint by 1 / t at both ends of h's range can land in the box
+        eye, lowest, highest = viewpoint[2], min(float(h.min()), -layer), top - layer
+        ends = [(eye - top) / (eye - lowest), (eye - top) / (eye - highest)]
+        corners = [viewpoint[:2] + (c - viewpoint[:2]) / t for t in ends for c in (low, high)]
+        reach_low, reach_high = np.min(corners, axis=0), np.max(corners, axis=0)
+        x, y = xyh[:, 0], xyh[:, 1]
+        keep = (h < highest) & (x >= reach_low[0]) & (x <= reach_high[0])
+        keep &= (y >= reach_low[1]) & (y <= reach_high[1])
+        below = xyh[keep]
+        t = (eye - top) / (eye - below[:, 2])
+        return _within(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]), low, high)
 
     def _match(
         self, models: list[ObjectModel], xyh: Array, viewpoint: Array | None = None
     ) -> list[Match]:
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
+        # the top layers and what is higher are all above the lowest top layer's bottom
+        lowest = min([seg.min_height, *(m.height - match_cfg.layer for m in self.models.values())])
+        raised = xyh[xyh[:, 2] > lowest]
         for base in self._bases:
             for model in models:
-                layer = np.abs(xyh[:, 2] - base - model.height) < match_cfg.layer
-                top = xyh[layer, :2]
+                layer = np.abs(raised[:, 2] - base - model.height) < match_cfg.layer
+                top = raised[layer, :2]
                 groups = clusters(top, 2 * seg.cell, seg.min_cluster_points)
                 if not groups:
                     continue
-                # where a top face at this height would have hidden what the camera saw
-                through = self._free(xyh, base, base + model.height, viewpoint)
                 # only what a placement over these points (or the fit's shift) can reach
                 reach = float(np.hypot(*model.half_extents[:2])) + match_cfg.border + seg.cell
                 reach += self.config.refine.max_shift
                 low, high = top.min(axis=0) - reach, top.max(axis=0) + reach
-                through = through[((through >= low) & (through <= high)).all(axis=1)]
+                # where a top face at this height would have hidden what the camera saw
+                through = self._free(xyh, base, base + model.height, viewpoint, (low, high))
                 free = cells(through, seg.cell)
-                higher = xyh[xyh[:, 2] > base + model.height + match_cfg.layer, :2]
-                above = cells(higher[((higher >= low) & (higher <= high)).all(axis=1)], seg.cell)
+                higher = raised[raised[:, 2] > base + model.height + match_cfg.layer, :2]
+                above = cells(_within(higher, low, high), seg.cell)
                 for group in groups:
                     found = search(model, top[group], free, seg.cell, match_cfg, above)
                     for candidate in found:
@@ -193,7 +250,9 @@ class ObjectFinder:
                         match = Match(model, placement, candidate.coverage)
                         match.through = self._near(match, through)
                         matches.append(match)
-        return [m for m in self._fit(matches, xyh) if not self._floating(m, xyh)]
+        level = xyh[np.abs(xyh[:, 2]) < match_cfg.layer]
+        body = raised[raised[:, 2] > seg.min_height]
+        return [m for m in self._fit(matches, body) if not self._floating(m, level)]
 
     def _near(self, match: Match, through: Array) -> Array:
         """Of the points ``through`` (x, y) [m] the camera saw through at the match's top face,
@@ -203,20 +262,24 @@ class ObjectFinder:
         )
         return through[match.model.inside_footprint(local, self.config.refine.max_shift)]
 
-    def _floating(self, match: Match, xyh: Array) -> bool:
-        """Whether the surface shows through the match's footprint (it does not rest on it)."""
+    def _floating(self, match: Match, level: Array) -> bool:
+        """Whether the surface shows through the match's footprint (it does not rest on it);
+        ``level``: the points (x, y, h) [m] at the surface's height."""
         model, cell = match.model, self.config.segment.cell
-        level = xyh[np.abs(xyh[:, 2]) < self.config.match.layer]
+        p, reach = match.placement, float(np.hypot(*match.model.half_extents[:2]))
+        level = _within(
+            level, np.array([p.x - reach, p.y - reach]), np.array([p.x + reach, p.y + reach])
+        )
         local = model.local(level, match.placement)
         under = level[model.inside_footprint(local, -SEE_THROUGH_INSET), :2]
         half = model.half_extents - SEE_THROUGH_INSET
         area = np.pi * half[0] ** 2 if model.round else 4.0 * half[0] * half[1]
         return occupied_cells(under, cell) > self.config.match.see_through * area / cell**2
 
-    def _fit(self, matches: list[Match], xyh: Array) -> list[Match]:
-        """Refine every match with the points nearer to it than to any other; keep the good."""
+    def _fit(self, matches: list[Match], body: Array) -> list[Match]:
+        """Refine every match with the points ``body`` (x, y, h) [m] above the surface nearer
+        to it than to any other; keep the good."""
         refine_cfg = self.config.refine
-        body = xyh[xyh[:, 2] > self.config.segment.min_height]
         if not matches or len(body) == 0:
             return []
         distances = np.full((len(matches), len(body)), np.inf)
@@ -248,3 +311,9 @@ class ObjectFinder:
         return FoundObject(
             match.model.spec.id, PoseStamped(pose, self._header(stamp)), match.fit_error
         )
+
+
+def _within(points: Array, low: Array, high: Array) -> Array:
+    """The points (x, y, ...) [m] whose x, y lie within the box of corners ``low``, ``high``."""
+    x, y = points[:, 0], points[:, 1]
+    return points[(x >= low[0]) & (x <= high[0]) & (y >= low[1]) & (y <= high[1])]

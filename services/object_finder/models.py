@@ -94,11 +94,13 @@ class ObjectModel:
         """Signed distance [m] of points in the object frame to its surface (< 0 inside)."""
         half = self.half_extents
         if self.round:
-            radial = np.hypot(local[:, 0], local[:, 1]) - half[0]
-            q = np.column_stack([radial, np.abs(local[:, 2]) - half[2]])
+            q = np.column_stack(
+                [np.hypot(local[:, 0], local[:, 1]) - half[0], np.abs(local[:, 2]) - half[2]]
+            )
         else:
             q = np.abs(local) - half
-        outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        out = np.maximum(q, 0.0)
+        outside = np.sqrt(np.einsum("ij,ij->i", out, out))
         return np.asarray(outside + np.minimum(q.max(axis=1), 0.0))
 
     def footprint_distance(self, local: Array) -> Array:

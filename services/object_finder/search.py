@@ -184,12 +184,11 @@ def _occupancy(
     grid = np.zeros(shape, dtype=float)
     if len(points) == 0:
         return grid
-    turned = np.column_stack(
-        [c * points[:, 0] + s * points[:, 1], -s * points[:, 0] + c * points[:, 1]]
-    )
-    index = np.floor((turned - origin) / cell + 0.5).astype(int)
-    keep = (index >= 0).all(axis=1) & (index < shape).all(axis=1)
-    grid[index[keep, 0], index[keep, 1]] = 1.0
+    x, y = points[:, 0], points[:, 1]
+    u = np.floor((c * x + s * y - origin[0]) / cell + 0.5).astype(np.intp)
+    v = np.floor((c * y - s * x - origin[1]) / cell + 0.5).astype(np.intp)
+    keep = (u >= 0) & (v >= 0) & (u < shape[0]) & (v < shape[1])
+    grid[u[keep], v[keep]] = 1.0
     return grid
 
 

@@ -44,10 +44,14 @@ class Surface:
 
     def over(self, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Which points (x, y) [m] lie over the seen region."""
-        index = np.floor((xy[:, :2] - self.origin) / REGION_CELL).astype(int)
-        inside = (index >= 0).all(axis=1) & (index < self.mask.shape).all(axis=1)
+        u = (xy[:, 0] - self.origin[0]) / REGION_CELL
+        v = (xy[:, 1] - self.origin[1]) / REGION_CELL
+        rows, columns = self.mask.shape
+        inside = (u >= 0.0) & (v >= 0.0) & (u < rows) & (v < columns)
+        # non-negative: truncation is the floor
+        flat = u[inside].astype(np.intp) * columns + v[inside].astype(np.intp)
         result = np.zeros(len(xy), dtype=bool)
-        result[inside] = self.mask[index[inside, 0], index[inside, 1]]
+        result[inside] = self.mask.ravel()[flat]
         return result
 
 

@@ -15,6 +15,7 @@ simulator's ground truth.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -45,6 +46,7 @@ from schemas.camera import CameraInfo, DepthImage  # noqa: E402
 from schemas.geometry import Pose  # noqa: E402
 from schemas.sim import SpawnModel  # noqa: E402
 from services.object_finder.cloud import camera_key, point_cloud  # noqa: E402
+from services.object_finder.clusters import WARM_UP  # noqa: E402
 from services.object_finder.config import load_config  # noqa: E402
 from services.object_finder.finder import ObjectFinder as LocalFinder  # noqa: E402
 from services.object_finder.surface import find_surface  # noqa: E402
@@ -60,6 +62,8 @@ GOALS = {"found": 0.99, "pos_p95": 0.002, "yaw_p95": 1.0, "touch_pos": 0.005, "t
 LATENCY_GOAL = 0.150  # [s]
 #: object_finder's method in this process, to time its CPU on the benchmark's images.
 LOCAL = LocalFinder(load_object_catalogue(), load_config())
+for _module in WARM_UP:  # as the service does once ready: the first timed fit imports none
+    importlib.import_module(_module)
 
 
 def yaw_of(pose: Pose) -> float:

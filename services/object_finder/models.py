@@ -121,3 +121,42 @@ class ObjectModel:
         return np.asarray(
             (np.abs(local[:, 0]) <= half[0] + grow) & (np.abs(local[:, 1]) <= half[1] + grow)
         )
+
+    def distance_gradient(self, local: Array) -> Array:
+        """The gradient of :meth:`signed_distance` at points in the object frame, shape (n, 3)
+        (unit vectors; a face's normal inside the solid)."""
+        half = self.half_extents
+        if self.round:
+            radial = np.hypot(local[:, 0], local[:, 1])
+            q = np.column_stack([radial - half[0], np.abs(local[:, 2]) - half[2]])
+            sign = np.column_stack([np.ones(len(local)), np.sign(local[:, 2])])
+        else:
+            q = np.abs(local) - half
+            sign = np.sign(local)
+        g = _box_gradient(q, sign)
+        if not self.round:
+            return g
+        unit = local[:, :2] / np.maximum(radial, 1e-12)[:, None]
+        return np.column_stack([g[:, 0:1] * unit, g[:, 1]])
+
+    def footprint_gradient(self, local: Array) -> Array:
+        """The gradient of :meth:`footprint_distance` in x, y, shape (n, 2)."""
+        half = self.half_extents
+        if self.round:
+            radial = np.hypot(local[:, 0], local[:, 1])
+            return np.asarray(local[:, :2] / np.maximum(radial, 1e-12)[:, None])
+        return _box_gradient(np.abs(local[:, :2]) - half[:2], np.sign(local[:, :2]))
+
+
+def _box_gradient(q: Array, sign: Array) -> Array:
+    """The gradient of a box's signed distance from its per-axis excess ``q`` = |l| − half and
+    the signs of l: outside, along the nearest point's offset; inside, the nearest face's normal."""
+    out = np.maximum(q, 0.0)
+    norm = np.sqrt(np.einsum("ij,ij->i", out, out))
+    outside = norm > 0.0
+    g = np.zeros_like(q)
+    g[outside] = out[outside] / norm[outside, None]
+    inner = ~outside
+    nearest = np.argmax(q[inner], axis=1)
+    g[np.flatnonzero(inner), nearest] = 1.0
+    return np.asarray(g * sign)

@@ -38,6 +38,28 @@ def refine(
         inside = np.maximum(-model.footprint_distance(model.local(flat, placement(params))), 0.0)
         return np.concatenate([distances(params), inside])
 
+    def jacobian(params: Array) -> Array:
+        # d local / d (x, y) is the turn's transpose, negated; d local / d yaw = (ly, −lx)
+        yaw = placement(params).yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+        local = model.local(xyh, placement(params))
+        g = model.distance_gradient(local)
+        rows = [
+            -c * g[:, 0] + s * g[:, 1],
+            -s * g[:, 0] - c * g[:, 1],
+            g[:, 0] * local[:, 1] - g[:, 1] * local[:, 0],
+        ]
+        flat_local = model.local(flat, placement(params))
+        active = model.footprint_distance(flat_local) < 0.0
+        f = -model.footprint_gradient(flat_local) * active[:, None]
+        flat_rows = [
+            -c * f[:, 0] + s * f[:, 1],
+            -s * f[:, 0] - c * f[:, 1],
+            f[:, 0] * flat_local[:, 1] - f[:, 1] * flat_local[:, 0],
+        ]
+        n = len(params)
+        return np.column_stack([np.concatenate([rows[k], flat_rows[k]]) for k in range(n)])
+
     x0 = np.array([start.x, start.y] if model.round else [start.x, start.y, start.yaw])
     scale = [0.01, 0.01] if model.round else [0.01, 0.01, 0.1]
     # the search is good to a cell and a yaw step: a box whose ends are hidden (behind a taller
@@ -50,6 +72,7 @@ def refine(
         fit = least_squares(
             residuals,
             x0,
+            jac=jacobian,
             loss="soft_l1",
             f_scale=config.loss_scale,
             x_scale=scale,

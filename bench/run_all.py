@@ -21,11 +21,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: Every service of a fleet, for bench/fork_share.py.
-FORK_SERVICES = (
-    "params", "frames", "manip_query", "executor", "gripper", "cart_move", "object_grabber",
-    "coordinator", "object_finder",
-)  # fmt: skip
 
 
 def run(name: str, argv: list[str], results: dict[str, object]) -> None:
@@ -102,11 +97,6 @@ def main() -> int:
     run(
         "many cells on one router",
         ["cells.py", *(["--quick"] if args.quick else [])],
-        results,
-    )
-    run(
-        "memory a fork server would share",
-        ["fork_share.py", "--copies", "2" if args.quick else "3", "--services", *FORK_SERVICES],
         results,
     )
     run(

@@ -135,16 +135,18 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             world.reset()
             publish_state()
 
-    last_hw: list[Any] = [None, -math.inf]  # the last hw/state published, and when [s, wall]
+    last_hw: HardwareState | None = None  # the last hw/state published ...
+    last_hw_at = -math.inf  # ... and when [s, wall clock]
 
     def publish_hw_state() -> None:
         """hw/state when it changed, and once a second while it does not (a heartbeat for a
         watcher that just subscribed; the latest is always a query away)."""
+        nonlocal last_hw, last_hw_at
         state = world.hardware_state()
         now = time.monotonic()
-        if state != last_hw[0] or now - last_hw[1] >= HW_STATE_HEARTBEAT:
+        if state != last_hw or now - last_hw_at >= HW_STATE_HEARTBEAT:
             hw_state.put(state)
-            last_hw[:] = [state, now]
+            last_hw, last_hw_at = state, now
 
     loop = SimLoop(world, parse_rate(args.rate), publish_state, publish_hw_state)
 

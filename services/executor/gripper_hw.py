@@ -170,6 +170,9 @@ class Fingers:
         self.joints = robot.gripper_joints
         self._multipliers = np.array(hardware.multipliers, dtype=float)
         self._offsets = np.array(hardware.offsets, dtype=float)
+        self._joint_list = list(self.joints)
+        self._multiplier_list = [float(m) for m in hardware.multipliers]
+        self._offset_list = [float(o) for o in hardware.offsets]
         self.target = hardware.max_gap
         self.max_effort = hardware.max_effort
         self.stalled = False
@@ -252,13 +255,21 @@ class Fingers:
 
     def gap(self) -> float:
         """Current gap between the pads [m] (exact for asymmetric fingers too)."""
-        q, _ = self.robot.measure(self.joints)
-        return float(np.mean((q - self._offsets) / self._multipliers))
+        return self.gap_and_speed()[0]
 
     def gap_speed(self) -> float:
         """Current gap rate [m/s] (positive: opening)."""
-        _, v = self.robot.measure(self.joints)
-        return float(np.mean(v / self._multipliers))
+        return self.gap_and_speed()[1]
+
+    def gap_and_speed(self) -> tuple[float, float]:
+        """Gap [m] and gap rate [m/s] from one joint-state read, in plain floats (this runs
+        every physics step: a numpy round trip for two joints cost more than the read)."""
+        states = self.client.getJointStates(self.robot.body, self._joint_list)
+        n = len(states)
+        pairs = list(zip(states, self._offset_list, self._multiplier_list, strict=True))
+        gap = sum((s[0] - o) / m for s, o, m in pairs)
+        speed = sum(s[1] / m for s, _, m in pairs)
+        return gap / n, speed / n
 
     def state(self) -> FingersState:
         """Gap [m], whether stalled on something, target [m] and whether still moving."""
@@ -312,9 +323,9 @@ class Fingers:
     def update(self, dt: float) -> None:
         """Refresh ``moving`` / ``stalled`` after a physics step of ``dt`` [s]."""
         self._since_command += dt
-        gap = self.gap()
+        gap, gap_speed = self.gap_and_speed()
         arrived = abs(gap - self.target) <= self.ARRIVED
-        still = abs(self.gap_speed()) < self.STOP_SPEED
+        still = abs(gap_speed) < self.STOP_SPEED
         self._still_for = self._still_for + dt if still else 0.0
         if self.stalled:
             # Latched: the object stays held while the gap keeps within STALL_SLIP of where the

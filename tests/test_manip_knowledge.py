@@ -35,6 +35,7 @@ from robots.catalogue import (
     load_gripper_catalogue,
     load_object_catalogue,
 )
+from robots.spec import FingersHardware, load_robot
 from schemas.codes import ErrorCode, GripperId, ObjectId, QueryCode, Strategy
 from schemas.geometry import Point, Pose, Quaternion
 from schemas.manip_query import ManipQueryReply, ManipQueryRequest
@@ -502,6 +503,17 @@ grasp_poses = []
     assert got == [((0.01, 0.0, 0.04), DOWN_X)]
     assert numbers(ask(1, 2002, 11, cats=cats)) == [((0.01, 0.0, 0.14), DOWN_X)]
     assert ask(4, 2002, 1, cats=cats) == ManipQueryReply(valid_reply=False)
+
+
+def test_baxters_capacity_is_what_its_holding_force_carries() -> None:
+    """The catalogue's capacity may not promise more than the fingers' friction grip holds, with a
+    factor 2 over gravity plus the hand's acceleration (~2 m/s² at the arm's limits)."""
+    hardware = load_robot("baxter").gripper_hardware
+    assert isinstance(hardware, FingersHardware) and hardware.holding_force is not None
+    grip = 2 * hardware.friction * hardware.holding_force  # [N], two pads
+    capacity = CATS.grippers[GripperId.RETHINK_ELECTRIC_GRIPPER_RT].capacity  # type: ignore[union-attr]
+    assert 2.0 * capacity * (9.81 + 2.0) <= grip
+    assert ask(4, ObjectId.TOY_BLOCK_ID, QueryCode.GRASP_STRATEGY_OPTIONS_QUERY).valid_reply
 
 
 def test_too_heavy_is_no_answer_not_an_error(tmp_path: Path) -> None:

@@ -81,6 +81,8 @@ BACKOFF_MAX = 8.0
 #: A service ready this long [s] before it exits has its restart count reset.
 STABLE_AFTER = 30.0
 TICK = 0.05
+#: How long the supervisor asks the router whether a token it saw deleted is still live [s].
+TOKEN_CHECK_TIMEOUT = 1.0
 
 
 class ServiceState(enum.StrEnum):
@@ -398,7 +400,7 @@ class Supervisor:
             elif svc.state in (ServiceState.READY, ServiceState.STALE):
                 if code is not None:
                     self._on_exit(svc, code)
-                elif svc.state == ServiceState.READY and not self._token_live(svc.name):
+                elif svc.state == ServiceState.READY and not self._token_still_live(svc.name):
                     self._set_state(svc, ServiceState.STALE, "process runs, liveliness token gone")
                 elif svc.state == ServiceState.STALE and self._token_live(svc.name):
                     self._set_state(svc, ServiceState.READY, "liveliness token is back")
@@ -675,6 +677,21 @@ class Supervisor:
     def _token_live(self, name: str) -> bool:
         with self._lock:
             return name in self._tokens
+
+    def _token_still_live(self, name: str) -> bool:
+        """Whether the token of ``name`` is live, asking the router when its DELETE was seen: a
+        restarted service's predecessor's DELETE may arrive after the successor's PUT (same
+        key), and must not turn the new process stale."""
+        if self._token_live(name):
+            return True
+        assert self._session is not None
+        key = keys.liveliness_key(self.name, name)
+        replies = self._session.liveliness().get(key, timeout=TOKEN_CHECK_TIMEOUT)
+        if not any(r.ok is not None for r in replies):
+            return False
+        with self._lock:
+            self._tokens.setdefault(name, time.monotonic())
+        return True
 
     def _token_since(self, name: str, since: float) -> float | None:
         """When [s, monotonic] the token of ``name`` came, if it came at ``since`` or later."""

@@ -10,6 +10,7 @@ client has picked and placed the block, a second screenshot must show the arm el
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import http.client
 import json
@@ -27,23 +28,31 @@ import msgspec
 import numpy as np
 import psutil
 import pytest
+import tornado.httpclient
+import tornado.websocket
+from conftest import shared_fleet
 from PIL import Image
 
 from compose.testing import Fleet, free_port
 from objectgrabber import example_task
 from objectgrabber import transforms as tf
 from objectgrabber.bus import codec
+from objectgrabber.bus.service import Service
 from objectgrabber.bus.session import open_client
 from objectgrabber.transforms import yaw_pose
+from objectgrabber.viewer.cloud import CloudSettings
 from objectgrabber.viewer.drawing import Drawing
 from objectgrabber.viewer.errors import ViewerBindError
 from objectgrabber.viewer.robot_model import RobotModel
 from objectgrabber.viewer.scene import Scene
+from objectgrabber.viewer.viewer import Viewer, load_fleet_spec
 from objectgrabber.viewer.web_server import SceneMemory, ViewerServer
 from objectgrabber.viewer.world_model import load_world_spec, model_shapes
 from robots.catalogue import load_object_catalogue
 from robots.spec import load_robot
 from robots.urdf import derived_urdf
+from schemas import keys
+from schemas.camera import CameraInfo, CameraInfoRequest
 from schemas.geometry import Header, PoseStamped
 from schemas.viewer import GoalKeyPoses, key_poses_key
 
@@ -287,9 +296,9 @@ def robot_screenshot(url: str, tmp: Path, name: str) -> np.ndarray:
 class ViewerProcess:
     """``grabber view`` in a subprocess with its output collected."""
 
-    def __init__(self, fleet: str, endpoint: str, port: int) -> None:
+    def __init__(self, fleet: str, endpoint: str, port: int, *extra: str) -> None:
         argv = [sys.executable, "-m", "objectgrabber.cli.main", "view", fleet]
-        argv += ["--port", str(port), "--connect", endpoint]
+        argv += ["--port", str(port), "--connect", endpoint, *extra]
         self.port = port
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
@@ -448,3 +457,133 @@ def test_drawing_shows_the_depth_cameras_frustum() -> None:
     centre = far.mean(axis=0) - np.asarray(world.camera.eye)
     assert np.allclose(np.cross(centre, axis), 0.0, atol=1e-5)
     assert np.linalg.norm(centre) == pytest.approx(1.3 * np.linalg.norm(axis), rel=1e-5)
+
+
+# ------------------------------------------------------------------ the point cloud
+
+
+def _post(port: int, path: str, origin: str | None = None) -> tuple[int, dict[str, Any]]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    try:
+        headers = {"Host": f"127.0.0.1:{port}", **({"Origin": origin} if origin else {})}
+        conn.request("POST", path, body=b"", headers=headers)
+        response = conn.getresponse()
+        body = response.read()
+        return response.status, json.loads(body) if body.startswith(b"{") else {}
+    finally:
+        conn.close()
+
+
+def scene_object(port: int, path: str, timeout: float) -> dict[str, Any]:
+    """The object a browser connecting now gets for scene node ``path`` (bounded)."""
+
+    async def read() -> dict[str, Any]:
+        request = tornado.httpclient.HTTPRequest(
+            f"ws://127.0.0.1:{port}/ws", headers={"Origin": f"http://127.0.0.1:{port}"}
+        )
+        conn = await asyncio.wait_for(tornado.websocket.websocket_connect(request), timeout)
+        try:
+            while True:
+                message = await asyncio.wait_for(conn.read_message(), timeout)
+                assert isinstance(message, bytes), f"the scene stream ended: {message!r}"
+                command = msgspec.msgpack.decode(message)
+                if command["type"] == "set_object" and command["path"] == path:
+                    result: dict[str, Any] = command["object"]
+                    return result
+        finally:
+            conn.close()
+
+    return asyncio.run(read())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+def test_view_cloud_draws_the_tables_top_from_the_fleets_depth_camera() -> None:
+    """``grabber view --cloud`` on the shared UR10 fleet: the scene gains a point cloud whose
+    points rest on the table top where the table is, and the page's button refreshes it."""
+    fleet = shared_fleet("ur10")
+    viewer = ViewerProcess(fleet.name, fleet.endpoint, free_port(), "--cloud")
+    try:
+        viewer.wait_url(30.0)
+        status = viewer.wait_status(
+            "the first point cloud", lambda s: (s["cloud"] or {}).get("count", 0) >= 1, 30.0
+        )
+        last = status["cloud"]["last"]
+        assert 0 < last["points"] <= 60_000 and last["returns"] > 100_000
+        assert last["points"] == -(-last["returns"] // last["step"])  # every step-th return
+        assert "point cloud #1:" in status["text"] and status["cloud"]["problem"] is None
+        obj = scene_object(viewer.port, "/objectgrabber/camera/cloud", 10.0)
+        attributes = obj["geometries"][0]["data"]["attributes"]
+        points = np.frombuffer(attributes["position"]["array"].data, np.float32).reshape(-1, 3)
+        colours = np.frombuffer(attributes["color"]["array"].data, np.uint8).reshape(-1, 3)
+        assert len(points) == len(colours) == last["points"]
+        table = load_world_spec("cafe_table").models[0]
+        assert table.name == "table"
+        [top] = [shape for shape in table.shapes if shape.name == "top"]
+        height = table.pose.xyz[2] + top.xyz[2] + top.size[2] / 2.0  # 0.775 m
+        half = np.asarray(top.size[:2]) / 2.0 - 0.02  # inside the edges
+        over = np.all(np.abs(points[:, :2] - np.add(table.pose.xyz[:2], top.xyz[:2])) < half, 1)
+        on_top = over & (np.abs(points[:, 2] - height) < 0.006)  # noise ~2.3 mm, 1 mm steps
+        print(f"cloud: {len(points)} points, {on_top.sum()} on the table top at {height} m")
+        assert on_top.sum() > 0.2 * len(points)
+        assert np.median(points[on_top, 2]) == pytest.approx(height, abs=0.002)
+        # the page asks for another from its own origin; another site may not
+        assert _post(viewer.port, "/cloud", "http://attacker.example")[0] == 403
+        code, reply = _post(viewer.port, "/cloud", f"http://127.0.0.1:{viewer.port}")
+        assert (code, reply["accepted"]) == (202, True)
+        viewer.wait_status("the refreshed point cloud", lambda s: s["cloud"]["count"] >= 2, 30.0)
+    finally:
+        code = viewer.stop()
+    assert code == 0, viewer.lines[-20:]
+
+
+def test_view_cloud_without_a_camera_or_with_a_silent_one_says_so_and_keeps_viewing(
+    bus: Any,
+) -> None:
+    """A world without [camera] (cafe_table_posts): the reason at once, no request. A camera
+    whose depth request never answers: the reason after the timeout; the page keeps serving and
+    the view keeps its status either way."""
+    spec = msgspec.structs.replace(load_fleet_spec("ur10"), world="cafe_table_posts")
+    blind = Viewer(bus.session, "nocamera", spec, port=0, cloud=CloudSettings(timeout=1.0))
+    try:
+        blind.start()
+        status = blind.status()
+        assert "cafe_table_posts' has no depth camera" in status["cloud"]["problem"]
+        assert "point cloud: world 'cafe_table_posts' has no depth camera" in status["text"]
+        assert blind.request_cloud()[0] is False
+        assert _post(blind.server.port, "/cloud")[0] == 409
+        assert _get(blind.server.port, "/")[0] == 200
+    finally:
+        blind.close()
+
+    fleet = "silentcamera"
+    world = load_world_spec("cafe_table")
+    assert world.camera is not None
+    info = CameraInfo(
+        640, 480, 525.0, 525.0, 319.5, 239.5, 0.001, 0.5, 4.0,
+        PoseStamped(tf.to_pose(tf.look_at(world.camera.eye, world.camera.target)), Header("world")),
+    )  # fmt: skip
+    held: list[Any] = []  # queries kept unanswered: the depth request runs into its timeout
+    camera_info: Service[CameraInfoRequest] = Service(
+        bus.session, keys.service_key(fleet, keys.CAMERA_INFO), CameraInfoRequest, lambda r: info
+    )
+    silent = bus.session.declare_queryable(keys.service_key(fleet, keys.CAMERA_DEPTH), held.append)
+    every = CloudSettings(every=1.0, timeout=1.0)  # periodic too: each request times out
+    viewer = Viewer(bus.session, fleet, load_fleet_spec("ur10"), port=0, cloud=every)
+    try:
+        viewer.start()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not viewer.status()["cloud"]["problem"]:
+            time.sleep(0.05)
+        problem = viewer.status()["cloud"]["problem"]
+        assert "the camera did not answer in 1 s" in problem, problem
+        assert held, "the depth request never reached the camera"
+        assert _post(viewer.server.port, "/cloud")[0] == 202  # asked again: the same answer
+        assert _get(viewer.server.port, "/status.json")[0] == 200
+        assert viewer.wait(0.1) is False  # the view goes on: no failure raised
+    finally:
+        viewer.close()
+        silent.undeclare()
+        camera_info.close()
+        for query in held:
+            query.drop()

@@ -19,6 +19,7 @@ from schemas import keys
 def cmd_view(args: argparse.Namespace) -> int:
     """Serve the 3D view of a fleet on 127.0.0.1 until interrupted."""
     # Imported here: the other commands need not load pinocchio, coal and meshcat.
+    from objectgrabber.viewer.cloud import MIN_PERIOD, CloudSettings
     from objectgrabber.viewer.errors import ViewerBindError, ViewerError
     from objectgrabber.viewer.viewer import Viewer, load_fleet_spec
     from objectgrabber.viewer.world_model import load_world_spec
@@ -41,10 +42,23 @@ def cmd_view(args: argparse.Namespace) -> int:
         except ViewerError as exc:
             raise CliExit(EXIT_USAGE, str(exc)) from exc
         spec = msgspec.structs.replace(spec, world=args.world)
+    cloud = None
+    if args.cloud or args.cloud_every is not None:
+        if args.cloud_every is not None and not args.cloud_every >= MIN_PERIOD:
+            raise CliExit(EXIT_USAGE, f"--cloud-every takes at least {MIN_PERIOD:g} s")
+        if not args.cloud_timeout > 0:
+            raise CliExit(EXIT_USAGE, "--cloud-timeout takes a positive number of seconds")
+        cloud = CloudSettings(every=args.cloud_every, timeout=args.cloud_timeout)
     with session(args) as s:
         try:
             viewer = Viewer(
-                s, fleet, spec, port=args.port, update_rate=args.rate, poll_rate=args.poll_rate
+                s,
+                fleet,
+                spec,
+                port=args.port,
+                update_rate=args.rate,
+                poll_rate=args.poll_rate,
+                cloud=cloud,
             )
         except ViewerError as exc:
             raise CliExit(EXIT_ERROR_REPLY, str(exc)) from exc
@@ -78,7 +92,8 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
         help="live 3D view of a fleet in the browser (127.0.0.1 only)",
         description="Serve a live 3D view of FLEET on http://127.0.0.1:PORT: the robot from "
         "its joint states, the table and objects from the simulator, the generic gripper "
-        "frame, every model's frame and the current goal's key poses when published.",
+        "frame, every model's frame and the current goal's key poses when published; with "
+        "--cloud the depth camera's point cloud, refreshed on request.",
     )
     p.add_argument("fleet", help="fleet name (keys grabber/FLEET/)")
     p.add_argument(
@@ -103,6 +118,25 @@ def add_parsers(sub: Any, common: argparse.ArgumentParser) -> None:
         type=float,
         default=5.0,
         help="model-pose queries to the simulator per second (default 5)",
+    )
+    p.add_argument(
+        "--cloud",
+        action="store_true",
+        help="draw the depth camera's point cloud (one camera/depth image, at most 60 000 "
+        "points coloured by height) at start; the page's button or key c refreshes it",
+    )
+    p.add_argument(
+        "--cloud-every",
+        type=float,
+        metavar="S",
+        help="also refresh the point cloud every S seconds (implies --cloud; at least 0.5)",
+    )
+    p.add_argument(
+        "--cloud-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="longest wait for a depth image [s] (default 10)",
     )
     p.add_argument("--log-level", default="WARNING", help="logging level (default WARNING)")
     p.set_defaults(func=cmd_view)

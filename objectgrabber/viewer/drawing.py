@@ -2,8 +2,10 @@
 
 Scene paths (all under ``/objectgrabber``): ``robot/<link>`` (one node per link, placed in
 ``world``, its visuals under it), ``world/<model>`` (shapes and the model's frame),
-``frames/<frame>`` (the generic gripper frame) and ``goal/<pose>`` (the current object_grabber
-goal: ``object`` with a translucent copy of the object, ``approach``, ``grasp``, ``depart``).
+``frames/<frame>`` (the generic gripper frame), ``camera/frustum`` and ``camera/cloud`` (the
+depth camera's view and, on request, its point cloud) and ``goal/<pose>`` (the current
+object_grabber goal: ``object`` with a translucent copy of the object, ``approach``, ``grasp``,
+``depart``).
 The camera looks at the work area from the front right, like ``grabber sim snapshot``.
 """
 
@@ -28,6 +30,11 @@ ROOT = "/objectgrabber"
 FRUSTUM_REACH = 1.3
 #: Colour of the frustum's lines (RGBA).
 FRUSTUM_COLOUR = (0.1, 0.6, 0.9, 1.0)
+#: Width of a drawn point of the depth camera's cloud [m] (a pixel covers ~2 mm on the table;
+#: the cloud keeps every 5th to 6th return).
+CLOUD_POINT_SIZE = 0.005
+#: Scene path of the point cloud.
+CLOUD_PATH = f"{ROOT}/camera/cloud"
 #: Camera position and the point it looks at, in ``world`` [m].
 CAMERA_EYE = (1.25, -1.45, 1.5)
 CAMERA_TARGET = (0.35, -0.05, 0.95)
@@ -121,6 +128,13 @@ class Drawing:
             points += [pose[:3, 3], corner, corner, corners[(k + 1) % 4]]
         self.scene.set_object(
             f"{ROOT}/camera/frustum", shapes.line_segments(np.array(points), FRUSTUM_COLOUR)
+        )
+
+    def draw_cloud(self, points: NDArray[np.float32], colours: NDArray[np.uint8]) -> int:
+        """The depth camera's point cloud (``points`` N×3 [m] in ``world``, RGB 0-255 each)
+        at :data:`CLOUD_PATH`, replacing the last one; returns its message's size [bytes]."""
+        return self.scene.set_object(
+            CLOUD_PATH, shapes.points(points, colours, CLOUD_POINT_SIZE), np.eye(4)
         )
 
     def draw_robot(self) -> int:

@@ -25,3 +25,7 @@ class ViewerModelError(ViewerError):
 
 class ViewerAssetError(ViewerError):
     """The bundled web client (meshcat's JavaScript viewer) is missing from the installation."""
+
+
+class ViewerCameraError(ViewerError):
+    """The point cloud could not be had: no depth camera answered, or its image is unusable."""

@@ -37,17 +37,21 @@ class Scene:
     def __init__(self, sink: Sink) -> None:
         self._sink = sink
 
-    def _send(self, kind: CommandKind, path: str, command: dict[str, Any], prop: str = "") -> None:
-        self._sink(kind, path, _ENCODER.encode(command), prop)
+    def _send(self, kind: CommandKind, path: str, command: dict[str, Any], prop: str = "") -> int:
+        data = _ENCODER.encode(command)
+        self._sink(kind, path, data, prop)
+        return len(data)
 
     def set_object(
         self, path: str, obj: SceneObject, pose: NDArray[np.float64] | None = None
-    ) -> None:
-        """Hang ``obj`` on node ``path``; ``pose`` (4×4) places the node in its parent."""
+    ) -> int:
+        """Hang ``obj`` on node ``path``; ``pose`` (4×4) places the node in its parent.
+        Returns the size of the object's message [bytes]."""
         path = _path(path)
-        self._send("set_object", path, {"type": "set_object", "object": obj, "path": path})
+        size = self._send("set_object", path, {"type": "set_object", "object": obj, "path": path})
         if pose is not None:
             self.set_transform(path, pose)
+        return size
 
     def set_transform(self, path: str, matrix: NDArray[np.float64]) -> None:
         """Place node ``path`` in its parent by a 4×4 transform (translation in metres)."""

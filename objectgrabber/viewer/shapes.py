@@ -28,6 +28,7 @@ from objectgrabber.viewer.mesh_loader import load_triangles
 AXIS_COLOURS = ((0.9, 0.1, 0.1, 1.0), (0.1, 0.75, 0.1, 1.0), (0.1, 0.25, 0.95, 1.0))
 
 #: msgpack extension codes of meshcat's typed arrays.
+_UINT8_ARRAY = 0x12
 _UINT32_ARRAY = 0x16
 _FLOAT32_ARRAY = 0x17
 
@@ -39,17 +40,19 @@ def _uuid() -> str:
 
 
 def _typed_array(values: NDArray[Any], item_size: int) -> dict[str, Any]:
-    """A three.js buffer attribute: float32 (positions) or uint32 (indices) in meshcat's
-    msgpack typed-array extension."""
+    """A three.js buffer attribute: float32 (positions), uint32 (indices) or uint8 (colours,
+    normalised: 255 is 1.0) in meshcat's msgpack typed-array extension."""
     if values.dtype == np.float32:
         kind, code = "Float32Array", _FLOAT32_ARRAY
+    elif values.dtype == np.uint8:
+        kind, code = "Uint8Array", _UINT8_ARRAY
     else:
         kind, code = "Uint32Array", _UINT32_ARRAY
     return {
         "itemSize": item_size,
         "type": kind,
         "array": msgspec.msgpack.Ext(code, np.ascontiguousarray(values).tobytes()),
-        "normalized": False,
+        "normalized": values.dtype == np.uint8,
     }
 
 
@@ -157,6 +160,22 @@ def grid(
     return line_segments(np.asarray(points, dtype=np.float32), rgba)
 
 
+def _unlit(kind: str, geometry: dict[str, Any], mat: dict[str, Any]) -> SceneObject:
+    """An object of three.js type ``kind`` (``LineSegments``, ``Points``) at its frame."""
+    return {
+        "metadata": {"version": 4.5, "type": "Object"},
+        "geometries": [geometry],
+        "materials": [mat],
+        "object": {
+            "uuid": _uuid(),
+            "type": kind,
+            "geometry": geometry["uuid"],
+            "material": mat["uuid"],
+            "matrix": [float(v) for v in np.eye(4).flatten()],
+        },
+    }
+
+
 def line_segments(points: NDArray[np.float32], rgba: Sequence[float]) -> SceneObject:
     """Lines between ``points`` N×3 [m] taken two by two (N even)."""
     positions = np.ascontiguousarray(points, dtype=np.float32)
@@ -166,18 +185,30 @@ def line_segments(points: NDArray[np.float32], rgba: Sequence[float]) -> SceneOb
         "data": {"attributes": {"position": _typed_array(positions, 3)}},
     }
     mat = {"uuid": _uuid(), "type": "LineBasicMaterial", "color": hex_colour(rgba)}
-    return {
-        "metadata": {"version": 4.5, "type": "Object"},
-        "geometries": [geometry],
-        "materials": [mat],
-        "object": {
-            "uuid": _uuid(),
-            "type": "LineSegments",
-            "geometry": geometry["uuid"],
-            "material": mat["uuid"],
-            "matrix": [float(v) for v in np.eye(4).flatten()],
+    return _unlit("LineSegments", geometry, mat)
+
+
+def points(positions: NDArray[np.float32], colours: NDArray[np.uint8], size: float) -> SceneObject:
+    """A point cloud: ``positions`` N×3 [m], one RGB colour [0-255] each, drawn as squares
+    ``size`` [m] wide (smaller with distance), as meshcat's ``PointCloud`` lowers it."""
+    geometry = {
+        "uuid": _uuid(),
+        "type": "BufferGeometry",
+        "data": {
+            "attributes": {
+                "position": _typed_array(np.ascontiguousarray(positions, dtype=np.float32), 3),
+                "color": _typed_array(np.ascontiguousarray(colours, dtype=np.uint8), 3),
+            }
         },
     }
+    mat = {
+        "uuid": _uuid(),
+        "type": "PointsMaterial",
+        "color": 0xFFFFFF,
+        "size": float(size),
+        "vertexColors": 2,
+    }
+    return _unlit("Points", geometry, mat)
 
 
 def mesh_file(path: Path, rgba: Sequence[float]) -> SceneObject:

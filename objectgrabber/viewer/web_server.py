@@ -4,7 +4,8 @@ It listens on ``127.0.0.1`` (never on all interfaces, unlike meshcat's stock ser
 requests whose ``Host`` is not this loopback address (DNS rebinding) and websockets from other
 origins, and runs Tornado's event loop in its own thread. Scene commands submitted from any
 thread are broadcast to every open websocket and remembered, so a browser that connects later
-gets the whole scene first.
+gets the whole scene first. ``POST /cloud`` (the page's point cloud button, from its own origin
+only) asks the viewer for a new point cloud.
 """
 
 from __future__ import annotations
@@ -124,6 +125,35 @@ class _StatusHandler(tornado.web.RequestHandler):
         self.write(json.dumps(self._status()))
 
 
+#: What ``POST /cloud`` calls: (accepted, message).
+CloudRequest = Callable[[], tuple[bool, str]]
+
+
+class _CloudHandler(tornado.web.RequestHandler):
+    """``POST /cloud``: a new point cloud, asked by the page (same origin; no body)."""
+
+    def initialize(self, on_cloud: CloudRequest | None, hosts: frozenset[str]) -> None:
+        self._on_cloud = on_cloud
+        self._hosts = hosts
+
+    def prepare(self) -> None:
+        _check_host(self, self._hosts)
+        origin = self.request.headers.get("Origin")
+        if origin is not None and origin.removeprefix("http://") not in self._hosts:
+            raise tornado.web.HTTPError(403, "the point cloud is asked from the viewer's page only")
+
+    def post(self) -> None:
+        self.set_header("Content-Type", "application/json")
+        self.set_header("Cache-Control", "no-store")
+        if self._on_cloud is None:
+            self.set_status(404)
+            self.write(json.dumps({"accepted": False, "message": "the point cloud is off"}))
+            return
+        accepted, message = self._on_cloud()
+        self.set_status(202 if accepted else 409)
+        self.write(json.dumps({"accepted": accepted, "message": message}))
+
+
 class _NoIconHandler(tornado.web.RequestHandler):
     """``/favicon.ico``: no icon, and no 404 in the log for the browser's automatic request."""
 
@@ -163,9 +193,16 @@ class _SocketHandler(tornado.websocket.WebSocketHandler):
 class ViewerServer:
     """The HTTP and websocket server of one viewer, on ``127.0.0.1:port`` (0: any free port)."""
 
-    def __init__(self, page: str, status: Callable[[], dict[str, Any]], port: int = 0) -> None:
+    def __init__(
+        self,
+        page: str,
+        status: Callable[[], dict[str, Any]],
+        port: int = 0,
+        on_cloud: CloudRequest | None = None,
+    ) -> None:
         self._page = page
         self._status = status
+        self._on_cloud = on_cloud
         self._requested_port = port
         self.port = port
         self._memory = SceneMemory()
@@ -204,6 +241,7 @@ class ViewerServer:
             [
                 (r"/", _PageHandler, {"page": self._page, "hosts": hosts}),
                 (r"/status\.json", _StatusHandler, {"status": self._status, "hosts": hosts}),
+                (r"/cloud", _CloudHandler, {"on_cloud": self._on_cloud, "hosts": hosts}),
                 (
                     r"/static/(main\.min\.js)",
                     _StaticHandler,

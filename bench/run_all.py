@@ -5,8 +5,9 @@ in one JSON file (default ``out/bench.json``).
 
 ``--quick`` runs fewer repetitions, 20 random pick-and-places in sequence per robot (one seed)
 instead of 200 for each of two seeds, 20 / 10
-perception scenes instead of 100 / 30, 20 obstacle scenes per robot instead of 100 and 20
-coordinator trials instead of 500, and 40 s windows of the many-cells
+perception scenes instead of 100 / 30, 10 viewer point clouds instead of 30, 20 obstacle
+scenes per robot instead of 100 and 20 coordinator trials instead of 500, and 40 s windows of
+the many-cells
 benchmark instead of 90 s and 2 fleets' worth of services forked instead of 3.
 """
 
@@ -92,6 +93,11 @@ def main() -> int:
             "--clutter",
             "10" if args.quick else "30",
         ],
+        results,
+    )
+    run(
+        "the viewer's point cloud: depth, deprojection, encoding",
+        ["viewer_cloud.py", "--n", "10" if args.quick else "30"],
         results,
     )
     run(

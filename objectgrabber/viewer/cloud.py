@@ -143,8 +143,8 @@ class CloudSource:
             info = pending.result()
         except NoServiceError as exc:
             raise ViewerCameraError(
-                f"no depth image: nothing answered on {exc.key!r} in {self._timeout:g} s (is "
-                "the fleet up, and does the world it was started with have a [camera]?)"
+                f"no depth image: nothing answered on {exc.key!r} (is the fleet up, and does "
+                "the world it was started with have a [camera]?)"
             ) from exc
         except ServiceError as exc:
             if exc.message != ZENOH_TIMEOUT:

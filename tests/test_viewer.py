@@ -193,6 +193,8 @@ def test_view_command_refuses_bad_fleet_names_and_unknown_fleet_files() -> None:
     assert main(["view", "bad/name"]) == 2
     assert main(["view", "no_such_fleet", "--port", "0"]) == 2
     assert main(["view", "ur10", "--world", "no_such_world", "--port", "0"]) == 2
+    assert main(["view", "ur10", "--cloud-every", "0.1", "--port", "0"]) == 2  # under 0.5 s
+    assert main(["view", "ur10", "--cloud", "--cloud-timeout", "0", "--port", "0"]) == 2
 
 
 def test_view_without_a_fleet_says_so_and_stops_cleanly_on_repeated_signals(bus: Any) -> None:

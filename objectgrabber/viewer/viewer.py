@@ -251,6 +251,9 @@ class Viewer:
         try:
             cloud = self._cloud_source.fetch()
         except ViewerCameraError as exc:
+            if self._stop.is_set():  # closing: the request was cut short, nobody is looking
+                log.debug("viewer: point cloud at close: %s", exc)
+                return None
             with self._cloud_lock:
                 changed = self._cloud_state["problem"] != str(exc)
                 self._cloud_state["problem"] = str(exc)

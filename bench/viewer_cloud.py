@@ -1,15 +1,15 @@
 """The viewer's point cloud (``grabber view --cloud``): what one cloud costs, on a real fleet.
 
-Starts the UR10 fleet (``--rate max``) and builds ``--n`` clouds in this process as the viewer
-does (:class:`objectgrabber.viewer.cloud.CloudSource`, then the meshcat message of
-:func:`objectgrabber.viewer.shapes.points`), timing each phase: ``depth`` (``camera/info`` and
-``camera/depth``, request to reply), ``deproject`` (pixels to coloured points in world) and
-``encode`` (scene object and msgpack). Baseline, interleaved in the same run: a bare
-``camera/depth`` call, what object_finder pays for its image. Figures: median and p95 [ms],
-CPU time of this process a cloud (decoding the reply, deprojecting, encoding), message size,
-points kept.
+Starts the UR10 fleet (``--robot baxter``: Baxter's) at ``--rate max`` and builds ``--n``
+clouds in this process as the viewer does (:class:`objectgrabber.viewer.cloud.CloudSource`,
+then the meshcat message of :func:`objectgrabber.viewer.shapes.points`), timing each phase:
+``depth`` (``camera/info`` and ``camera/depth``, request to reply), ``deproject`` (pixels to
+coloured points in world) and ``encode`` (scene object and msgpack). Baseline, interleaved in
+the same run: a bare ``camera/depth`` call, what object_finder pays for its image. Figures:
+median and p95 [ms], CPU time of this process a cloud (decoding the reply, deprojecting,
+encoding), message size, points kept.
 
-    python bench/viewer_cloud.py [--n 30] [--json out.json]
+    python bench/viewer_cloud.py [--robot ur10] [--n 30] [--json out.json]
 """
 
 from __future__ import annotations
@@ -49,14 +49,15 @@ def stats(values: list[float]) -> dict[str, float]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--robot", default="ur10", help="fleet file to start (default ur10)")
     parser.add_argument("--n", type=int, default=30, help="clouds to build (default 30)")
     parser.add_argument("--json", help="write the figures there")
     args = parser.parse_args()
     name = f"bench_cloud_{os.getpid()}"
-    with Fleet("ur10", name=name, overrides={"executor.rate": "max"}) as fleet:
+    with Fleet(args.robot, name=name, overrides={"executor.rate": "max"}) as fleet:
         session = open_client([fleet.endpoint])
         try:
-            frames = FrameTree(load_robot("ur10").frames)
+            frames = FrameTree(load_robot(args.robot).frames)
             source = CloudSource(session, name, lambda frame: frames.lookup("world", frame))
             camera = ObjectFinder(session, name)
             encoder = msgspec.msgpack.Encoder()
@@ -103,6 +104,7 @@ def main() -> int:
     load = os.getloadavg()
     summary = {k: stats(v) for k, v in phases.items()}
     figures = {
+        "robot": args.robot,
         "clouds": args.n,
         "phases_ms": summary,
         "first_ms": first,
@@ -117,7 +119,7 @@ def main() -> int:
         "load_average": [round(x, 2) for x in load],
     }
     total = summary["total"]
-    print(f"viewer point cloud, UR10 world, {args.n} clouds (load {load[0]:.2f} {load[1]:.2f})")
+    print(f"viewer point cloud, {args.robot}, {args.n} clouds (load {load[0]:.2f} {load[1]:.2f})")
     print(f"{'phase':<12} {'median ms':>10} {'p95 ms':>8}")
     for phase, figure in summary.items():
         print(f"{phase:<12} {figure['median']:>10} {figure['p95']:>8}")

@@ -26,6 +26,11 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     motion grasps or places: only the model found there may touch the gripper (and, held, the
     surface it is put on); without it any movable model may touch the gripper near a straight
     line's ends.
+
+    ``then`` (planning commands only) plans more motions in the same request, each from the end
+    of the one before (their ``q_start`` empty, no ``then`` of their own), against the same
+    scene: one round trip and one scene query for a task's motions. The result's ``plans``
+    holds each motion's result in order; see :class:`CartMoveResult`.
     """
 
     command_code: int
@@ -38,10 +43,17 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     plan_id: str = ""
     planning_budget: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 1.0
     object_pose: PoseStamped | None = None
+    then: list[CartMoveGoal] = []
 
 
 class CartMoveResult(msgspec.Struct):
-    """A cart_move result; ``computed_arrival_time`` [s] is the plan's duration."""
+    """A cart_move result; ``computed_arrival_time`` [s] is the plan's duration.
+
+    For a goal with ``then``: ``plans`` holds one result per motion planned, in order (the
+    ones before a failure when a motion fails: ``len(plans)`` is the failed motion's index);
+    on success ``plan_id`` is the chain ``"a+b+…"`` (executable as it is), the duration their
+    sum, ``q_arm`` and ``current_pose_gripper`` the last motion's end. Empty otherwise.
+    """
 
     return_code: int
     message: str = ""
@@ -49,6 +61,7 @@ class CartMoveResult(msgspec.Struct):
     computed_arrival_time: float = 0.0
     q_arm: list[float] = []
     current_pose_gripper: PoseStamped | None = None
+    plans: list[CartMoveResult] = []
 
 
 class CartMoveFeedback(msgspec.Struct):

@@ -6,18 +6,22 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 from conftest import FleetHandle, joint_states, joints_after, run_cli, shared_fleet
 
+from objectgrabber import transforms as tf
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
+from objectgrabber.sdk import SimClient
 from objectgrabber.sdk.arm import ArmMotionCommander
 from objectgrabber.sdk.errors import MotionFailed
 from robots.spec import load_robot
 from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import CartCommand, CartReturn, GoalStatus
 from schemas.geometry import Header, Point, Pose, PoseStamped, Quaternion
+from schemas.sim import SpawnModel
 from schemas.trajectory import JointState
 from services.cart_move.kinematics import arm_kinematics
 
@@ -133,6 +137,84 @@ def test_a_chain_of_plans_runs_as_one_trajectory(
     )
     back = arm.plan_move_to_waiting_pose()
     arm.execute_planned_path(back.plan_id)
+
+
+def chain(*goals: CartMoveGoal) -> CartMoveGoal:
+    """One request planning ``goals`` one from the other's end (``then``)."""
+    return msgspec.structs.replace(goals[0], then=list(goals[1:]))
+
+
+def test_a_task_planned_in_one_request(fleet: FleetHandle, arm: ArmMotionCommander) -> None:
+    """``then`` plans the motions of a task in one request, each from the end of the one
+    before: the result lists them and its plan id runs them as one chain; a motion that fails
+    ends the chain with its code and the motions before it; bad chains are refused."""
+    above, down = stamped(0.55, -0.3, 1.0), stamped(0.55, -0.3, 0.92)
+    joint = CartMoveGoal(CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE, above)
+    line = CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, down)
+    back = CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, above)
+    task = arm.send(chain(joint, line, back))
+    assert [p.return_code for p in task.plans] == [0, 0, 0]
+    assert task.plan_id == "+".join(p.plan_id for p in task.plans)
+    assert task.computed_arrival_time == pytest.approx(
+        sum(p.computed_arrival_time for p in task.plans)
+    )
+    assert task.q_arm == task.plans[-1].q_arm
+    # the same motions planned one request each, chained by q_start, end alike
+    first = arm.plan_jspace_path_current_to_cart_gripper_pose(above)
+    second = arm.plan_path_current_to_goal_gripper_pose(down, q_start=first.q_arm)
+    assert task.plans[0].q_arm == pytest.approx(first.q_arm, abs=1e-9)
+    assert task.plans[1].q_arm == pytest.approx(second.q_arm, abs=1e-9)
+    c = raw(fleet)
+    through_table = CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ, arm_dp=[0, 0, -0.4])
+    failed = c.run(chain(joint, through_table, back), timeout=30).result
+    assert failed.return_code == CartReturn.PATH_NOT_VALID
+    assert "motion 2 of 3" in failed.message and "table" in failed.message
+    assert len(failed.plans) == 1 and failed.plans[0].return_code == 0
+    refusals = [
+        (chain(joint, CartMoveGoal(CartCommand.GET_Q_DATA)), "not a planning command"),
+        (chain(joint, msgspec.structs.replace(line, q_start=first.q_arm)), "leave its q_start"),
+        (chain(CartMoveGoal(CartCommand.EXECUTE_PLANNED_PATH), line), "then chains planning"),
+        (chain(joint, stamped_line(0.55, -0.3, 0.92, "nowhere")), "motion 2 of 2"),
+    ]
+    for goal, message in refusals:
+        result = c.run(goal, timeout=30).result
+        assert result.return_code != CartReturn.SUCCESS and message in result.message, result
+    q_before = arm.get_q_data()
+    done = arm.execute_planned_path(task.plan_id)  # nothing moved before: the chain runs
+    assert done.q_arm == pytest.approx(task.q_arm, abs=0.01)
+    assert q_before != pytest.approx(done.q_arm, abs=0.01)
+    arm.execute_planned_path(arm.plan_move_to_waiting_pose().plan_id)
+
+
+def stamped_line(x: float, y: float, z: float, frame: str) -> CartMoveGoal:
+    return CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, stamped(x, y, z, frame))
+
+
+def test_a_model_spawned_between_two_requests_is_checked(
+    fleet: FleetHandle, arm: ArmMotionCommander
+) -> None:
+    """Every planning request checks against the world as it is then: a box spawned across a
+    descent planned a moment before makes the same request (one or several motions) fail,
+    naming the box; deleted, the descent plans again."""
+    above = CartMoveGoal(
+        CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE, stamped(0.6, -0.25, 1.0)
+    )
+    down = CartMoveGoal(CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ, arm_dp=[0.0, 0.0, -0.1])
+    free = arm.send(chain(above, down))
+    alone = msgspec.structs.replace(down, q_start=free.plans[0].q_arm)
+    assert arm.send(alone).return_code == 0
+    sim = SimClient(fleet.session, fleet.name)
+    lid = SpawnModel("lid", "box", [0.2, 0.2, 0.02], 0.0, tf.yaw_pose(0.6, -0.25, 0.94, 0.0))
+    sim.spawn_model(lid)  # wider than the open fingers: the descent cannot straddle it
+    try:
+        c = raw(fleet)
+        for goal in (chain(above, down), alone):
+            blocked = c.run(goal, timeout=30).result
+            assert blocked.return_code == CartReturn.PATH_NOT_VALID, blocked
+            assert "lid" in blocked.message, blocked.message
+    finally:
+        sim.delete_model("lid")
+    assert arm.send(chain(above, down)).return_code == 0
 
 
 def test_speed_factor_and_time_rescale(fleet: FleetHandle, arm: ArmMotionCommander) -> None:

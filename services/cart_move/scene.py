@@ -2,8 +2,9 @@
 the intended contacts (docs/interfaces.md, cart_move).
 
 * Obstacles are every model in the simulator but the robot, spawned ones included, by part at
-  their live poses (``sim/list_models`` details, asked for every plan), and the world file's
-  floor. What the gripper holds moves with the tool instead.
+  their live poses (``sim/list_models`` details, asked for every planning request: the motions
+  of one request share it), and the world file's floor. What the gripper holds moves with the
+  tool instead.
 * The held object comes from the gripper hardware (the vacuum names it; stalled fingers hold the
   movable model nearest the tool).
 * Straight lines may touch near their start or end: with a goal's ``object_pose``, the gripper

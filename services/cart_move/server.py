@@ -15,7 +15,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -41,7 +41,7 @@ from schemas.trajectory import (
 )
 from services.cart_move.errors import MotionError, PlanningTimeoutError
 from services.cart_move.planner import CollisionQuery, CollisionSource, MotionPlanner, Plan
-from services.cart_move.scene import Scene
+from services.cart_move.scene import Scene, SceneState
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -54,6 +54,14 @@ TIMEOUT_MARGIN = 2.0
 START_TOLERANCE = 0.05
 #: Largest gap between one chained plan's end and the next one's start [rad].
 CHAIN_TOLERANCE = 1e-6
+#: The commands that plan a motion (and may chain more with ``then``).
+PLAN_COMMANDS = (
+    CartCommand.PLAN_PATH_CURRENT_TO_WAITING_POSE,
+    CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE,
+    CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE,
+    CartCommand.PLAN_PATH_CURRENT_TO_GOAL_DP_XYZ,
+    CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_QGOAL,
+)
 #: Frames that are the world for every robot.
 WORLD_FRAMES = ("world",)
 #: A simulated clock that goes back by more than this is a restarted executor's (from 0) [s].
@@ -61,6 +69,11 @@ CLOCK_RESTART = 1.0
 #: Longest wait for the executor to accept a trajectory [s, wall clock]; one that reaches it
 #: later is refused by the executor (nothing moves for a request we gave up on).
 FOLLOW_ACCEPT = 2.0
+
+
+#: A planning goal's target pose (4×4 world or None), whether it is a straight line, and the
+#: pose of the object it grasps or places (4×4 world or None).
+Prepared = tuple[np.ndarray | None, bool, np.ndarray | None]
 
 
 class CommandFailed(Exception):
@@ -200,18 +213,15 @@ class CartMoveServer:
         try:
             if code == CartCommand.EXECUTE_PLANNED_PATH:
                 try:
+                    _only_plans_chain(code, goal)
                     return self.execute(handle)
                 finally:
                     self._exec_lock.release()  # claimed by accept()
+            _only_plans_chain(code, goal)
             return self.query_or_plan(code, goal)
-        except CommandFailed as exc:
-            return CartMoveResult(int(exc.code), exc.message, goal.plan_id)
-        except PlanningTimeoutError as exc:
-            return CartMoveResult(
-                int(CartReturn.NOT_FINISHED_BEFORE_TIMEOUT), str(exc), goal.plan_id
-            )
-        except MotionError as exc:
-            return CartMoveResult(CartReturn.PATH_NOT_VALID, str(exc), goal.plan_id)
+        except (CommandFailed, PlanningTimeoutError, MotionError) as exc:
+            failure, message = _failure(exc)
+            return CartMoveResult(int(failure), message, goal.plan_id)
 
     def _q_start(self, goal: CartMoveGoal) -> np.ndarray:
         if goal.q_start:
@@ -252,6 +262,128 @@ class CartMoveServer:
                 plan = self.planner.rescale(plan, goal.time_scale_stretch_factor)
             self._plans[plan_id] = plan
             return self._plan_result(plan_id, plan, "rescaled")
+        if goal.then:
+            return self.plan_chain(code, goal)
+        plan_id, plan, took = self._plan_all([(code, goal)], [self._prepare(code, goal)])[0]
+        message = _planned(plan, took)
+        log.info("%s %s (%.3f s)", plan_id, message, plan.duration)
+        return self._plan_result(plan_id, plan, message)
+
+    def plan_chain(self, code: CartCommand, goal: CartMoveGoal) -> CartMoveResult:
+        """A goal with ``then``: its motions planned one from the other's end against one scene;
+        a failing motion ends the chain with its code, the motions before it in ``plans``."""
+        steps: list[tuple[CartCommand, CartMoveGoal]] = [(code, goal)]
+        for k, step in enumerate(goal.then, start=1):
+            try:
+                step_code = CartCommand(step.command_code)
+            except ValueError:
+                step_code = None
+            if step_code not in PLAN_COMMANDS:
+                raise CommandFailed(
+                    CartReturn.COMMAND_CODE_NOT_RECOGNIZED,
+                    f"then[{k - 1}]: command_code {step.command_code} is not a planning command "
+                    f"({', '.join(f'{c.value} {c.name}' for c in PLAN_COMMANDS)})",
+                )
+            if step.q_start or step.then:
+                raise CommandFailed(
+                    CartReturn.PATH_NOT_VALID,
+                    f"then[{k - 1}]: a chained motion starts where the one before it ends: "
+                    "leave its q_start and then empty",
+                )
+            steps.append((step_code, step))
+        prepared: list[Prepared] = []
+        done: list[tuple[str, Plan, float]] = []
+        try:
+            for step_code, step in steps:
+                prepared.append(self._prepare(step_code, step))
+        except CommandFailed as exc:
+            failed = steps[len(prepared)][0]
+            raise CommandFailed(
+                exc.code, f"motion {len(prepared) + 1} of {len(steps)} ({failed.name}): {exc}"
+            ) from exc
+        try:
+            self._plan_all(steps, prepared, done)
+        except (CommandFailed, PlanningTimeoutError, MotionError) as exc:
+            failed, failed_goal = steps[len(done)]
+            code_, message = _failure(exc)
+            return CartMoveResult(
+                int(code_),
+                f"motion {len(done) + 1} of {len(steps)} ({failed.name}): {message}",
+                failed_goal.plan_id,
+                plans=[self._plan_result(i, p, _planned(p, t)) for i, p, t in done],
+            )
+        results = [self._plan_result(i, p, _planned(p, t)) for i, p, t in done]
+        for plan_id, plan, took in done:
+            log.info("%s %s (%.3f s)", plan_id, _planned(plan, took), plan.duration)
+        last = results[-1]
+        return CartMoveResult(
+            0,
+            f"{len(done)} motions planned in {sum(t for _, _, t in done) * 1e3:.0f} ms: "
+            f"{sum(p.duration for _, p, _ in done):.3f} s",
+            PLAN_CHAIN.join(r.plan_id for r in results),
+            sum(r.computed_arrival_time for r in results),
+            last.q_arm,
+            last.current_pose_gripper,
+            results,
+        )
+
+    def _plan_all(
+        self,
+        steps: Sequence[tuple[CartCommand, CartMoveGoal]],
+        prepared: Sequence[Prepared],
+        done: list[tuple[str, Plan, float]] | None = None,
+    ) -> list[tuple[str, Plan, float]]:
+        """Plan ``steps`` (planning commands, :meth:`_prepare`-d) in order, the first from its
+        ``q_start`` (or the arm's joints), each next one from the previous plan's end, against
+        one scene asked from the simulator now (every request asks again: a model spawned since
+        the last one counts); each plan stored as it is made and appended to ``done`` (with its
+        planning time [s])."""
+        done = [] if done is None else done
+        q_now, other = self.current()
+        q0 = self._q_start(steps[0][1])
+        with self._plan_lock:
+            checker = self.planner.checker
+            tool_now = self.planner.tool_pose(q_now)
+            scene = self.scene.request_state(tool_now)  # answered while the path is computed
+
+            @functools.cache
+            def world() -> SceneState:
+                state = scene()
+                if checker is not None:
+                    checker.set_world(self.scene.obstacles(state))
+                    if other:
+                        checker.set_other_joints(
+                            {k: v for k, v in other.items() if k in checker.known_joints}
+                        )
+                return state
+
+            for (code, goal), (target, line, object_pose) in zip(steps, prepared, strict=True):
+                collision = functools.cache(
+                    functools.partial(self._query, world, tool_now, line, object_pose)
+                )
+                started = time.perf_counter()
+                plan = self._make_plan(code, goal, q0, target, goal.speed_factor, collision)
+                took = time.perf_counter() - started
+                plan_id = goal.plan_id or f"plan-{next(self._ids)}"
+                self._store(plan_id, plan)
+                done.append((plan_id, plan, took))
+                q0 = plan.q_end
+        return done
+
+    def _query(
+        self,
+        world: Callable[[], SceneState],
+        tool: np.ndarray,
+        line: bool,
+        object_pose: np.ndarray | None,
+    ) -> CollisionQuery:
+        """One plan's collision query against the scene ``world()`` (tool pose 4×4 now)."""
+        return self.scene.query(world(), tool, line, object_pose)
+
+    def _prepare(self, code: CartCommand, goal: CartMoveGoal) -> Prepared:
+        """A planning goal's target pose (4×4 world, None unless it names one), whether it is a
+        straight line, and its object pose (4×4 world or None); bad input raises
+        :class:`CommandFailed`."""
         if code == CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_QGOAL and len(goal.q_goal) != len(
             self.joint_names
         ):
@@ -260,7 +392,6 @@ class CartMoveServer:
                 f"q_goal has {len(goal.q_goal)} values, expected "
                 f"{len(self.joint_names)} ({', '.join(self.joint_names)})",
             )
-        q0 = self._q_start(goal)
         target = (
             self.goal_in_world(goal)
             if code
@@ -280,32 +411,7 @@ class CartMoveServer:
             else self.world_from(goal.object_pose.header.frame_id)
             @ tf.from_pose(goal.object_pose.pose)
         )
-        q_now, other = self.current()
-        f = goal.speed_factor
-        with self._plan_lock:
-            checker = self.planner.checker
-            tool_now = self.planner.tool_pose(q_now)
-            scene = self.scene.request_state(tool_now)  # answered while the path is computed
-
-            @functools.cache
-            def collision() -> CollisionQuery:
-                state = scene()
-                if checker is not None:
-                    checker.set_world(self.scene.obstacles(state))
-                    if other:
-                        checker.set_other_joints(
-                            {k: v for k, v in other.items() if k in checker.known_joints}
-                        )
-                return self.scene.query(state, tool_now, line, object_pose)
-
-            started = time.perf_counter()
-            plan = self._make_plan(code, goal, q0, target, f, collision)
-            took = time.perf_counter() - started
-            plan_id = goal.plan_id or f"plan-{next(self._ids)}"
-            self._store(plan_id, plan)
-        message = f"{plan.kind} planned by {plan.planner} in {took * 1e3:.0f} ms"
-        log.info("%s %s (%.3f s)", plan_id, message, plan.duration)
-        return self._plan_result(plan_id, plan, message)
+        return target, line, object_pose
 
     def _make_plan(
         self,
@@ -478,6 +584,28 @@ class CartMoveServer:
             if handle.cancel_requested or self.sim_time - started > bound:
                 stop.set()
                 return
+
+
+def _only_plans_chain(code: CartCommand, goal: CartMoveGoal) -> None:
+    """Refuse ``then`` on a command that does not plan."""
+    if goal.then and code not in PLAN_COMMANDS:
+        raise CommandFailed(
+            CartReturn.PATH_NOT_VALID, f"then chains planning commands, not {code.name}"
+        )
+
+
+def _failure(exc: CommandFailed | MotionError) -> tuple[CartReturn, str]:
+    """A failed command's return code and message."""
+    if isinstance(exc, CommandFailed):
+        return exc.code, exc.message
+    if isinstance(exc, PlanningTimeoutError):
+        return CartReturn.NOT_FINISHED_BEFORE_TIMEOUT, str(exc)
+    return CartReturn.PATH_NOT_VALID, str(exc)
+
+
+def _planned(plan: Plan, took: float) -> str:
+    """The message of one plan made in ``took`` [s]."""
+    return f"{plan.kind} planned by {plan.planner} in {took * 1e3:.0f} ms"
 
 
 def to_joint_trajectory(chain: Sequence[Plan], max_points: int = 2000) -> JointTrajectory:

@@ -104,12 +104,27 @@ class FakeLayers:
             return self._plan_result()
         if goal.command_code == CartCommand.GET_TOOL_POSE:  # not known: never near the object
             return CartMoveResult(CartReturn.SUCCESS, "tool pose unknown")
+        if goal.then:  # one request for a task's motions, each from the previous end
+            plans: list[CartMoveResult] = []
+            for step in [goal, *goal.then]:
+                assert step.q_start == [], "chained motions plan from the previous end"
+                result = self._plan(step)
+                if result.return_code != CartReturn.SUCCESS:
+                    return CartMoveResult(result.return_code, result.message, plans=plans)
+                plans.append(result)
+            ids = "+".join(p.plan_id for p in plans)
+            return CartMoveResult(CartReturn.SUCCESS, "", ids, 3.0, plans[-1].q_arm, plans=plans)
+        result = self._plan(goal)
+        depth = self.planned[-1][2]
+        assert (goal.q_start == []) == (depth == 0), "later motions plan from the previous end"
+        return result
+
+    def _plan(self, goal: CartMoveGoal) -> CartMoveResult:
         assert goal.des_pose_gripper is not None
         target = goal.des_pose_gripper.pose.position
         marker, depth = round(-target.x), round(-target.y)
         key = (marker // 100, marker % 100)
         self.planned.append((*key, depth))
-        assert (goal.q_start == []) == (depth == 0), "later motions plan from the previous end"
         if self.refuse.get(key, 99) <= depth:
             return CartMoveResult(CartReturn.PATH_NOT_VALID, "in collision")
         return self._plan_result()

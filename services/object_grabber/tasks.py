@@ -1,8 +1,9 @@
 """The object grabber's tasks: GRAB, DROPOFF, STRADDLE, waiting pose, Cartesian goal, speed.
 
 A grab tries grasp strategies × pose options in preference order and takes the first whose
-approach, grasp and depart motions are all planned (from ``q_start``, before the arm moves; the
-gripper, checked empty, opens meanwhile); it then moves to the approach pose (joint space),
+approach, grasp and depart motions are all planned (one cart_move request per option, the
+motions chained with ``then``, before the arm moves; the gripper, checked empty, opens
+meanwhile); it then moves to the approach pose (joint space),
 descends in a straight line, grasps and verifies, and departs in a straight line. A drop-off
 applies the same relative poses to the desired object pose.
 
@@ -22,6 +23,8 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+import msgspec
 
 from objectgrabber.bus.action import GoalHandle
 from schemas.cart_move import PLAN_CHAIN, CartMoveGoal, CartMoveResult
@@ -402,35 +405,34 @@ class Grabber:
                 (CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, task.poses.grasp),
                 (CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, task.poses.depart),
             )
-            q_start: list[float] = []
-            for depth, (command, pose) in enumerate(steps):
-                result = self.layers.cart(
-                    CartMoveGoal(
-                        command,
-                        des_pose_gripper=pose,
-                        q_start=q_start,
-                        speed_factor=speed,
-                        object_pose=object_pose,  # only that object may touch the gripper
-                    )
+            goals = [
+                CartMoveGoal(
+                    command,
+                    des_pose_gripper=pose,
+                    speed_factor=speed,
+                    object_pose=object_pose,  # only that object may touch the gripper
                 )
-                if not self.layers.cart_ok(result):
-                    deepest = max(deepest, depth)
-                    reasons.append(
-                        f"strategy {strategy} option {index}: "
-                        f"{_PLAN_FAILURES[depth].name}: {result.message}"
-                    )
-                    break
-                task.plans.append(result)
-                q_start = result.q_arm
-            else:
-                log.info(
-                    "planned strategy %d option %d in %.1f ms%s",
-                    strategy,
-                    index,
-                    (time.monotonic() - started) * 1000,
-                    f" (refused first: {' | '.join(reasons)})" if reasons else "",
+                for command, pose in steps
+            ]
+            # one request: the motions planned one from the other's end against one scene
+            result = self.layers.cart(msgspec.structs.replace(goals[0], then=goals[1:]))
+            if not self.layers.cart_ok(result):
+                depth = min(len(result.plans), len(steps) - 1)
+                deepest = max(deepest, depth)
+                reasons.append(
+                    f"strategy {strategy} option {index}: "
+                    f"{_PLAN_FAILURES[depth].name}: {result.message}"
                 )
-                return task
+                continue
+            task.plans = list(result.plans)
+            log.info(
+                "planned strategy %d option %d in %.1f ms%s",
+                strategy,
+                index,
+                (time.monotonic() - started) * 1000,
+                f" (refused first: {' | '.join(reasons)})" if reasons else "",
+            )
+            return task
         code = GrabberReturn.FAILED_CANNOT_REACH if deepest <= 0 else _PLAN_FAILURES[deepest]
         raise GrabberFailure(code, "no option could be planned; " + " | ".join(reasons[:6]))
 

@@ -313,8 +313,10 @@ class CartMoveServer:
                 plans=[self._plan_result(i, p, _planned(p, t)) for i, p, t in done],
             )
         results = [self._plan_result(i, p, _planned(p, t)) for i, p, t in done]
-        for plan_id, plan, took in done:
-            log.info("%s %s (%.3f s)", plan_id, _planned(plan, took), plan.duration)
+        log.info(  # one line a request (a log line costs ~0.1 ms)
+            "%s",
+            "; ".join(f"{i} {_planned(p, t)} ({p.duration:.3f} s)" for i, p, t in done),
+        )
         last = results[-1]
         return CartMoveResult(
             0,

@@ -1,33 +1,55 @@
 """Benchmark of cart_move's motion core on both robots: IK, planning times, plan durations.
 
-Run from the repository root: ``python bench/motion.py [--runs N] [--robots ur10 baxter]``.
-Prints one table per measure. Goals: a grab's three motions planned in ≤ 50 ms; the example
-task's planned duration ≤ 1.15 × its time-optimal bound.
+Run from the repository root: ``python bench/motion.py [--runs N] [--robots ur10 baxter]
+[--fleet-runs N] [--json FILE]``. Prints one table per measure. Goals: a grab's three motions
+planned in ≤ 50 ms; through the fleet within 5 ms of in process; the example task's planned
+duration ≤ 1.15 × its time-optimal bound.
+
+Through the fleet: a real fleet per robot (its executor at real time, as a cell runs), and a
+client asking cart_move for a grab's three motions as the object grabber does (one request,
+the motions chained with ``then``), and as it did before (three requests, each from the
+previous plan's end by ``q_start``), in alternating rounds with the same three plans made in
+this process (same planner, the fleet's scene, cart_move's collision queries), so that the
+machine's load falls on all three alike.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import statistics
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import msgspec
+
+from compose.testing import Fleet
 from objectgrabber import example_task
 from objectgrabber import transforms as tf
+from objectgrabber.bus.session import open_client
+from objectgrabber.sdk.arm import ArmMotionCommander
+from objectgrabber.sdk.manip_query import ManipQueryClient
+from objectgrabber.sdk.sim import HardwareClient, SimClient
 from objectgrabber.transforms import Matrix, inverse, make, translation
 from robots.spec import load_robot
+from schemas.cart_move import CartMoveGoal
+from schemas.codes import CartCommand, QueryCode
 from services.cart_move.collision import AllowedContacts, CollisionChecker, pair
 from services.cart_move.errors import UnreachableError
 from services.cart_move.kinematics import ArmKinematics
 from services.cart_move.planner import CollisionQuery, MotionPlanner, Plan
+from services.cart_move.scene import Scene
 from services.cart_move.world import AttachedObject, Obstacle, obstacles_from_world
+from services.object_grabber.keyposes import key_poses
 
 BLOCK = (0.2, 0.035, 0.035)
 GRIP_OFFSET = {"ur10": 0.0175, "baxter": 0.0}
@@ -118,6 +140,8 @@ def table(title: str, header: list[str], rows: list[list[str]]) -> None:
 
 
 Row = list[str]
+#: The planning table's columns after the robot's name.
+PLAN_COLUMNS = ("joint_q", "joint_pose", "line", "line_free", "grab", "grab_best", "dropoff")
 
 
 def measure(robot: str, b: Bench, runs: int) -> tuple[Row, Row, Row, Row]:
@@ -179,10 +203,110 @@ def measure(robot: str, b: Bench, runs: int) -> tuple[Row, Row, Row, Row]:
     return load, ik, plan, dur
 
 
+#: The example fleets' gripper ids (compose/<robot>.toml).
+GRIPPER_ID = {"ur10": 1, "baxter": 4}
+#: Goal: a grab planned through the fleet within this of the same grab in process [ms].
+FLEET_GOAL_MS = 5.0
+
+
+def through_fleet(robot: str, b: Bench, runs: int) -> dict[str, float]:
+    """Medians [ms] of a grab's three plans: in this process, through a real fleet in one
+    request (``then``) and in three requests, in alternating rounds; the mean CPU per grab
+    [ms] of this process and cart_move's; and the load average."""
+    name = f"motion-{robot}-{os.getpid()}"
+    with Fleet(robot, name=name, overrides={"executor.rate": "realtime"}, ready_timeout=120) as f:
+        session = open_client([f.endpoint])
+        try:
+            arm = ArmMotionCommander(session, f.name)
+            manip = ManipQueryClient(session, f.name)
+            codes = (
+                QueryCode.GET_APPROACH_POSE_TRANSFORMS,
+                QueryCode.GET_GRASP_POSE_TRANSFORMS,
+                QueryCode.GET_DEPART_POSE_TRANSFORMS,
+            )
+            rel = [manip.poses(1000, GRIPPER_ID[robot], code)[0] for code in codes]
+            poses = key_poses(example_task.PICK, *rel)
+            goals = [
+                CartMoveGoal(command, des_pose_gripper=pose, object_pose=example_task.PICK)
+                for command, pose in (
+                    (CartCommand.PLAN_JSPACE_PATH_CURRENT_TO_CART_GRIPPER_POSE, poses.approach),
+                    (CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, poses.grasp),
+                    (CartCommand.PLAN_PATH_CURRENT_TO_GOAL_GRIPPER_POSE, poses.depart),
+                )
+            ]
+            chained = msgspec.structs.replace(goals[0], then=goals[1:])
+            same = same_plans_in_process(b, session, f.name, goals)
+
+            def one_request() -> None:
+                assert len(arm.send(chained).plans) == 3
+
+            def three_requests() -> None:
+                q: list[float] = []
+                for goal in goals:
+                    q = arm.send(msgspec.structs.replace(goal, q_start=q)).q_arm
+
+            ways = {"in process": same, "one request": one_request, "three": three_requests}
+            for way in ways.values():  # warm-up: first plans load and cache
+                way()
+            cart_move = f.pids()["cart_move"]
+            times: dict[str, list[float]] = {k: [] for k in ways}
+            cpu = dict.fromkeys(ways, 0.0)
+            load = os.getloadavg()[0]
+            for _ in range(runs):
+                for key, way in ways.items():
+                    cpu0, served0 = time.process_time(), process_cpu(cart_move)
+                    times[key] += timings_ms(way, 1)
+                    cpu[key] += time.process_time() - cpu0 + process_cpu(cart_move) - served0
+                    time.sleep(0.05)  # as between a grabber's tasks: no back-to-back caches
+            load = (load + os.getloadavg()[0]) / 2
+        finally:
+            session.close()
+    out = {key: statistics.median(t) for key, t in times.items()}
+    cpu_ms = {f"{key} cpu": total / runs * 1e3 for key, total in cpu.items()}
+    return {**out, **cpu_ms, "load": load}
+
+
+def same_plans_in_process(
+    b: Bench, session: Any, fleet: str, goals: list[CartMoveGoal]
+) -> Callable[[], list[Plan]]:
+    """The grab cart_move plans for ``goals`` (approach, grasp, depart), as a function that
+    plans it in this process: the same planner settings, the fleet's scene (asked once here)
+    and the collision queries cart_move builds from it; what it leaves out is the transport
+    and the scene's round trip per request."""
+    scene = Scene("cafe_table", SimClient(session, fleet), HardwareClient(session, fleet), b.robot)
+    q0 = np.array(ArmMotionCommander(session, fleet).get_q_data())
+    tool = b.planner.tool_pose(q0)
+    state = scene.state(tool)
+    obstacles = scene.obstacles(state)
+    assert goals[0].object_pose is not None
+    obj = tf.from_pose(goals[0].object_pose.pose)  # system_ref_frame = world
+    targets = [tf.from_pose(g.des_pose_gripper.pose) for g in goals if g.des_pose_gripper]
+
+    def plan() -> list[Plan]:
+        pl = b.planner
+        b.checker.set_world(obstacles)
+        approach = pl.plan_joint_to_pose(q0, targets[0], 1.0, scene.query(state, tool, False, obj))
+        grasp = pl.plan_line(approach.q_end, targets[1], 1.0, scene.query(state, tool, True, obj))
+        depart = pl.plan_line(grasp.q_end, targets[2], 1.0, scene.query(state, tool, True, obj))
+        return [approach, grasp, depart]
+
+    return plan
+
+
+def process_cpu(pid: int) -> float:
+    """CPU time [s] a process used so far (user + system, Linux ``/proc``; 10 ms ticks)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=30, help="repetitions per timing")
     parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
+    parser.add_argument(
+        "--fleet-runs", type=int, default=30, help="rounds through a fleet per robot (0: none)"
+    )
+    parser.add_argument("--json", help="write the figures to this file")
     args = parser.parse_args()
     runs = args.runs
 
@@ -213,12 +337,53 @@ def main() -> None:
         ],
         plan_rows,
     )
+    fleet: dict[str, dict[str, float]] = {}
+    if args.fleet_runs > 0:
+        fleet = {robot: through_fleet(robot, b, args.fleet_runs) for robot, b in benches.items()}
+        table(
+            "a grab's three plans through the fleet vs in process [ms, median of alternating "
+            f"rounds] (goal: within {FLEET_GOAL_MS:g} ms; one request as the grabber asks, with "
+            "then; three requests chained by q_start, as before; CPU: mean per grab of this "
+            "process and cart_move's, the less load-sensitive figure; load average of the run)",
+            [
+                "robot",
+                "in process",
+                "one request",
+                "difference",
+                "three",
+                "difference",
+                "CPU: in process / one / three",
+                "load",
+            ],
+            [
+                [
+                    robot,
+                    f"{f['in process']:.1f}",
+                    f"{f['one request']:.1f}",
+                    f"{f['one request'] - f['in process']:+.1f}",
+                    f"{f['three']:.1f}",
+                    f"{f['three'] - f['in process']:+.1f}",
+                    f"{f['in process cpu']:.1f} / {f['one request cpu']:.1f} / "
+                    f"{f['three cpu']:.1f}",
+                    f"{f['load']:.1f}",
+                ]
+                for robot, f in fleet.items()
+            ],
+        )
     table(
         "example task duration [s] vs time-optimal bound (goal ratio ≤ 1.15); motions "
         "approach, grasp, depart, drop approach, place, depart as duration/bound",
         ["robot", "planned", "bound", "ratio", "motions"],
         dur_rows,
     )
+    if args.json:
+        figures = {
+            "planning_ms": {
+                r[0]: dict(zip(PLAN_COLUMNS, map(float, r[1:]), strict=True)) for r in plan_rows
+            },
+            "through_fleet_ms": fleet,
+        }
+        Path(args.json).write_text(json.dumps(figures, indent=2))
 
 
 if __name__ == "__main__":

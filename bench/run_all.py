@@ -30,8 +30,7 @@ def run(name: str, argv: list[str], results: dict[str, object]) -> None:
         out = Path(tmp) / "figures.json"
         started = time.monotonic()
         args = [sys.executable, str(ROOT / "bench" / argv[0]), *argv[1:]]
-        supports_json = name != "motion planning"
-        proc = subprocess.run(args + (["--json", str(out)] if supports_json else []), cwd=ROOT)
+        proc = subprocess.run([*args, "--json", str(out)], cwd=ROOT)
         results[name] = {
             "exit_code": proc.returncode,
             "seconds": round(time.monotonic() - started, 1),

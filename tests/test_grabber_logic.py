@@ -62,6 +62,7 @@ class FakeLayers:
     executed: list[str] = field(default_factory=list)
     gripper_commands: list[GripperCommand] = field(default_factory=list)
     executing: threading.Event = field(default_factory=threading.Event)
+    requests: int = 0  # cart_move planning requests
     _plans: int = 0
 
     # -- manip_query
@@ -104,6 +105,7 @@ class FakeLayers:
             return self._plan_result()
         if goal.command_code == CartCommand.GET_TOOL_POSE:  # not known: never near the object
             return CartMoveResult(CartReturn.SUCCESS, "tool pose unknown")
+        self.requests += 1
         if goal.then:  # one request for a task's motions, each from the previous end
             plans: list[CartMoveResult] = []
             for step in [goal, *goal.then]:
@@ -186,6 +188,7 @@ def test_a_grab_plans_all_three_motions_before_it_moves_and_succeeds() -> None:
     result, _ = run(layers, grab())
     assert result.return_code == GrabberReturn.SUCCESS, result
     assert layers.planned == [(0, 0, 0), (0, 0, 1), (0, 0, 2)]
+    assert layers.requests == 1  # the three motions in one cart_move request (then)
     assert layers.executed == ["p1+p2", "p3"]  # approach and descent as one chain, then depart
     assert layers.holding and result.computed_move_time == pytest.approx(3.0)
 

@@ -12,6 +12,8 @@ from schemas.object_grabber import SpeedFactor
 #: Joins plan ids in EXECUTE_PLANNED_PATH's ``plan_id``: ``"a+b"`` runs plan a, then plan b, as
 #: one trajectory (no hand-off between them); each must start where the one before it ends.
 PLAN_CHAIN = "+"
+#: Most motions a ``then`` chain may add to a planning goal.
+MAX_THEN = 20
 
 
 class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
@@ -28,9 +30,10 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     line's ends.
 
     ``then`` (planning commands only) plans more motions in the same request, each from the end
-    of the one before (their ``q_start`` empty, no ``then`` of their own), against the same
-    scene: one round trip and one scene query for a task's motions. The result's ``plans``
-    holds each motion's result in order; see :class:`CartMoveResult`.
+    of the one before (their ``q_start`` empty, no ``then`` of their own; at most
+    :data:`MAX_THEN`), against the same scene: one round trip and one scene query for a task's
+    motions. The result's ``plans`` holds each motion's result in order; see
+    :class:`CartMoveResult`.
     """
 
     command_code: int
@@ -43,7 +46,7 @@ class CartMoveGoal(msgspec.Struct, forbid_unknown_fields=True):
     plan_id: str = ""
     planning_budget: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 1.0
     object_pose: PoseStamped | None = None
-    then: list[CartMoveGoal] = []
+    then: Annotated[list[CartMoveGoal], msgspec.Meta(max_length=MAX_THEN)] = []
 
 
 class CartMoveResult(msgspec.Struct):

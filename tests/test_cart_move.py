@@ -18,7 +18,7 @@ from objectgrabber.sdk import SimClient
 from objectgrabber.sdk.arm import ArmMotionCommander
 from objectgrabber.sdk.errors import MotionFailed
 from robots.spec import load_robot
-from schemas.cart_move import CartMoveFeedback, CartMoveGoal, CartMoveResult
+from schemas.cart_move import MAX_THEN, CartMoveFeedback, CartMoveGoal, CartMoveResult
 from schemas.codes import CartCommand, CartReturn, GoalStatus
 from schemas.geometry import Header, Point, Pose, PoseStamped, Quaternion
 from schemas.sim import SpawnModel
@@ -179,6 +179,9 @@ def test_a_task_planned_in_one_request(fleet: FleetHandle, arm: ArmMotionCommand
     for goal, message in refusals:
         result = c.run(goal, timeout=30).result
         assert result.return_code != CartReturn.SUCCESS and message in result.message, result
+    with pytest.raises(ServiceError, match="length") as err:  # at most MAX_THEN chained
+        c.send_goal(chain(joint, *[line] * (MAX_THEN + 1)))
+    assert err.value.code == "invalid_request"
     q_before = arm.get_q_data()
     done = arm.execute_planned_path(task.plan_id)  # nothing moved before: the chain runs
     assert done.q_arm == pytest.approx(task.q_arm, abs=0.01)

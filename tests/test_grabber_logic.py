@@ -62,6 +62,7 @@ class FakeLayers:
     executed: list[str] = field(default_factory=list)
     gripper_commands: list[GripperCommand] = field(default_factory=list)
     executing: threading.Event = field(default_factory=threading.Event)
+    requests: int = 0  # cart_move planning requests
     _plans: int = 0
 
     # -- manip_query
@@ -104,12 +105,28 @@ class FakeLayers:
             return self._plan_result()
         if goal.command_code == CartCommand.GET_TOOL_POSE:  # not known: never near the object
             return CartMoveResult(CartReturn.SUCCESS, "tool pose unknown")
+        self.requests += 1
+        if goal.then:  # one request for a task's motions, each from the previous end
+            plans: list[CartMoveResult] = []
+            for step in [goal, *goal.then]:
+                assert step.q_start == [], "chained motions plan from the previous end"
+                result = self._plan(step)
+                if result.return_code != CartReturn.SUCCESS:
+                    return CartMoveResult(result.return_code, result.message, plans=plans)
+                plans.append(result)
+            ids = "+".join(p.plan_id for p in plans)
+            return CartMoveResult(CartReturn.SUCCESS, "", ids, 3.0, plans[-1].q_arm, plans=plans)
+        result = self._plan(goal)
+        depth = self.planned[-1][2]
+        assert (goal.q_start == []) == (depth == 0), "later motions plan from the previous end"
+        return result
+
+    def _plan(self, goal: CartMoveGoal) -> CartMoveResult:
         assert goal.des_pose_gripper is not None
         target = goal.des_pose_gripper.pose.position
         marker, depth = round(-target.x), round(-target.y)
         key = (marker // 100, marker % 100)
         self.planned.append((*key, depth))
-        assert (goal.q_start == []) == (depth == 0), "later motions plan from the previous end"
         if self.refuse.get(key, 99) <= depth:
             return CartMoveResult(CartReturn.PATH_NOT_VALID, "in collision")
         return self._plan_result()
@@ -171,6 +188,7 @@ def test_a_grab_plans_all_three_motions_before_it_moves_and_succeeds() -> None:
     result, _ = run(layers, grab())
     assert result.return_code == GrabberReturn.SUCCESS, result
     assert layers.planned == [(0, 0, 0), (0, 0, 1), (0, 0, 2)]
+    assert layers.requests == 1  # the three motions in one cart_move request (then)
     assert layers.executed == ["p1+p2", "p3"]  # approach and descent as one chain, then depart
     assert layers.holding and result.computed_move_time == pytest.approx(3.0)
 

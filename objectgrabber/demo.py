@@ -80,21 +80,33 @@ class DemoReport:
         return out
 
 
+#: A clock message younger than this is the simulated time now [s, wall clock]: a moving world
+#: publishes every ≤ 8 ms of wall-clock time, a world at rest every 0.1 s.
+CLOCK_FRESH = 0.02
+
+
 class SimClock:
     """The latest simulated time from ``grabber/<fleet>/clock``."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
-        self._sub = Subscriber(session, keys.service_key(fleet, keys.CLOCK), Clock)
+        self._received = -math.inf  # when the latest message arrived [s, monotonic]
+        self._sub = Subscriber(session, keys.service_key(fleet, keys.CLOCK), Clock, self._on_clock)
+
+    def _on_clock(self, _message: Clock) -> None:
+        self._received = time.monotonic()
 
     @property
     def time(self) -> float:
-        """The latest simulated time [s] (NaN before the first clock message)."""
+        """The latest simulated time [s] (NaN before the first clock message); up to 0.1 s
+        old while the world is at rest (the executor's clock then goes out at 10 Hz)."""
         latest = self._sub.latest
         return math.nan if latest is None else latest.time
 
     def now(self, timeout: float = 5.0) -> float:
-        """The simulated time [s]; raises DemoError if the clock is silent."""
-        if not math.isnan(self.time):
+        """The simulated time now [s]: the latest message if it is fresh (:data:`CLOCK_FRESH`),
+        else the next one (at most 0.1 s away at rest); raises DemoError if the clock is
+        silent."""
+        if time.monotonic() - self._received <= CLOCK_FRESH and not math.isnan(self.time):
             return self.time
         try:
             return self._sub.wait(timeout).time

@@ -133,7 +133,7 @@ def test_topic_hz_and_pub(fleet: FleetHandle) -> None:
     out = run_cli(fleet, "topic", "hz", "ur10", "clock", "--duration", "2.5", "--json")
     assert out.returncode == 0, out.stderr
     stats = json.loads(out.stdout.splitlines()[-1])
-    assert stats["rate"] > 10 and 0 <= stats["min"] <= stats["max"] and stats["std_dev"] >= 0
+    assert stats["rate"] > 5 and 0 <= stats["min"] <= stats["max"] and stats["std_dev"] >= 0
     echo = subprocess.Popen(
         [
             *(sys.executable, "-m", "objectgrabber.cli.main", "topic", "echo", "ur10"),

@@ -6,6 +6,7 @@ One world per robot for the whole module (loading Baxter takes ~1.3 s); every te
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import subprocess
@@ -33,7 +34,7 @@ from services.executor.errors import (
     ProtectedModelError,
     UnknownModelError,
 )
-from services.executor.sim_loop import SimLoop
+from services.executor.sim_loop import REST_STATE_PERIOD, STATE_PERIOD, SimLoop
 from services.executor.trajectory_follower import TrajectoryExecution
 from services.executor.world import SimWorld
 
@@ -367,6 +368,39 @@ def test_a_loop_at_rest_coasts_and_a_change_wakes_it(world: SimWorld) -> None:
         world.set_model_state("toy_block", lifted)
         assert wait_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 10.0, 0.005)
         assert loop.steps > steps
+    finally:
+        loop.stop()
+
+
+def test_a_resting_loop_publishes_slowly_and_a_change_at_once(world: SimWorld) -> None:
+    """At rest the state goes out every REST_STATE_PERIOD of wall-clock time with the clock
+    running on at the rate; a change is published at the first physics step after it, and the
+    motion it starts at the full rate of simulated time."""
+    published: list[tuple[float, float, int]] = []  # (wall [s], simulated [s], physics steps)
+    loop = SimLoop(
+        world,
+        1.0,
+        lambda: published.append((time.monotonic(), world.sim_time, loop.steps)),
+        lambda: None,
+    )
+    loop.start()
+    try:
+        assert wait_until(lambda: not loop_steps_grow(loop), 30.0, 0.005)
+        steps, n0 = loop.steps, len(published)
+        assert wait_until(lambda: len(published) >= n0 + 5, 10.0, 0.005)
+        rest = published[n0 : n0 + 5]
+        assert all(s == steps for _, _, s in rest)  # coasting
+        for (w0, t0, _), (w1, t1, _) in itertools.pairwise(rest):
+            assert w1 - w0 >= REST_STATE_PERIOD - 2e-3
+            assert t1 - t0 == pytest.approx(w1 - w0, abs=0.05)  # the clock runs at the rate
+        lifted = Pose(Point(*BLOCK_REST[:2], BLOCK_REST[2] + 0.1), Quaternion(0.0, 0.0, 0.0, 1.0))
+        changed_at = time.monotonic()
+        world.set_model_state("toy_block", lifted)
+        assert wait_until(lambda: block_position(world)[2] < BLOCK_REST[2] + 0.001, 10.0, 0.005)
+        after = [p for p in published if p[0] > changed_at]
+        assert after[0][2] == steps + 1  # the first step after the change, at once
+        falling = [t for _, t, _ in after[:10]]
+        assert max(np.diff(falling)) <= STATE_PERIOD + 2 * world.dt  # the full rate again
     finally:
         loop.stop()
 

@@ -4,12 +4,16 @@
 factor. At ``inf`` ("max") the loop runs flat out only while something moves (a trajectory, the
 fingers, an arm joint, a model settling) and for :data:`IDLE_AFTER` of simulated time after; a
 world at rest advances at real time. At any rate a world at rest *coasts*
-(:meth:`SimWorld.coast`): its clock advances a state period at a time without physics steps,
-which would change nothing, until something is changed from outside (a trajectory, a gripper
-command, a model moved or spawned, a reset); so an idle fleet costs little CPU.
-``joint_states`` and ``clock`` go out every :data:`STATE_PERIOD` of simulated time, but never
-more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at ``--rate max`` the
-simulated-time rate of the messages drops while the wall-clock rate stays bounded).
+(:meth:`SimWorld.coast`): its clock advances with the wall clock (times the rate) without physics
+steps, which would change nothing, until something is changed from outside (a trajectory, a
+gripper command, a model moved or spawned, a reset), which wakes the loop at once.
+
+While something moves, ``joint_states`` and ``clock`` go out every :data:`STATE_PERIOD` of
+simulated time, but never more than :data:`MAX_STATE_RATE` messages per wall-clock second (so at
+``--rate max`` the simulated-time rate of the messages drops while the wall-clock rate stays
+bounded). At rest they go out every :data:`REST_STATE_PERIOD` of wall-clock time, with the same
+joint state and the running clock; the loop sleeps in between, so an idle fleet costs little
+CPU. The first step after a change is published at once and the full rate resumes with it.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ log = logging.getLogger(__name__)
 STATE_PERIOD = 1.0 / 120.0
 #: Most state messages per wall-clock second.
 MAX_STATE_RATE = 250.0
+#: Wall-clock time between state messages while the world is at rest [s] (10 Hz).
+REST_STATE_PERIOD = 0.1
 #: Physics steps per chunk taken under the world's lock: one when paced (a trajectory starts
 #: and ends within a step of being asked), a few when running flat out (less overhead).
 CHUNK_PACED = 1
@@ -83,6 +89,7 @@ class SimLoop:
     def stop(self) -> None:
         """Stop stepping (bounded wait for the thread)."""
         self._stop.set()
+        self.world.changed.set()  # wakes a resting loop
         self._thread.join(5.0)
 
     close = stop
@@ -96,18 +103,36 @@ class SimLoop:
         last_busy = sim0
         paced_rate = self.rate
         min_wall = 1.0 / MAX_STATE_RATE
-        coast_chunk = max(1, round(STATE_PERIOD / self.world.dt))
         resting = False
         seen = self.world.revision
+        changed = self.world.changed
         try:
             while not self._stop.is_set():
-                if resting and self.world.coast(coast_chunk, seen):
+                if resting:
+                    # Asleep until the next rest publication or a change from outside; then
+                    # the clock catches up with the wall clock (times the rate) in one coast.
+                    changed.wait(max(0.0, last_state_wall + REST_STATE_PERIOD - time.monotonic()))
+                    changed.clear()  # before reading the revision: a later change sets it again
+                    now_wall = time.monotonic()
+                    behind = sim0 + (now_wall - wall0) * paced_rate - self.world.sim_time
+                    if behind >= self.world.dt:
+                        self.world.coast(int(behind / self.world.dt))
                     now_sim = self.world.sim_time
-                else:
-                    resting = False
-                    chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
-                    now_sim = self.world.step(chunk)
-                    self.steps += chunk  # physics steps taken (coasting takes none)
+                    revision = self.world.revision
+                    if revision == seen:
+                        if now_wall - last_state_wall >= REST_STATE_PERIOD - 1e-3:
+                            self._publish_state()
+                            last_state_sim, last_state_wall = now_sim, now_wall
+                            self._publish_slow()
+                            last_slow_wall = now_wall
+                        continue
+                    # woken: step from here, and publish that step at once (even within
+                    # 1 / MAX_STATE_RATE of the last rest publication)
+                    resting, seen, last_busy = False, revision, now_sim
+                    last_state_sim = last_state_wall = -math.inf
+                chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
+                now_sim = self.world.step(chunk)
+                self.steps += chunk  # physics steps taken (coasting takes none)
                 now_wall = time.monotonic()
                 if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
                     now_wall - last_state_wall >= min_wall
@@ -117,19 +142,18 @@ class SimLoop:
                 if now_wall - last_slow_wall >= 1.0 / 30.0:
                     self._publish_slow()
                     last_slow_wall = now_wall
-                if not resting:
-                    revision = self.world.revision
-                    if revision != seen or self.world.busy():
-                        last_busy, seen = now_sim, revision
-                    resting = now_sim - last_busy > IDLE_AFTER
+                revision = self.world.revision
+                if revision != seen or self.world.busy():
+                    last_busy, seen = now_sim, revision
+                resting = now_sim - last_busy > IDLE_AFTER
                 rate = self.rate
-                if not math.isfinite(rate) and now_sim - last_busy > IDLE_AFTER:
+                if not math.isfinite(rate) and resting:
                     rate = 1.0  # at rest: real time
                 if math.isfinite(rate):
                     if rate != paced_rate:  # (re)start pacing from here
                         wall0, sim0, paced_rate = now_wall, now_sim, rate
                     ahead = (now_sim - sim0) / rate - (now_wall - wall0)
-                    if ahead > 0:
+                    if ahead > 0 and not resting:
                         self._stop.wait(ahead)
                     elif ahead < -MAX_LAG:  # held up: give the lag up rather than sprint
                         wall0 = now_wall - (now_sim - sim0) / rate

@@ -30,6 +30,7 @@ caller's: :attr:`SimWorld.dt` is the step [s], :attr:`SimWorld.sim_time` the sim
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,6 +124,8 @@ class SimWorld:
         self.dt = 1.0 / self.world.physics.rate
         self._steps = 0
         self._revision = 0
+        #: Set at every change from outside (see :attr:`revision`): wakes a resting loop.
+        self.changed = threading.Event()
         if robot in {m.name for m in self.world.models}:
             raise WorldFileError(
                 f"world {self.world.name!r} has a model named {robot!r}, the robot's name; "
@@ -233,22 +236,24 @@ class SimWorld:
         found the world at rest compares it to know whether it may still :meth:`coast`."""
         return self._revision
 
-    def coast(self, n: int, revision: int) -> bool:
+    def coast(self, n: int, revision: int | None = None) -> bool:
         """Advance simulated time by ``n`` steps without computing them, unless the world was
-        changed since ``revision`` (then do nothing and return False).
+        changed since ``revision`` (then do nothing and return False; None: advance anyway, for
+        a caller catching up the time the world spent at rest before a change it just saw).
 
         For a world the caller found at rest (:meth:`busy` false for a while): nothing moves, so
         a physics step would change nothing but Bullet's solver residue, and skipping it keeps
         an idle simulation from burning a core. Steps resume with the next change."""
         with self.lock:
-            if revision != self._revision:
+            if revision is not None and revision != self._revision:
                 return False
             self._steps += n
             return True
 
     def _changed(self) -> None:
-        """Note a change from outside (caller holds the lock)."""
+        """Note a change from outside (caller holds the lock) and wake a resting loop."""
         self._revision += 1
+        self.changed.set()
 
     def _step_once(self) -> None:
         execution = self._execution

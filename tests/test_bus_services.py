@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -17,7 +19,7 @@ from conftest import Bus, run_cli
 
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import NoServiceError, ServiceError
-from objectgrabber.bus.service import ServiceClient
+from objectgrabber.bus.service import Service, ServiceClient
 
 FRAMES = "grabber/ur10/frames"
 
@@ -266,3 +268,35 @@ def test_a_node_closes_the_zenoh_subscribers_it_was_given(
     with caplog.at_level("ERROR"):
         node.close()
     assert not [r for r in caplog.records if r.levelname == "ERROR"], caplog.text
+
+
+def test_a_polled_service_answers_on_the_thread_that_serves_its_channel(fleet: Bus) -> None:
+    """A polled service answers through its own pump thread, or, with the pump stopped, on
+    the thread calling ``serve_pending`` (the pump finishes at most the wait it was in)."""
+    threads: list[str] = []
+
+    def handler(request: Any) -> dict[str, Any]:
+        threads.append(threading.current_thread().name)
+        return {"echo": request["n"]}
+
+    service: Service[Any] = Service(
+        fleet.session, "grabber/ur10/test_polled", Any, handler, polled=True, name="polled"
+    )
+    try:
+        client: ServiceClient[Any] = ServiceClient(fleet.session, "grabber/ur10/test_polled")
+        assert client.call({"n": 1}, timeout=5.0) == {"echo": 1}
+        assert threads == ["pump-polled"]
+        service.pump(False)
+        pending = [client.request({"n": n}, timeout=10.0) for n in (2, 3, 4)]
+        deadline = time.monotonic() + 10.0
+        while len(threads) < 4 and time.monotonic() < deadline:
+            service.serve_pending()
+            time.sleep(0.001)
+        assert [p.result() for p in pending] == [{"echo": 2}, {"echo": 3}, {"echo": 4}]
+        here = threading.current_thread().name
+        assert threads[1:].count(here) >= 2 and set(threads[1:]) <= {here, "pump-polled"}
+        service.pump(True)
+        assert client.call({"n": 5}, timeout=5.0) == {"echo": 5}
+    finally:
+        service.close()
+    assert service._pump is not None and not service._pump.is_alive()

@@ -405,6 +405,32 @@ def test_a_resting_loop_publishes_slowly_and_a_change_at_once(world: SimWorld) -
         loop.stop()
 
 
+def test_a_flat_out_loop_runs_dispatched_work_between_steps(world: SimWorld) -> None:
+    """While the loop runs flat out, dispatched work runs on its thread between two steps; at
+    rest, at once on the caller's thread."""
+    loop = SimLoop(world, math.inf, lambda: None, lambda: None)
+    ran: list[tuple[str, float]] = []
+    done = threading.Event()
+
+    def work() -> None:
+        ran.append((threading.current_thread().name, world.sim_time))
+        done.set()
+
+    loop.start()
+    try:
+        q0 = np.array(world.arm_positions())
+        execution = world.follow_trajectory(quintic(world.arm_joints, q0, nudged(world, 0.3), 3.0))
+        assert wait_until(lambda: loop.between_steps.active, 30.0, 0.001)
+        loop.dispatch(work)
+        assert done.wait(10.0) and ran[-1][0] == "sim-loop"
+        assert wait_until(lambda: execution.done and not loop.between_steps.active, 60.0, 0.005)
+        done.clear()
+        loop.dispatch(work)
+        assert done.is_set() and ran[-1][0] == threading.current_thread().name
+    finally:
+        loop.stop()
+
+
 def loop_steps_grow(loop: SimLoop, wait: float = 0.1) -> bool:
     """Whether the loop takes physics steps over ``wait`` [s, wall clock]."""
     steps = loop.steps

@@ -27,6 +27,9 @@ from schemas.errors import ErrorReply
 
 log = logging.getLogger(__name__)
 
+#: Queries a polled service's channel holds; more wait in Zenoh (back-pressure).
+POLLED_CAPACITY = 256
+
 Req = TypeVar("Req")
 Rep = TypeVar("Rep")
 
@@ -40,7 +43,14 @@ class Service(Generic[Req]):
     """A validated request/reply service on one key expression.
 
     ``request_type`` is a msgspec Struct (or any msgspec type). ``workers`` > 0 runs the handler
-    on that many worker threads instead of the queryable's callback thread.
+    on that many worker threads instead of the queryable's callback thread; ``dispatch`` hands
+    each query's whole handling (decode, handler, reply) to a callable that runs it now or on
+    another thread (the executor's simulation thread, between two steps).
+
+    ``polled``: queries wait in a Zenoh channel (no Python runs when one arrives) and are
+    answered by :meth:`serve_pending` on the thread that calls it, or by the service's own pump
+    thread while :meth:`pump` lets it run (the default). For a process whose busy thread would
+    otherwise make every query wait for the interpreter's lock: it answers them itself.
     """
 
     def __init__(
@@ -52,6 +62,8 @@ class Service(Generic[Req]):
         *,
         keyed: bool = False,
         workers: int = 0,
+        dispatch: Callable[[Callable[[], None]], None] | None = None,
+        polled: bool = False,
         max_payload: int = codec.MAX_PAYLOAD,
         name: str | None = None,
     ) -> None:
@@ -66,22 +78,71 @@ class Service(Generic[Req]):
             if workers > 0
             else None
         )
+        self._dispatch = dispatch
         self.calls = 0
         self.errors = 0
         self._lock = threading.Lock()
-        self._queryable = session.declare_queryable(key, self._on_query)
+        self._closed = False
+        self._pump_runs = threading.Event()
+        self._pump_runs.set()
+        self._pump: threading.Thread | None = None
+        self._queryable: Any
+        if polled:
+            self._queryable = session.declare_queryable(
+                key, zenoh.handlers.FifoChannel(POLLED_CAPACITY)
+            )
+            self._channel: Any = self._queryable.handler
+            self._pump = threading.Thread(
+                target=self._run_pump, name=f"pump-{self.name}", daemon=True
+            )
+            self._pump.start()
+        else:
+            self._queryable = session.declare_queryable(key, self._on_query)
 
     def close(self) -> None:
         """Stop serving."""
+        self._closed = True
         self._queryable.undeclare()
+        if self._pump is not None:
+            self._pump_runs.set()  # the pump thread ends: its channel is closed
+            self._pump.join(1.0)
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        if self._pool is None:
+    def serve_pending(self) -> None:
+        """Answer the queries waiting in a polled service's channel, on this thread; returns
+        at once when none waits."""
+        while (query := self._channel.try_recv()) is not None:
             self._serve(query)
+
+    def pump(self, run: bool) -> None:
+        """Whether a polled service's own thread answers queries as they come (it finishes
+        the wait under way, if any, before it stops)."""
+        if run:
+            self._pump_runs.set()
         else:
+            self._pump_runs.clear()
+
+    def _run_pump(self) -> None:
+        while True:
+            self._pump_runs.wait()
+            if self._closed:
+                return
+            try:
+                query = self._channel.recv()  # waits without holding the interpreter's lock
+            except zenoh.ZError:
+                if self._closed:
+                    return  # undeclared: the channel is closed
+                raise
+            self._on_query(query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        if self._pool is not None:
             self._pool.submit(self._serve, query)
+        elif self._dispatch is not None:
+            self._dispatch(lambda: self._serve(query))
+        else:
+            self._serve(query)
 
     def _serve(self, query: zenoh.Query) -> None:
         fmt = codec.WireFormat.JSON

@@ -149,6 +149,10 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             last_hw, last_hw_at = state, now
 
     loop = SimLoop(world, parse_rate(args.rate), publish_state, publish_hw_state)
+    # The world's cheap services run on the simulation thread between two steps while it runs
+    # flat out (services/executor/between_steps.py), on Zenoh's thread otherwise; the snapshot
+    # and the camera keep their worker (a render takes 10-50 ms). get_model_state is polled: its
+    # queries wait in a channel that the stepping thread empties after every step.
 
     node.action_server(
         keys.FOLLOW_JOINT_TRAJECTORY,
@@ -156,20 +160,25 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
         lambda handle: follow(world, handle),
         lambda message: FollowJointTrajectoryResult(TrajectoryError.INVALID_GOAL, message),
     )
-    node.service(
+    model_states = node.service(
         keys.sim(keys.GET_MODEL_STATE),
         ModelName,
         guarded(lambda r: ModelState(r.model_name, world.get_model_state(r.model_name))),
+        dispatch=loop.dispatch,
+        polled=True,  # the frequent query: answered by the stepping thread itself
     )
+    loop.between_steps.poll(model_states)
     node.service(
         keys.sim(keys.SET_MODEL_STATE),
         ModelState,
         guarded(acknowledged(lambda r: world.set_model_state(r.model_name, r.pose))),
+        dispatch=loop.dispatch,
     )
     node.service(
         keys.sim(keys.LIST_MODELS),
         ListModels,
         guarded(lambda r: ModelList(world.list_models(), world.model_parts() if r.details else [])),
+        dispatch=loop.dispatch,
     )
     node.service(
         keys.sim(keys.SPAWN_MODEL),
@@ -181,13 +190,20 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
                 )
             )
         ),
+        dispatch=loop.dispatch,
     )
     node.service(
         keys.sim(keys.DELETE_MODEL),
         ModelName,
         guarded(acknowledged(lambda r: world.delete_model(r.model_name))),
+        dispatch=loop.dispatch,
     )
-    node.service(keys.sim(keys.RESET), Empty, guarded(acknowledged(lambda r: reset())))
+    node.service(
+        keys.sim(keys.RESET),
+        Empty,
+        guarded(acknowledged(lambda r: reset())),
+        dispatch=loop.dispatch,
+    )
     node.service(
         keys.sim(keys.SNAPSHOT),
         Snapshot,
@@ -202,13 +218,24 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
             guarded(lambda r: world.depth_image(r.with_rgb)),
             workers=1,
         )
-    node.service(keys.hw(keys.VACUUM), VacuumCommand, guarded(lambda r: world.set_vacuum(r.enable)))
+    node.service(
+        keys.hw(keys.VACUUM),
+        VacuumCommand,
+        guarded(lambda r: world.set_vacuum(r.enable)),
+        dispatch=loop.dispatch,
+    )
     node.service(
         keys.hw(keys.FINGERS),
         FingersCommand,
         guarded(lambda r: world.set_fingers(r.position, r.max_effort)),
+        dispatch=loop.dispatch,
     )
-    node.service(keys.hw(keys.HW_STATE), Empty, guarded(lambda r: world.hardware_state()))
+    node.service(
+        keys.hw(keys.HW_STATE),
+        Empty,
+        guarded(lambda r: world.hardware_state()),
+        dispatch=loop.dispatch,
+    )
     loop.start()
     node.add_closable(loop)
     log.info("%s world loaded; rate %s", fleet.robot, args.rate)

@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from services.executor.between_steps import BetweenSteps
 from services.executor.world import SimWorld
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,8 @@ class SimLoop:
         self._publish_slow = publish_slow
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim-loop", daemon=True)
+        #: Queries run here between two steps while the loop runs flat out (:meth:`dispatch`).
+        self.between_steps = BetweenSteps()
         self.steps = 0
         self.wall_started = 0.0
         self._sim_started = 0.0
@@ -106,8 +109,12 @@ class SimLoop:
         resting = False
         seen = self.world.revision
         changed = self.world.changed
+        between = self.between_steps
         try:
             while not self._stop.is_set():
+                flat_out = not math.isfinite(paced_rate)  # (never at rest)
+                if flat_out != between.active:
+                    between.set_active(flat_out)
                 if resting:
                     # Asleep until the next rest publication or a change from outside; then
                     # the clock catches up with the wall clock (times the rate) in one coast.
@@ -130,8 +137,8 @@ class SimLoop:
                     # 1 / MAX_STATE_RATE of the last rest publication)
                     resting, seen, last_busy = False, revision, now_sim
                     last_state_sim = last_state_wall = -math.inf
-                chunk = CHUNK_PACED if math.isfinite(paced_rate) else CHUNK_MAX
-                now_sim = self.world.step(chunk)
+                chunk = CHUNK_MAX if flat_out else CHUNK_PACED
+                now_sim = self.world.step(chunk, between.run_pending)
                 self.steps += chunk  # physics steps taken (coasting takes none)
                 now_wall = time.monotonic()
                 if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
@@ -166,6 +173,13 @@ class SimLoop:
         except Exception:
             log.exception("simulation loop failed")
             raise
+        finally:
+            between.set_active(False)  # what is queued runs now, what comes runs at once
+
+    def dispatch(self, work: Callable[[], None]) -> None:
+        """Run ``work`` (a query's handling) on this loop's thread between two physics steps
+        while it runs flat out, else at once on the caller's thread (:class:`BetweenSteps`)."""
+        self.between_steps.dispatch(work)
 
     def speed(self) -> float:
         """Simulated seconds per wall-clock second since the start."""

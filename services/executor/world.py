@@ -207,15 +207,18 @@ class SimWorld:
         return self._steps * self.dt
 
     # ------------------------------------------------------------------ stepping
-    def step(self, n: int = 1) -> float:
+    def step(self, n: int = 1, between: Callable[[], None] | None = None) -> float:
         """Advance the physics by ``n`` steps of :attr:`dt`; returns :attr:`sim_time` [s].
 
-        A query waiting for the lock gets it between two steps (:meth:`FairLock.hand_over`)."""
+        A query waiting for the lock gets it between two steps (:meth:`FairLock.hand_over`);
+        ``between`` is called after each step, with the lock held (queued queries, say)."""
         with self.lock:
             for i in range(n):
                 if i:
                     self.lock.hand_over()
                 self._step_once()
+                if between is not None:
+                    between()
         return self.sim_time
 
     def step_until(self, done: Callable[[], bool], max_time: float) -> bool:

@@ -300,3 +300,4 @@ def test_a_polled_service_answers_on_the_thread_that_serves_its_channel(fleet: B
     finally:
         service.close()
     assert service._pump is not None and not service._pump.is_alive()
+    service.serve_pending()  # closed: returns at once (a stepping thread may still call it)

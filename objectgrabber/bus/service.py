@@ -111,8 +111,16 @@ class Service(Generic[Req]):
 
     def serve_pending(self) -> None:
         """Answer the queries waiting in a polled service's channel, on this thread; returns
-        at once when none waits."""
-        while (query := self._channel.try_recv()) is not None:
+        at once when none waits, or when the service is closed."""
+        while not self._closed:
+            try:
+                query = self._channel.try_recv()
+            except zenoh.ZError:
+                if self._closed:
+                    return  # closed meanwhile: the channel with it
+                raise
+            if query is None:
+                return
             self._serve(query)
 
     def pump(self, run: bool) -> None:

@@ -170,9 +170,6 @@ class Fingers:
         self.joints = robot.gripper_joints
         self._multipliers = np.array(hardware.multipliers, dtype=float)
         self._offsets = np.array(hardware.offsets, dtype=float)
-        # the same as plain floats, for the per-step arithmetic on two or three joints (numpy's
-        # per-call overhead was most of a step's finger update)
-        self._gearing = list(zip(hardware.offsets, hardware.multipliers, strict=True))
         self.target = hardware.max_gap
         self.max_effort = hardware.max_effort
         self.stalled = False
@@ -255,22 +252,13 @@ class Fingers:
 
     def gap(self) -> float:
         """Current gap between the pads [m] (exact for asymmetric fingers too)."""
-        return self.gap_and_speed()[0]
+        q, _ = self.robot.measure(self.joints)
+        return float(np.mean((q - self._offsets) / self._multipliers))
 
     def gap_speed(self) -> float:
         """Current gap rate [m/s] (positive: opening)."""
-        return self.gap_and_speed()[1]
-
-    def gap_and_speed(self) -> tuple[float, float]:
-        """:meth:`gap` [m] and :meth:`gap_speed` [m/s] from one measurement (the mean over
-        the finger joints, summed in joint order as numpy's mean does for so few)."""
-        states = self.client.getJointStates(self.robot.body, self.joints)
-        gap = speed = 0.0
-        for (q, v, *_), (offset, multiplier) in zip(states, self._gearing, strict=True):
-            gap += (q - offset) / multiplier
-            speed += v / multiplier
-        n = len(states)
-        return gap / n, speed / n
+        _, v = self.robot.measure(self.joints)
+        return float(np.mean(v / self._multipliers))
 
     def state(self) -> FingersState:
         """Gap [m], whether stalled on something, target [m] and whether still moving."""
@@ -324,9 +312,9 @@ class Fingers:
     def update(self, dt: float) -> None:
         """Refresh ``moving`` / ``stalled`` after a physics step of ``dt`` [s]."""
         self._since_command += dt
-        gap, speed = self.gap_and_speed()
+        gap = self.gap()
         arrived = abs(gap - self.target) <= self.ARRIVED
-        still = abs(speed) < self.STOP_SPEED
+        still = abs(self.gap_speed()) < self.STOP_SPEED
         self._still_for = self._still_for + dt if still else 0.0
         if self.stalled:
             # Latched: the object stays held while the gap keeps within STALL_SLIP of where the

@@ -26,9 +26,9 @@ from objectgrabber.bus.node import Publisher  # noqa: E402
 from objectgrabber.bus.session import open_client, open_router  # noqa: E402
 from objectgrabber.frame_tree import FrameTree  # noqa: E402
 from objectgrabber.transforms import Matrix  # noqa: E402
+from robots.kinematics import LinkPoses, kinematic_urdf  # noqa: E402
 from robots.spec import load_robot  # noqa: E402
 from schemas.trajectory import JointState  # noqa: E402
-from services.frames.moving import LinkPoses, kinematic_urdf  # noqa: E402
 
 
 def free_port() -> int:

@@ -1,6 +1,6 @@
 """A frame tree with tf2's lookup meaning: ``lookup(target, source)`` = pose of source in
 target. Static frames come from the robot data; frames marked ``moving`` hang off an arm link,
-which :class:`~services.frames.moving.LinkPoses` connects to the robot's root link from the
+which :class:`~robots.kinematics.LinkPoses` connects to the robot's root link from the
 latest joint states (without it they are known but not connected to ``world``).
 """
 
@@ -28,7 +28,7 @@ class NotConnectedError(FrameTreeError):
 
 
 class MovingLinks(Protocol):
-    """The robot's links at its current joints (:class:`services.frames.moving.LinkPoses`)."""
+    """The robot's links at its current joints (:class:`robots.kinematics.LinkPoses`)."""
 
     links: list[str]
 

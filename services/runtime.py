@@ -67,12 +67,13 @@ def run_node(
     description: str = "",
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
     argv: Sequence[str] | None = None,
-    warm_up: Sequence[str] = (),
+    warm_up: Sequence[str | Callable[[], object]] = (),
 ) -> int:
     """Run a service process: parse args, open the session, ``setup``, declare ready, spin.
 
     ``warm_up``: modules the service imports only at its first request (heavy ones, e.g.
-    scipy's): they are imported in a background thread once the service is ready, so neither
+    scipy's), or callables that build what it loads lazily: they are imported or called in a
+    background thread once the service is ready, so neither
     the start-up nor, usually, the first request waits for them (a request that comes sooner
     waits on Python's import lock for the rest of that import)."""
     parser = service_argparser(name, description)
@@ -113,10 +114,15 @@ def run_node(
     return 0
 
 
-def _import_all(name: str, modules: Sequence[str]) -> None:
-    """Import ``modules`` (the service's deferred imports), logging how long it took."""
+def _import_all(name: str, modules: Sequence[str | Callable[[], object]]) -> None:
+    """Import ``modules`` (the service's deferred imports; a callable is called: a model to
+    build once ready), logging how long it took."""
     started = time.perf_counter()
     for module in modules:
-        importlib.import_module(module)
+        if isinstance(module, str):
+            importlib.import_module(module)
+        else:
+            module()
     took = time.perf_counter() - started
-    logging.getLogger(name).debug("imported %s in %.2f s", ", ".join(modules), took)
+    names = ", ".join(m if isinstance(m, str) else getattr(m, "__name__", "?") for m in modules)
+    logging.getLogger(name).debug("warmed up %s in %.2f s", names, took)

@@ -10,8 +10,8 @@ import pytest
 
 from objectgrabber import transforms as tf
 from objectgrabber.frame_tree import FrameTree, NotConnectedError
+from robots.kinematics import LinkPoses, NoJointStatesError, kinematic_urdf
 from robots.spec import load_robot
-from services.frames.moving import LinkPoses, NoJointStatesError, kinematic_urdf
 
 
 @pytest.mark.parametrize("robot", ["ur10", pytest.param("baxter", marks=pytest.mark.slow)])

@@ -20,7 +20,7 @@ from objectgrabber.bus import codec
 from objectgrabber.bus.action import ActionServer, GoalHandle
 from objectgrabber.bus.errors import BusTimeoutError
 from objectgrabber.bus.service import Handler, KeyedHandler, Service, ServiceClient
-from objectgrabber.bus.subscriber import LatestSubscriber, Subscriber
+from objectgrabber.bus.subscriber import LatestSubscriber, RecentSubscriber, Subscriber
 from schemas import keys
 from schemas.introspection import Endpoint, NodeInfo, type_name
 
@@ -140,6 +140,16 @@ class Node:
         """A subscriber of ``grabber/<fleet>/<relative>`` that keeps only the newest message
         (see :class:`LatestSubscriber`)."""
         sub = LatestSubscriber(self.session, self.key(relative), message_type)
+        self._info.subscribers.append(Endpoint(relative, type_name(message_type)))
+        self._closables.append(sub)
+        return sub
+
+    def recent_subscriber(
+        self, relative: str, message_type: type[T], depth: int
+    ) -> RecentSubscriber[T]:
+        """A subscriber of ``grabber/<fleet>/<relative>`` that keeps the newest ``depth``
+        messages (see :class:`RecentSubscriber`)."""
+        sub = RecentSubscriber(self.session, self.key(relative), message_type, depth)
         self._info.subscribers.append(Endpoint(relative, type_name(message_type)))
         self._closables.append(sub)
         return sub

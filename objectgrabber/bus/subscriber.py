@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -134,6 +135,44 @@ class LatestSubscriber(Generic[T]):
                         "%s: dropped a sample that is not a %s: %s", self.key, self._type, exc
                     )
             return self._latest
+
+    def close(self) -> None:
+        """Undeclare the subscriber."""
+        self._sub.undeclare()
+
+
+class RecentSubscriber(Generic[T]):
+    """Subscribe to ``key`` keeping the newest ``depth`` samples, in Zenoh (no Python per
+    message, as :class:`LatestSubscriber`); :meth:`recent` decodes what came since the last
+    call. For a reader that wants the message nearest a time, not only the newest (the joint
+    state nearest a depth image's stamp). A sample that does not decode is dropped and
+    counted."""
+
+    def __init__(self, session: zenoh.Session, key: str, message_type: type[T], depth: int) -> None:
+        self.key = key
+        self._type = message_type
+        self._recent: deque[T] = deque(maxlen=depth)
+        self._lock = threading.Lock()
+        #: Samples that did not decode into ``message_type`` (logged and dropped).
+        self.dropped = 0
+        self._sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(depth))
+
+    def recent(self) -> list[T]:
+        """The newest messages (at most ``depth``), oldest first."""
+        with self._lock:
+            while (sample := self._sub.try_recv()) is not None:
+                try:
+                    self._recent.append(
+                        codec.decode(
+                            sample.payload.to_bytes(), self._type, codec.format_of(sample.encoding)
+                        )
+                    )
+                except (msgspec.DecodeError, codec.UnsupportedEncodingError) as exc:
+                    self.dropped += 1
+                    log.warning(
+                        "%s: dropped a sample that is not a %s: %s", self.key, self._type, exc
+                    )
+            return list(self._recent)
 
     def close(self) -> None:
         """Undeclare the subscriber."""

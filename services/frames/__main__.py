@@ -17,6 +17,7 @@ from objectgrabber import transforms as tf
 from objectgrabber.bus.errors import ServiceError
 from objectgrabber.bus.node import Node
 from objectgrabber.frame_tree import FrameTree, NotConnectedError, UnknownFrameError
+from robots.kinematics import LinkPoses, NoJointStatesError, kinematic_urdf
 from robots.spec import StaticFrame, load_robot
 from robots.world_file import load_world
 from schemas import keys
@@ -25,7 +26,6 @@ from schemas.codes import ErrorCode
 from schemas.frames import FrameRequest
 from schemas.geometry import Header, TransformStamped
 from schemas.trajectory import JointState
-from services.frames.moving import LinkPoses, NoJointStatesError, kinematic_urdf
 from services.runtime import run_node
 
 

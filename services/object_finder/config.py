@@ -63,6 +63,14 @@ class RefineConfig(msgspec.Struct, forbid_unknown_fields=True):
     max_turn: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
 
 
+class SelfFilterConfig(msgspec.Struct, forbid_unknown_fields=True):
+    """The robot self-filter: its links' shapes grown by ``margin``, at the joint state nearest
+    the image (of the newest ``history`` joint_states)."""
+
+    margin: Length
+    history: Count
+
+
 class FinderConfig(msgspec.Struct, forbid_unknown_fields=True):
     """The whole tuning file."""
 
@@ -70,6 +78,7 @@ class FinderConfig(msgspec.Struct, forbid_unknown_fields=True):
     segment: SegmentConfig
     match: MatchConfig
     refine: RefineConfig
+    self_filter: SelfFilterConfig
 
 
 def load_config(path: Path = DEFAULT_CONFIG) -> FinderConfig:

@@ -14,9 +14,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
 from robots.catalogue import Catalogue, ObjectSpec
@@ -30,6 +32,11 @@ from services.object_finder.models import Array, ObjectModel, Placement
 from services.object_finder.refine import refine
 from services.object_finder.search import cells, search
 from services.object_finder.surface import Surface, find_surface
+
+#: Which of some points (n, 3) [m] lie on the robot: a boolean mask (n,).
+RobotMask = Callable[[Points], NDArray[np.bool_]]
+#: Indices into an array.
+Index = NDArray[np.intp]
 
 #: How far inside its fitted footprint an object must show the surface to count as floating
 #: [m]: beyond the side faces' lowest points (their lateral noise is ~1.7 mm at 1.15 m).
@@ -68,6 +75,8 @@ class ObjectFinder:
         #: The heights [m] an object may rest at: the surface, or on top of a catalogue object.
         self._bases = (0.0, *sorted({m.height for m in self.models.values()}))
         self._kept: _Kept | None = None
+        #: How many resting points the last request's ``robot`` mask removed.
+        self.robot_points = 0
 
     def recognises(self, object_id: int) -> bool:
         """Whether ``object_id`` is 0 (everything), TABLE_SURFACE or a catalogue object."""
@@ -92,12 +101,15 @@ class ObjectFinder:
         stamp: float = 0.0,
         eye: Array | None = None,
         view: tuple[float, ...] | None = None,
+        robot: RobotMask | None = None,
     ) -> FindReply:
         """Answer an object_finder request from ``points`` [m] in ``system_ref_frame``, seen at
         ``stamp`` [s, simulated] by a camera at ``eye`` (x, y, z) [m] in the same frame (None:
         free space is only where the surface itself is seen). ``view``: what identifies the
         camera's view (:func:`.cloud.camera_key`); the surface is kept between requests of the
-        same view (None: fitted on every request)."""
+        same view (None: fitted on every request). ``robot``: which of the points it is given
+        (n, 3) [m] lie on the robot (:class:`.self_filter.SelfFilter` at the image's joint
+        state); they are left out of what rests on the surface (None: nothing is)."""
         if not self.recognises(object_id):
             return self.unrecognised(object_id)
         located = self._locate(points, surface_ht, view)
@@ -111,7 +123,9 @@ class ObjectFinder:
                     f"points, {above} of them above that height"
                 ),
             )
-        surface, xyh = located
+        surface, xyh, index = located
+        if robot is not None:
+            xyh = self._without_robot(points, xyh, index, robot)
         height = surface.height
         if object_id == ObjectId.TABLE_SURFACE:
             x, y, z = (float(v) for v in surface.centre)
@@ -153,35 +167,52 @@ class ObjectFinder:
             message=f"found {len(found)} on the surface at z {height:.3f}: {names}",
         )
 
-    def _resting_points(self, points: Points, surface: Surface) -> tuple[Array, int]:
+    def _resting_points(self, points: Points, surface: Surface) -> tuple[Array, Index, int]:
         """(x, y, h) of the points over the surface's region, from just below it to
-        ``max_height`` above it; and how many of them lie on it (within ``inlier``)."""
+        ``max_height`` above it; their indices in ``points``; and how many of them lie on it
+        (within ``inlier``)."""
         h = surface.heights(points)
-        near = (h > -self.config.match.layer) & (h < self.config.segment.max_height)
-        xyh = np.column_stack([points[near, :2], h[near]])
-        xyh = xyh[surface.over(xyh)]
-        return xyh, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
+        index = np.flatnonzero(
+            (h > -self.config.match.layer) & (h < self.config.segment.max_height)
+        )
+        xyh = np.column_stack([points[index, :2], h[index]])
+        over = surface.over(xyh)
+        xyh, index = xyh[over], index[over]
+        return xyh, index, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
 
     def _locate(
         self, points: Points, surface_ht: float | None, view: tuple[float, ...] | None
-    ) -> tuple[Surface, Array] | None:
+    ) -> tuple[Surface, Array, Index] | None:
         """The support surface and the points resting on it (:meth:`_resting_points`). The
         surface fitted for the same ``view`` (the camera's pose and intrinsics) and
         ``surface_ht`` is kept while the points on it stay within ``surface.keep_tolerance`` of
-        their number at its fit: a table that moved or changed height is fitted anew."""
+        their number at its fit: a table that moved or changed height is fitted anew. Also the
+        resting points' indices in ``points``."""
         kept = self._kept
         if view is not None and kept is not None and kept.key == (view, surface_ht):
-            xyh, support = self._resting_points(points, kept.surface)
+            xyh, index, support = self._resting_points(points, kept.surface)
             if abs(support - kept.support) <= self.config.surface.keep_tolerance * kept.support:
-                return kept.surface, xyh
+                return kept.surface, xyh, index
         self._kept = None
         surface = find_surface(points, self.config.surface, surface_ht)
         if surface is None:
             return None
-        xyh, support = self._resting_points(points, surface)
+        xyh, index, support = self._resting_points(points, surface)
         if view is not None:
             self._kept = _Kept((view, surface_ht), surface, support)
-        return surface, xyh
+        return surface, xyh, index
+
+    def _without_robot(self, points: Points, xyh: Array, index: Index, robot: RobotMask) -> Array:
+        """The resting points ``xyh`` less those on the robot: only the raised ones are asked
+        (the surface's own points are not the robot's, and are most of them)."""
+        raised = np.flatnonzero(xyh[:, 2] > self.config.segment.min_height)
+        on_robot = raised[robot(points[index[raised]])]
+        self.robot_points = len(on_robot)
+        if len(on_robot) == 0:
+            return xyh
+        keep = np.ones(len(xyh), dtype=bool)
+        keep[on_robot] = False
+        return xyh[keep]
 
     @staticmethod
     def _viewpoint(eye: Array, surface: Surface) -> Array:

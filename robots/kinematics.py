@@ -1,9 +1,11 @@
-"""The arm's moving frames from its joint states, as robot_state_publisher feeds tf2.
+"""The robot's link poses from its joint states, as robot_state_publisher feeds tf2.
 
+Shared by the frames service (its moving frames) and object_finder (its robot self-filter).
 :class:`LinkPoses` holds the robot's kinematic tree (pinocchio, from the derived URDF with its
 visual and collision elements dropped: no mesh is parsed, so it loads in milliseconds) and the
 latest joint positions; :meth:`LinkPoses.pose` is a link's pose relative to another link (the
-one the static frame tree places in ``world``, e.g. the UR10's ``base_link``).
+one the static frame tree places in ``world``, e.g. the UR10's ``base_link``);
+:meth:`LinkPoses.all_poses` is every link's pose in the root link at once.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import NDArray
 
-from objectgrabber import transforms as tf
 from robots.spec import RobotSpec
 from robots.urdf import derived_urdf_text
 from schemas.trajectory import JointState
+
+#: A 4 × 4 homogeneous transform.
+Matrix = NDArray[np.float64]
 
 
 class NoJointStatesError(Exception):
@@ -84,18 +89,34 @@ class LinkPoses:
             self._stamp = stamp
             self._dirty = True
 
-    def pose(self, link: str, anchor: str) -> tf.Matrix:
+    def _forward(self, link: str) -> None:
+        """Bring the frames' placements up to the latest joint positions (under the lock)."""
+        if self._stamp is None:
+            raise NoJointStatesError(
+                f"{link!r} moves with the arm and no joint_states arrived yet (is the "
+                "executor running?)"
+            )
+        if self._dirty:  # forward kinematics only when asked, not per message
+            pin.framesForwardKinematics(self._model, self._data, self._q)
+            self._dirty = False
+
+    def all_poses(self) -> dict[str, Matrix]:
+        """Every link's pose (4×4) in the root link at the latest joint positions."""
+        self._pull()
+        with self._lock:
+            self._forward("every link")
+            frames, body = self._data.oMf, pin.FrameType.BODY
+            return {
+                str(f.name): np.array(frames[k].homogeneous, dtype=float)
+                for k, f in enumerate(self._model.frames)
+                if f.type == body
+            }
+
+    def pose(self, link: str, anchor: str) -> Matrix:
         """The pose of ``link`` in link ``anchor`` (4×4) at the latest joint positions."""
         self._pull()
         with self._lock:
-            if self._stamp is None:
-                raise NoJointStatesError(
-                    f"{link!r} moves with the arm and no joint_states arrived yet (is the "
-                    "executor running?)"
-                )
-            if self._dirty:  # forward kinematics only when asked, not per message
-                pin.framesForwardKinematics(self._model, self._data, self._q)
-                self._dirty = False
+            self._forward(link)
             frames = self._data.oMf
             body = pin.FrameType.BODY
             placement = frames[self._model.getFrameId(anchor, body)].actInv(

@@ -12,15 +12,24 @@ from typing import Any
 import msgspec
 import numpy as np
 import pytest
-from conftest import Bus, run_cli
+from arm_placement import arm_joints, gripper_target, move_joints, place_at_block
+from conftest import Bus, latest_joints, run_cli
 from numpy.typing import NDArray
 from PIL import Image
 
 from objectgrabber import transforms as tf
 from objectgrabber.sdk import ObjectFinder, connect
+from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.sim import SimClient
+from robots.catalogue import load_object_catalogue
+from robots.spec import load_robot
 from schemas.geometry import Pose
 from schemas.sim import SpawnModel
+from services.cart_move.kinematics import arm_kinematics
+from services.object_finder import finder as finder_core
+from services.object_finder.cloud import point_cloud
+from services.object_finder.config import load_config
+from services.object_finder.self_filter import SelfFilter
 
 pytestmark = pytest.mark.slow
 
@@ -275,3 +284,88 @@ def test_cli_and_sdk(fleet: tuple[Bus, str], tmp_path: Path) -> None:
         assert [o.object_id for o in finder.objects()] == [1000]
     finally:
         session.close()
+
+
+def _robot_points_seen(bus: Bus, fleet: str) -> int:
+    """The camera's image now through the finder's steps in this process: how many of the
+    raised points resting on the surface (what the segmentation takes) the self-filter removes
+    at the newest joint state. Without the filter they would all reach the segmentation."""
+    client = ObjectFinder(bus.session, fleet)
+    info, image = client.camera_info(), client.depth_image()
+    state = latest_joints(bus, fleet)
+    config = load_config()
+    finder = finder_core.ObjectFinder(load_object_catalogue(), config)
+    robot = SelfFilter(load_robot(fleet), config.self_filter.margin)
+    finder.find(point_cloud(image, info), 0, robot=lambda p: robot.robot_points(p, state))
+    return finder.robot_points
+
+
+def test_the_arm_reaching_down_near_a_block(fleet: tuple[Bus, str]) -> None:
+    """The gripper 3 cm over a block and then 9 cm beside it, both in the camera's view: the
+    finder reports exactly the block, within the single-block goals (2 mm, 1°); the arm's
+    points do reach the segmentation and the self-filter removes them (so without it this
+    scene is not the single block's)."""
+    bus, name = fleet
+    sim = SimClient(bus.session, name)
+    spawn(bus, name, "toy_block", "box", 0.62, -0.28, 0.4)
+    block = sim.get_model_state("toy_block")
+    kin = arm_kinematics(name)
+    start = arm_joints(latest_joints(bus, name), name)
+    current = start
+    yaw = yaw_of(block)
+    side = np.array([-math.sin(yaw), math.cos(yaw), 0.0])  # across the block
+    try:
+        for offset, lift in ((np.zeros(3), 0.03), (0.09 * side, 0.0)):
+            target = tf.from_pose(block)
+            target[:3, 3] += offset
+            goal = kin.ik(gripper_target(tf.to_pose(target), name, lift + 0.1), np.asarray(current))
+            down = kin.ik(gripper_target(tf.to_pose(target), name, lift), goal)
+            move_joints(bus.session, name, current, [float(v) for v in goal], 2.0)
+            move_joints(bus.session, name, [float(v) for v in goal], [float(v) for v in down], 1.0)
+            current = [float(v) for v in down]
+            reply = find(bus, name, 0)
+            truth = sim.get_model_state("toy_block")
+            assert reply["found_object_code"] == 1, reply["message"]
+            assert [o["object_id"] for o in reply["objects"]] == [1000], reply["message"]
+            distance, yaw_error = errors(reply, truth, math.pi)
+            assert distance <= 0.002 and yaw_error <= 1.0, (offset, lift, distance, yaw_error)
+            removed = _robot_points_seen(bus, name)
+            assert removed > 300, removed  # the arm's points were in the segmentation
+    finally:
+        move_joints(bus.session, name, current, start, 2.0)
+
+
+def test_what_the_gripper_holds_is_not_reported(fleet: tuple[Bus, str]) -> None:
+    """A block grasped and lifted 5 cm, the self-filter on: not reported (only the can on the
+    table is), and the arm's points were in the segmentation."""
+    bus, name = fleet
+    sim = SimClient(bus.session, name)
+    spawn(bus, name, "toy_block", "box", 0.62, -0.28, 0.4)
+    spawn(bus, name, "can", "cylinder", 0.55, 0.02, 0.0)
+    helpers = [
+        bus.service("services.params", name),
+        bus.service("services.gripper", name, timeout=60),
+    ]
+    start = arm_joints(latest_joints(bus, name), name)
+    current = start
+    gripper = GripperClient(bus.session, name)
+    try:
+        block = sim.get_model_state("toy_block")
+        current = place_at_block(bus.session, name, block, start)
+        grasp = gripper.grasp()
+        assert grasp.success and grasp.holding, grasp.message
+        lifted = arm_kinematics(name).ik(gripper_target(block, name, 0.05), np.asarray(current))
+        move_joints(bus.session, name, current, [float(v) for v in lifted], 1.0)
+        current = [float(v) for v in lifted]
+        assert sim.get_model_state("toy_block").position.z == pytest.approx(
+            BLOCK_Z + 0.05, abs=0.01
+        )
+        reply = find(bus, name, 0)
+        assert [o["object_id"] for o in reply["objects"]] == [1001], reply["message"]
+        assert _robot_points_seen(bus, name) > 300
+    finally:
+        gripper.release()
+        move_joints(bus.session, name, current, start, 2.0)
+        remove(bus, name, "can")
+        for helper in reversed(helpers):
+            helper.stop()

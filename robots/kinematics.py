@@ -33,7 +33,7 @@ class NoJointStatesError(Exception):
 def kinematic_urdf(spec: RobotSpec) -> str:
     """The robot's derived URDF without visual and collision elements (links, joints,
     inertias only)."""
-    robot = ET.fromstring(derived_urdf_text(spec))
+    robot = ET.fromstring(derived_urdf_text(spec, visuals=False))  # no mesh converted or hashed
     for link in robot.iter("link"):
         for child in [c for c in link if c.tag in ("visual", "collision")]:
             link.remove(child)

@@ -6,7 +6,7 @@ link's frame. URDF primitives are taken as they are; a mesh becomes oriented box
 principal axes (PCA of its vertices), an elongated mesh split into slabs along its longest axis
 so that an arm's tube is not boxed with its joints' bulges. Meshes are read from the derived
 URDF's paths (slow formats already converted to binary STL by :mod:`robots.mesh_cache`), once:
-the shapes are cached as JSON in the cache folder, named by the SHA-256 of the derived URDF.
+the shapes are cached as JSON in the cache folder, named by a digest of what they come from.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import os
 import xml.etree.ElementTree as ET
+from importlib import metadata
 from pathlib import Path
 from typing import Literal
 
@@ -25,7 +26,7 @@ from numpy.typing import NDArray
 from robots.cache import cache_folder
 from robots.mesh_cache import read_triangles
 from robots.spec import RobotSpec, RobotSpecError
-from robots.urdf import derived_urdf_text
+from robots.urdf import derived_urdf_text, source_urdf
 
 #: Bumped when the derivation changes, so old cache entries are not reused.
 FORMAT_VERSION = 1
@@ -150,17 +151,29 @@ def derive_shapes(urdf_text: str) -> list[LinkShape]:
     return shapes
 
 
+def shapes_key(spec: RobotSpec) -> str:
+    """What the shapes are derived from, hashed (SHA-256, hex): the packaged URDF's bytes, the
+    robot's data (its extra links and collision overrides) and the installed model package's
+    version (its meshes change only with it); cheap, where hashing the meshes themselves would
+    cost a Baxter start ~40 ms."""
+    digest = hashlib.sha256(source_urdf(spec).read_bytes())
+    digest.update(msgspec.json.encode(spec))
+    digest.update(metadata.version("example-robot-data").encode())
+    return digest.hexdigest()
+
+
 def link_shapes(spec: RobotSpec) -> list[LinkShape]:
-    """The robot's link shapes, derived once per derived URDF and cached (JSON)."""
-    text = derived_urdf_text(spec)
-    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-    cached = cache_folder("link_shapes") / f"{spec.name}-{digest}-v{FORMAT_VERSION}.json"
+    """The robot's link shapes, derived once (:func:`derive_shapes`) and cached (JSON) by
+    :func:`shapes_key`."""
+    cached = (
+        cache_folder("link_shapes") / f"{spec.name}-{shapes_key(spec)[:20]}-v{FORMAT_VERSION}.json"
+    )
     if cached.is_file():
         try:
             return msgspec.json.decode(cached.read_bytes(), type=list[LinkShape])
         except msgspec.DecodeError:
             pass  # a damaged entry is derived again and replaced below
-    shapes = derive_shapes(text)
+    shapes = derive_shapes(derived_urdf_text(spec))
     tmp = cached.with_name(f"{cached.name}.{os.getpid()}.tmp")
     tmp.write_bytes(msgspec.json.encode(shapes))
     tmp.replace(cached)  # atomic: a concurrent process sees the whole file or none

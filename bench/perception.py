@@ -5,7 +5,8 @@ simulator's ground truth.
   max), false positives (anything else reported), latency of a request (render = a
   ``camera/depth`` call alone, fit = the rest of an ``object_finder`` call);
 * cluttered scenes (two blocks and a can apart) and touching ones (a second block side by side,
-  the can against an end): the same figures over every object;
+  the can against an end): the same figures over every object, and the latency split the same
+  way (render, fit, the fit's CPU in this process);
 * baseline, from the same depth images: the plain fit of the block's visible top face (centroid
   and principal axis of its points) without the model fit; ratios are finder / baseline.
 
@@ -40,15 +41,20 @@ from bus import free_port  # noqa: E402
 import services.object_finder  # noqa: E402, F401  (one BLAS thread, as in the service)
 from objectgrabber import transforms as tf  # noqa: E402
 from objectgrabber.bus.session import open_client  # noqa: E402
+from objectgrabber.bus.subscriber import LatestSubscriber  # noqa: E402
 from objectgrabber.sdk import ObjectFinder, SimClient  # noqa: E402
 from robots.catalogue import load_object_catalogue  # noqa: E402
+from robots.spec import load_robot  # noqa: E402
+from schemas import keys  # noqa: E402
 from schemas.camera import CameraInfo, DepthImage  # noqa: E402
 from schemas.geometry import Pose  # noqa: E402
 from schemas.sim import SpawnModel  # noqa: E402
+from schemas.trajectory import JointState  # noqa: E402
 from services.object_finder.cloud import camera_key, point_cloud  # noqa: E402
 from services.object_finder.clusters import WARM_UP  # noqa: E402
 from services.object_finder.config import load_config  # noqa: E402
 from services.object_finder.finder import ObjectFinder as LocalFinder  # noqa: E402
+from services.object_finder.self_filter import SelfFilter  # noqa: E402
 from services.object_finder.surface import find_surface  # noqa: E402
 
 TABLE_TOP = 0.775  # [m]
@@ -108,6 +114,11 @@ class Cell:
             raise
         self.sim = SimClient(self.session, robot)
         self.finder = ObjectFinder(self.session, robot, timeout=20.0)
+        self.joint_states = LatestSubscriber(
+            self.session, f"grabber/{robot}/{keys.JOINT_STATES}", JointState
+        )
+        self.robot_filter = SelfFilter(load_robot(robot), load_config().self_filter.margin)
+        self.robot_filter.build()
 
     def _connect(self) -> Any:
         deadline = time.monotonic() + 10
@@ -160,6 +171,8 @@ class Cell:
                 self.sim.set_model_state(name, tf.yaw_pose(-1.5, -1.0 - 0.3 * k, 0.1, 0.0))
 
     def close(self) -> None:
+        if hasattr(self, "joint_states"):
+            self.joint_states.close()
         if hasattr(self, "session"):
             self.session.close()
         for proc in reversed(self.procs):
@@ -171,14 +184,21 @@ class Cell:
                 proc.wait()
 
 
-def fit_cpu(info: CameraInfo, image: DepthImage) -> float:
-    """CPU time [s] of object_finder's work on one image in this process (point cloud and a
-    find of everything, the surface kept between images as the service does): the fit's cost
-    without the waiting a loaded machine adds."""
+def fit_cpu(cell: Cell, info: CameraInfo, image: DepthImage) -> float:
+    """CPU time [s] of object_finder's work on one image in this process (point cloud, the
+    robot self-filter at the newest joint state and a find of everything, the surface kept
+    between images as the service does): the fit's cost without the waiting a loaded machine
+    adds."""
+    state = cell.joint_states.take()
+    assert state is not None, "no joint_states"
     start = time.process_time()
     eye = info.pose.pose.position
     LOCAL.find(
-        point_cloud(image, info), 0, eye=np.array([eye.x, eye.y, eye.z]), view=camera_key(info)
+        point_cloud(image, info),
+        0,
+        eye=np.array([eye.x, eye.y, eye.z]),
+        view=camera_key(info),
+        robot=lambda points: cell.robot_filter.robot_points(points, state),
     )
     return time.process_time() - start
 
@@ -189,7 +209,7 @@ def baseline_block(cell: Cell) -> tuple[Pose | None, float, float]:
     time on the same image (:func:`fit_cpu`)."""
     info = cell.finder.camera_info()
     image = cell.finder.depth_image()
-    cpu = fit_cpu(info, image)
+    cpu = fit_cpu(cell, info, image)
     start = time.perf_counter()
     points = point_cloud(image, info)
     surface = find_surface(points, load_config().surface)
@@ -262,6 +282,7 @@ def single_scenes(cell: Cell, n: int, rng: np.random.Generator) -> dict[str, Any
 def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator) -> dict[str, Any]:
     """Two blocks and a can, apart or touching: errors over every object, false positives."""
     expected, found, fp, pos, yaw, request = 0, 0, 0, [], [], []
+    render, fit, fit_cpus = [], [], []
     for _ in range(n):
         x, y, a = rng.uniform(0.55, 0.8), rng.uniform(-0.28, 0.05), rng.uniform(-math.pi, math.pi)
         c, s = math.cos(a), math.sin(a)
@@ -292,8 +313,14 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
         cell.place("can", "cylinder", *can, 0.0)
         cell.settle(["toy_block", "block_b", "can"])
         t0 = time.perf_counter()
+        image = cell.finder.depth_image()
+        t1 = time.perf_counter()
         reply = cell.finder.find(0)
-        request.append(time.perf_counter() - t0)
+        t2 = time.perf_counter()
+        request.append(t2 - t1)
+        render.append(t1 - t0)
+        fit.append((t2 - t1) - (t1 - t0))
+        fit_cpus.append(fit_cpu(cell, cell.finder.camera_info(), image))
         truth = cell.sim.get_model_states(["toy_block", "block_b", "can"])
         expected += 3
         claimed: set[str] = set()
@@ -321,6 +348,9 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
         "position_m": summary(pos),
         "yaw_deg": summary(yaw),
         "request_s": summary(request),
+        "render_s": summary(render),
+        "fit_s": summary(fit),
+        "fit_cpu_s": summary(fit_cpus),
     }
 
 
@@ -359,6 +389,11 @@ def print_robot(robot: str, fig: dict[str, Any]) -> None:
         ("fit, CPU time in process", single["fit_cpu_s"]),
         ("object_finder request, single", single["request_s"]),
         ("object_finder request, clutter", fig["clutter"]["request_s"]),
+        ("  clutter: render", fig["clutter"]["render_s"]),
+        ("  clutter: fit (request - render)", fig["clutter"]["fit_s"]),
+        ("  clutter: fit, CPU time in process", fig["clutter"]["fit_cpu_s"]),
+        ("object_finder request, touching", fig["touching"]["request_s"]),
+        ("  touching: fit, CPU time in process", fig["touching"]["fit_cpu_s"]),
         ("baseline fit after the image", base["fit_s"]),
     ]
     goal = f"goal ≤ {LATENCY_GOAL * 1000:.0f} ms a request"

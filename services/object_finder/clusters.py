@@ -10,7 +10,7 @@ from services.object_finder.models import Array
 #: scipy modules the finder imports at its first use, not with the service (~0.6 s of a
 #: start's CPU): the service imports them in the background once it is ready
 #: (``run_node(..., warm_up=...)``).
-WARM_UP = ("scipy.ndimage", "scipy.optimize", "scipy.spatial")
+WARM_UP = ("scipy.ndimage", "scipy.spatial")
 
 
 def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.intp]]:

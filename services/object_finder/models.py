@@ -139,6 +139,22 @@ class ObjectModel:
         unit = local[:, :2] / np.maximum(radial, 1e-12)[:, None]
         return np.column_stack([g[:, 0:1] * unit, g[:, 1]])
 
+    def distance_and_gradient(self, local: Array) -> tuple[Array, Array]:
+        """:meth:`signed_distance` and :meth:`distance_gradient` at once (a box's per-axis
+        excess computed once: the 3D fit asks both at every step)."""
+        if self.round:
+            return self.signed_distance(local), self.distance_gradient(local)
+        q = np.abs(local) - self.half_extents
+        out = np.maximum(q, 0.0)
+        norm = np.sqrt(np.einsum("ij,ij->i", out, out))
+        distance = norm + np.minimum(q.max(axis=1), 0.0)
+        outside = norm > 0.0
+        g = out / np.where(outside, norm, 1.0)[:, None]  # inside, out is 0: the rows stay 0
+        inner = np.flatnonzero(~outside)
+        g[inner, np.argmax(q[inner], axis=1)] = 1.0
+        g *= np.sign(local)
+        return np.asarray(distance), g
+
     def footprint_gradient(self, local: Array) -> Array:
         """The gradient of :meth:`footprint_distance` in x, y, shape (n, 2)."""
         half = self.half_extents

@@ -5,6 +5,7 @@ solid's surface, minimised over x, y and yaw (x, y for a round object) with a ro
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -34,55 +35,84 @@ def refine(
     def distances(params: Array) -> Array:
         return model.signed_distance(model.local(xyh, placement(params)))
 
-    def residuals(params: Array) -> Array:
-        inside = np.maximum(-model.footprint_distance(model.local(flat, placement(params))), 0.0)
-        return np.concatenate([distances(params), inside])
-
-    def jacobian(params: Array) -> Array:
-        # d local / d (x, y) is the turn's transpose, negated; d local / d yaw = (ly, −lx)
+    def evaluate(params: Array) -> tuple[Array, Array]:
+        """The residuals and their Jacobian at ``params``, sharing the points' transform."""
         yaw = placement(params).yaw
         c, s = math.cos(yaw), math.sin(yaw)
         local = model.local(xyh, placement(params))
-        g = model.distance_gradient(local)
-        rows = [
-            -c * g[:, 0] + s * g[:, 1],
-            -s * g[:, 0] - c * g[:, 1],
-            g[:, 0] * local[:, 1] - g[:, 1] * local[:, 0],
-        ]
         flat_local = model.local(flat, placement(params))
-        active = model.footprint_distance(flat_local) < 0.0
-        f = -model.footprint_gradient(flat_local) * active[:, None]
-        flat_rows = [
-            -c * f[:, 0] + s * f[:, 1],
-            -s * f[:, 0] - c * f[:, 1],
-            f[:, 0] * flat_local[:, 1] - f[:, 1] * flat_local[:, 0],
-        ]
-        n = len(params)
-        return np.column_stack([np.concatenate([rows[k], flat_rows[k]]) for k in range(n)])
+        footprint = model.footprint_distance(flat_local)
+        distance, g = model.distance_and_gradient(local)
+        residuals = np.concatenate([distance, np.maximum(-footprint, 0.0)])
+        # d local / d (x, y) is the turn's transpose, negated; d local / d yaw = (ly, −lx)
+        f = -model.footprint_gradient(flat_local) * (footprint < 0.0)[:, None]
+        gx = np.concatenate([g[:, 0], f[:, 0]])
+        gy = np.concatenate([g[:, 1], f[:, 1]])
+        lx = np.concatenate([local[:, 0], flat_local[:, 0]])
+        ly = np.concatenate([local[:, 1], flat_local[:, 1]])
+        columns = [-c * gx + s * gy, -s * gx - c * gy, gx * ly - gy * lx]
+        return residuals, np.column_stack(columns[: len(params)])
 
     x0 = np.array([start.x, start.y] if model.round else [start.x, start.y, start.yaw])
-    scale = [0.01, 0.01] if model.round else [0.01, 0.01, 0.1]
     # the search is good to a cell and a yaw step: a box whose ends are hidden (behind a taller
     # object, or in its own shadow) slides freely along its axis, which the search has pinned
     reach = np.array([config.max_shift, config.max_shift, math.radians(config.max_turn)])
     reach = reach[: len(x0)]
     if len(xyh) >= len(x0):
-        from scipy.optimize import least_squares  # at first use (clusters.WARM_UP)
-
-        fit = least_squares(
-            residuals,
-            x0,
-            jac=jacobian,
-            loss="soft_l1",
-            f_scale=config.loss_scale,
-            x_scale=scale,
-            max_nfev=50,
-            bounds=(x0 - reach, x0 + reach),
-        )
-        best = placement(fit.x)
+        best = placement(robust_fit(evaluate, x0, x0 - reach, x0 + reach, config.loss_scale))
     else:
         best = start
     distance = np.abs(distances(np.array([best.x, best.y, best.yaw])))
     close = distance[distance < config.margin]
     error = float(math.sqrt(np.mean(close**2))) if len(close) else math.inf
     return best, error
+
+
+#: Iterations of :func:`robust_fit` at most.
+MAX_ITERATIONS = 50
+#: Its convergence: a step below this [m, rad] in every parameter.
+STEP_TOLERANCE = 1e-7
+#: Backtracking halvings of a step that raises the cost, at most.
+HALVINGS = 6
+
+
+def _soft_l1(residuals: Array, scale: float) -> float:
+    """The soft-L1 cost Σ 2 s² (√(1 + (r / s)²) − 1) of ``residuals`` [m] at ``scale`` [m]."""
+    z = (residuals / scale) ** 2
+    return float(2.0 * scale**2 * np.sum(np.sqrt(1.0 + z) - 1.0))
+
+
+def robust_fit(
+    evaluate: Callable[[Array], tuple[Array, Array]],
+    x0: Array,
+    low: Array,
+    high: Array,
+    scale: float,
+) -> Array:
+    """The parameters within [``low``, ``high``] that minimise the soft-L1 cost (scale ``scale``
+    [m]) of the residuals ``evaluate`` gives with their Jacobian: iteratively reweighted
+    Gauss-Newton (weights 1 / √(1 + (r / s)²), the soft-L1 loss's derivative: the cost scipy's
+    ``least_squares(loss="soft_l1")`` minimises), each step clipped to the bounds and halved
+    while it raises the cost."""
+    x = np.clip(x0, low, high)
+    residuals, jacobian = evaluate(x)
+    cost = _soft_l1(residuals, scale)
+    damping = 1e-12 * np.eye(len(x))
+    for _ in range(MAX_ITERATIONS):
+        weights = 1.0 / np.sqrt(1.0 + (residuals / scale) ** 2)
+        weighted = jacobian * weights[:, None]
+        step = np.linalg.solve(weighted.T @ jacobian + damping, -(weighted.T @ residuals))
+        for _ in range(HALVINGS + 1):
+            trial = np.clip(x + step, low, high)
+            trial_residuals, trial_jacobian = evaluate(trial)
+            trial_cost = _soft_l1(trial_residuals, scale)
+            if trial_cost <= cost:
+                break
+            step = step / 2.0
+        else:
+            return x  # no step lowers the cost: a minimum within the bounds
+        moved = float(np.abs(trial - x).max())
+        x, residuals, jacobian, cost = trial, trial_residuals, trial_jacobian, trial_cost
+        if moved < STEP_TOLERANCE:
+            break
+    return x

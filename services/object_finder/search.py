@@ -192,6 +192,12 @@ def _occupancy(
     return grid
 
 
+#: A cluster whose cells cover less than this fraction of ``min_area`` of the footprint is not
+#: searched: a placement's covered cells, counted in a grid turned to its yaw, cannot reach
+#: ``min_area`` (the turned grid counts a cluster's cells within a factor ~1.5 of the
+#: axis-aligned one; 0.5 leaves room).
+HOPELESS = 0.5
+
 #: How many distinct first placements a cluster of several objects tries.
 ALTERNATIVES = 3
 #: First placements closer than this in position [m] and yaw [rad] are the same one.
@@ -216,12 +222,14 @@ def search(
     object on it, an arm over it); those cells are visible and not covered, so an object
     hidden under another one is not reported (a shadow, with no points, hides nothing).
     """
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if area < HOPELESS * config.min_area * model.footprint_area:
+        return []  # too few cells for any placement to cover min_area (a can's side, say)
     seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
     firsts = placements(model, top, free, cell, config, seen)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
         return []
-    area = occupied(top, cell)[0].sum() * cell * cell
     if area <= SINGLE_AREA * model.footprint_area:
         return _greedy(model, top, free, cell, config, firsts[0], seen)
     distinct: list[Candidate] = []

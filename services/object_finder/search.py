@@ -223,8 +223,8 @@ def search(
     hidden under another one is not reported (a shadow, with no points, hides nothing).
     """
     area = occupied(top, cell)[0].sum() * cell * cell
-    if area < HOPELESS * config.min_area * model.footprint_area:
-        return []  # too few cells for any placement to cover min_area (a can's side, say)
+    if _hopeless(model, area, config):
+        return []
     seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
     firsts = placements(model, top, free, cell, config, seen)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
@@ -240,6 +240,12 @@ def search(
             break
     runs = [_greedy(model, top, free, cell, config, first, seen) for first in distinct]
     return max(runs, key=lambda run: sum(c.area for c in run))
+
+
+def _hopeless(model: ObjectModel, area: float, config: MatchConfig) -> bool:
+    """Whether points whose cells cover ``area`` [m²] are too few for any placement of
+    ``model`` to cover ``min_area`` of its footprint (a can's side at a block's height, say)."""
+    return area < HOPELESS * config.min_area * model.footprint_area
 
 
 def _same(model: ObjectModel, a: Placement, b: Placement) -> bool:
@@ -268,6 +274,8 @@ def _greedy(
         local = model.local(xyh, candidate.placement)
         remaining = remaining[~model.inside_footprint(local, config.border)]
         if len(found) >= config.max_objects or len(remaining) == 0:
+            break
+        if _hopeless(model, occupied(remaining, cell)[0].sum() * cell * cell, config):
             break
         candidate = best_placement(model, remaining, free, cell, config, seen)
     return found

@@ -96,7 +96,12 @@ class SelfFilter:
             return inside
         m = self.margin
         reach = np.linalg.norm(model.halves, axis=1) + m
-        for k in range(len(centres)):
+        # only the shapes whose bounding sphere meets the points' bounding box
+        gap = np.maximum(points.min(axis=0) - centres, 0.0) + np.maximum(
+            centres - points.max(axis=0), 0.0
+        )
+        meets = np.einsum("ij,ij->i", gap, gap) <= reach**2
+        for k in np.flatnonzero(meets):
             offset = points - centres[k]
             near = np.einsum("ij,ij->i", offset, offset) <= reach[k] ** 2
             if not np.any(near):

@@ -3,8 +3,9 @@
 Each link's geometry is what the camera renders: its ``<visual>`` elements (and its
 ``<collision>`` elements when it has no visual), as oriented boxes, cylinders and spheres in the
 link's frame. URDF primitives are taken as they are; a mesh becomes oriented boxes along its
-principal axes (PCA of its vertices), an elongated mesh split into slabs along its longest axis
-so that an arm's tube is not boxed with its joints' bulges. Meshes are read from the derived
+principal axes (PCA of its vertices), halved along the longest side wherever the halves are much
+tighter, so that an arm's tube is not boxed with its joints' bulges, nor a pedestal's column
+with its wide foot. Meshes are read from the derived
 URDF's paths (slow formats already converted to binary STL by :mod:`robots.mesh_cache`), once:
 the shapes are cached as JSON in the cache folder, named by a digest of what they come from.
 """
@@ -29,11 +30,20 @@ from robots.spec import RobotSpec, RobotSpecError
 from robots.urdf import derived_urdf_text, source_urdf
 
 #: Bumped when the derivation changes, so old cache entries are not reused.
-FORMAT_VERSION = 1
-#: Most slabs a mesh is split into along its longest axis.
-MAX_SLABS = 6
-#: Shortest slab [m]: thinner ones would only multiply the shapes.
-MIN_SLAB = 0.05
+FORMAT_VERSION = 9
+#: The diagonal directions of a mesh piece's k-DOP, in its box's axes (unit vectors).
+DIAGONALS = np.array(
+    [[1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1], [0, 1, 1], [0, 1, -1]], dtype=float
+) / np.sqrt(2.0)
+#: Most levels of cutting a mesh's box into slabs.
+MAX_DEPTH = 2
+#: A box is cut when its slabs' boxes take at most this fraction of its volume.
+SPLIT_GAIN = 0.7
+#: Boxes are not cut along a side shorter than twice this [m]: it would only multiply them.
+MIN_SIDE = 0.04
+#: Surface sampling along a long triangle [m], and most samples along one of its edges.
+SPACING = 0.01
+MAX_STEPS = 200
 
 Array = NDArray[np.float64]
 
@@ -41,57 +51,116 @@ Array = NDArray[np.float64]
 class LinkShape(msgspec.Struct, frozen=True):
     """One convex piece of a link in the link's frame: centre [m], rotation (row-major 3 × 3,
     the shape's axes as columns) and size: a box's half extents [m], a cylinder's (radius,
-    radius, half length) about its z axis, a sphere's (radius, radius, radius)."""
+    radius, half length) about its z axis, a sphere's (radius, radius, radius); a point is in
+    it when it is in that shape, within ``radius`` of the centre and within ``diagonal``."""
 
     link: str
     kind: Literal["box", "cylinder", "sphere"]
     centre: tuple[float, float, float]
     rotation: tuple[float, ...]
     half: tuple[float, float, float]
+    #: the farthest its geometry reaches from the centre [m]
+    radius: float
+    #: a mesh's half extents [m] along :data:`DIAGONALS` from the centre (in the shape's axes),
+    #: which cut the box's edges and corners off (an 18-sided k-DOP: a round link's box reaches
+    #: ~0.4 r beyond it at its edges); none for a primitive
+    diagonal: tuple[float, ...] = ()
 
 
 def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
     return tuple(float(v) for v in text.split()) if text else default
 
 
-def _shape(link: str, kind: str, centre: Array, rotation: Array, half: Array) -> LinkShape:
+def _shape(
+    link: str,
+    kind: str,
+    centre: Array,
+    rotation: Array,
+    half: Array,
+    radius: float | None = None,
+    diagonal: tuple[float, ...] = (),
+) -> LinkShape:
+    if radius is None:  # a primitive's own reach
+        radius = float(
+            np.linalg.norm(half)
+            if kind == "box"
+            else np.hypot(half[0], half[2])
+            if kind == "cylinder"
+            else half[0]
+        )
     return LinkShape(
         link,
         kind,  # type: ignore[arg-type]
         (float(centre[0]), float(centre[1]), float(centre[2])),
         tuple(float(v) for v in rotation.ravel()),
         (float(half[0]), float(half[1]), float(half[2])),
+        radius,
+        diagonal,
     )
 
 
-def mesh_boxes(link: str, vertices: Array, triangles: NDArray[np.int64]) -> list[LinkShape]:
-    """Oriented boxes [m] enclosing a mesh (vertices in the link's frame): its principal axes,
-    split into slabs along the longest when it is elongated; each slab's box encloses every
-    triangle reaching into it (conservative for long triangles)."""
-    used = vertices[np.unique(triangles)]
-    centre = used.mean(axis=0)
-    _, axes = np.linalg.eigh(np.cov((used - centre).T))
-    local = (vertices - centre) @ axes  # the principal axes' coordinates
-    low, high = local[np.unique(triangles)].min(axis=0), local[np.unique(triangles)].max(axis=0)
-    extent = high - low
-    longest = int(np.argmax(extent))
-    cross = [k for k in range(3) if k != longest]
-    width = max(float(extent[cross].max()), MIN_SLAB)
-    slabs = int(np.clip(round(float(extent[longest]) / width), 1, MAX_SLABS))
-    corners = local[triangles]  # (m, 3 corners, 3)
-    along = corners[:, :, longest]
-    t_low, t_high = along.min(axis=1), along.max(axis=1)
-    edges = np.linspace(low[longest], high[longest], slabs + 1)
-    shapes = []
-    for k in range(slabs):
-        touching = (t_high >= edges[k]) & (t_low <= edges[k + 1])
-        if not np.any(touching):
+def surface_points(vertices: Array, triangles: NDArray[np.int64], spacing: float) -> Array:
+    """Points [m] on a mesh's surface no farther than ``spacing`` apart along its triangles'
+    edges: each triangle's corners and, for a long one, a grid over it (a tube's triangles run
+    its whole length)."""
+    corners = vertices[triangles]  # (m, 3, 3)
+    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    steps = np.clip(np.ceil(edges / spacing), 1, MAX_STEPS).astype(int)
+    points = [vertices[np.unique(triangles)]]
+    for k in np.unique(steps[steps > 1]):
+        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        keep = i + j <= k
+        weights = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k  # (g, 3)
+        points.append(np.einsum("gc,mcd->mgd", weights, corners[steps == k]).reshape(-1, 3))
+    return np.concatenate(points)
+
+
+def _volume(points: Array) -> float:
+    return float(np.prod(points.max(axis=0) - points.min(axis=0))) if len(points) else 0.0
+
+
+def _split(points: Array, depth: int) -> list[Array]:
+    """The point sets to box: ``points`` cut into 2, 3 or 4 equal slabs along one of its box's
+    axes, whichever makes the slabs' boxes smallest, while they take at most
+    :data:`SPLIT_GAIN` of its box's volume (a pedestal's column and its wide foot, an arm's
+    tube and the joints at its ends); :data:`MAX_DEPTH` levels at most."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    if depth >= MAX_DEPTH:
+        return [points]
+    best: list[Array] = [points]
+    best_volume = SPLIT_GAIN * float(np.prod(high - low))
+    for axis in range(3):
+        if high[axis] - low[axis] < 2 * MIN_SIDE:
             continue
-        part = corners[touching].reshape(-1, 3)
-        lo, hi = part.min(axis=0), part.max(axis=0)
-        lo[longest], hi[longest] = max(lo[longest], edges[k]), min(hi[longest], edges[k + 1])
-        mid = (lo + hi) / 2
-        shapes.append(_shape(link, "box", centre + axes @ mid, axes, (hi - lo) / 2))
+        for count in (2, 3, 4):
+            edges = np.linspace(low[axis], high[axis], count + 1)[1:-1]
+            slab = np.searchsorted(edges, points[:, axis])
+            parts = [points[slab == k] for k in range(count)]
+            volume = sum(_volume(part) for part in parts)
+            if volume < best_volume:
+                best, best_volume = [part for part in parts if len(part)], volume
+    if len(best) == 1:
+        return best
+    return [piece for part in best for piece in _split(part, depth + 1)]
+
+
+def mesh_boxes(link: str, vertices: Array, triangles: NDArray[np.int64]) -> list[LinkShape]:
+    """Oriented boxes [m] enclosing a mesh's surface (vertices in the link's frame) along its
+    principal axes, split where that makes them much tighter (:func:`_split`). The surface
+    between samples lies within their hull, but where a cut crosses a triangle, within the
+    self-filter's margin of the boxes (the samples are 1 cm apart, the margin 2 cm)."""
+    points = surface_points(vertices, triangles, SPACING)
+    centre = points.mean(axis=0)
+    _, axes = np.linalg.eigh(np.cov((points - centre).T))
+    shapes = []
+    for part in _split((points - centre) @ axes, 0):
+        low, high = part.min(axis=0), part.max(axis=0)
+        middle = (low + high) / 2
+        radius = float(np.linalg.norm(part - middle, axis=1).max())
+        diagonal = tuple(float(v) for v in np.abs((part - middle) @ DIAGONALS.T).max(axis=0))
+        shapes.append(
+            _shape(link, "box", centre + axes @ middle, axes, (high - low) / 2, radius, diagonal)
+        )
     return shapes
 
 
@@ -134,6 +203,8 @@ def element_shapes(link: str, element: ET.Element) -> list[LinkShape]:
                 xyz + rotation @ np.array(b.centre),
                 rotation @ np.array(b.rotation).reshape(3, 3),
                 np.array(b.half),
+                b.radius,
+                b.diagonal,
             )
             for b in boxes
         ]

@@ -73,9 +73,9 @@ def run_node(
 
     ``warm_up``: modules the service imports only at its first request (heavy ones, e.g.
     scipy's), or callables that build what it loads lazily: they are imported or called in a
-    background thread once the service is ready, so neither
-    the start-up nor, usually, the first request waits for them (a request that comes sooner
-    waits on Python's import lock for the rest of that import)."""
+    background thread once the service is ready, so neither the start-up nor, usually, the
+    first request waits for them (a request that comes sooner waits on Python's import lock,
+    or the callable's own lock, for the rest of it)."""
     parser = service_argparser(name, description)
     if add_arguments is not None:
         add_arguments(parser)

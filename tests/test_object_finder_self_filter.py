@@ -11,7 +11,7 @@ import pytest
 
 from objectgrabber import transforms as tf
 from robots.kinematics import LinkPoses, kinematic_urdf
-from robots.link_shapes import link_shapes
+from robots.link_shapes import link_shapes, surface_points
 from robots.mesh_cache import read_triangles
 from robots.spec import load_robot
 from robots.urdf import derived_urdf_text
@@ -26,8 +26,9 @@ def _state(robot: str, q: list[float], stamp: float = 1.0) -> JointState:
     return JointState(stamp, list(joints), list(q), [0.0] * len(q))
 
 
-def _mesh_surface(robot: str, state: JointState) -> dict[str, np.ndarray]:
-    """Every visual mesh's vertices (on the rendered surface) in system_ref_frame [m], by link."""
+def _mesh_surface(robot: str, state: JointState, spacing: float = 0.0) -> dict[str, np.ndarray]:
+    """Every visual mesh's vertices (on the rendered surface) in system_ref_frame [m], by link;
+    with ``spacing`` [m], points over its long triangles too."""
     spec = load_robot(robot)
     poses = LinkPoses(kinematic_urdf(spec))
     poses.update(state.stamp, state.name, state.position)
@@ -48,7 +49,9 @@ def _mesh_surface(robot: str, state: JointState) -> dict[str, np.ndarray]:
                 float(v)
                 for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
             ]
-            vertices, _ = read_triangles(Path(mesh.get("filename", "")))
+            vertices, triangles = read_triangles(Path(mesh.get("filename", "")))
+            if spacing > 0:
+                vertices = surface_points(vertices, triangles, spacing)
             world = root @ placed[link.get("name", "")] @ tf.from_rpy(xyz, rpy)
             surfaces[link.get("name", "")] = vertices @ world[:3, :3].T + world[:3, 3]
     return surfaces
@@ -76,8 +79,8 @@ def test_points_on_the_links_are_removed(robot: str) -> None:
 
 def test_points_5_cm_off_the_cup_are_kept() -> None:
     """The UR10's cup face pointing down over the table: points on its face and rim are the
-    robot's, points 5 cm below its face or 5 cm out from its rim are not; 1 cm out they are
-    (the margin)."""
+    robot's, 1 cm out from its rim too (the margin); points around the tool 5 cm or more from
+    every link's surface (its meshes sampled every 5 mm, and the cup) are not."""
     spec = load_robot("ur10")
     state = _state("ur10", [1.57, -1.2, -1.9, -1.6, 1.57, 0.0])
     poses = LinkPoses(kinematic_urdf(spec))
@@ -91,16 +94,22 @@ def test_points_5_cm_off_the_cup_are_kept() -> None:
         return local @ cup[:3, :3].T + cup[:3, 3]
 
     face = at(np.vstack([0.03 * ring + [0, 0, 0.01], [[0.0, 0.0, 0.01]]]))  # the face z = +0.01
-    rim = at(0.04 * ring)
-    below = at(np.vstack([0.03 * ring + [0, 0, 0.06], [[0.0, 0.0, 0.06]]]))
-    beside = at(0.09 * ring)
-    near = at(0.05 * ring)
     robot_filter = SelfFilter(spec, MARGIN)
     assert robot_filter.robot_points(face, state).all()
-    assert robot_filter.robot_points(rim, state).all()
-    assert robot_filter.robot_points(near, state).all()
-    assert not robot_filter.robot_points(below, state).any()
-    assert not robot_filter.robot_points(beside, state).any()
+    assert robot_filter.robot_points(at(0.04 * ring), state).all()  # the rim
+    assert robot_filter.robot_points(at(0.05 * ring), state).all()  # 1 cm out
+    # around the tool: a grid of points, those 5 cm or more from the robot's surface
+    from scipy.spatial import cKDTree
+
+    u = np.linspace(-0.2, 0.2, 21)
+    offsets = np.stack(np.meshgrid(u, u, u), axis=-1).reshape(-1, 3)
+    grid = at(offsets + np.array([0.0, 0.0, 0.05]))
+    meshes = _mesh_surface("ur10", state, 0.005)
+    cup_surface = [face, at(0.04 * ring), at(0.04 * ring + np.array([0.0, 0.0, 0.01]))]
+    surface = np.vstack([*meshes.values(), *cup_surface])
+    far = cKDTree(surface).query(grid)[0] >= 0.05
+    assert far.sum() > 1000
+    assert not robot_filter.robot_points(grid[far], state).any()
 
 
 def test_the_shapes_are_cached() -> None:

@@ -2,10 +2,9 @@
 
 1. The support surface: the largest horizontal plane above the floor (:mod:`.surface`).
 2. What rests on it: points over the surface's seen region, between ``segment.min_height`` and
-   ``segment.max_height`` above it. The robot is never over the table's seen region at those
-   heights except when it reaches down; then the parts that do not look like a catalogue object
-   from above are no match, and what floats (a held object, the gripper) shows the surface
-   through its footprint and is refused.
+   ``segment.max_height`` above it, less the robot's (a ``robot`` mask: the self-filter of
+   :mod:`.self_filter`, its links at the image's joint state). What is left of the robot, and
+   what floats (a held object), shows the surface through its footprint and is refused.
 3. Per catalogue object, the points at its top face's height are split into clusters and
    searched for placements of its top face (:mod:`.search`): on the surface, and on top of
    any catalogue object (a stack: the top face one object's height higher).

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
 from objectgrabber.frame_tree import FrameTree
+from robots.link_shapes import DIAGONALS
 from robots.spec import RobotSpec
 from schemas.trajectory import JointState
 from services.object_finder.models import Array
@@ -43,6 +44,10 @@ class _Model:
         self.centres = np.array([s.centre for s in shapes], dtype=float).reshape(-1, 3)
         self.rotations = np.array([s.rotation for s in shapes], dtype=float).reshape(-1, 3, 3)
         self.halves = np.array([s.half for s in shapes], dtype=float).reshape(-1, 3)
+        self.radii = np.array([s.radius for s in shapes], dtype=float)
+        self.diagonals = np.array(
+            [s.diagonal or (np.inf,) * len(DIAGONALS) for s in shapes], dtype=float
+        ).reshape(-1, len(DIAGONALS))
         # the URDF's root link in system_ref_frame: the robot's base pose in world, then world
         # in system_ref_frame (the robot's static frames)
         world_root = tf.from_rpy(spec.base.xyz, spec.base.rpy)
@@ -95,7 +100,7 @@ class SelfFilter:
         if len(points) == 0:
             return inside
         m = self.margin
-        reach = np.linalg.norm(model.halves, axis=1) + m
+        reach = model.radii + m
         # only the shapes whose bounding sphere meets the points' bounding box
         gap = np.maximum(points.min(axis=0) - centres, 0.0) + np.maximum(
             centres - points.max(axis=0), 0.0
@@ -111,6 +116,8 @@ class SelfFilter:
             kind = model.kinds[k]
             if kind == _BOX:
                 hit = np.all(np.abs(local) <= half + m, axis=1)
+                if np.isfinite(model.diagonals[k, 0]):  # a mesh's piece: its k-DOP
+                    hit &= np.all(np.abs(local @ DIAGONALS.T) <= model.diagonals[k] + m, axis=1)
             elif kind == _CYLINDER:
                 radial = np.hypot(local[:, 0], local[:, 1])
                 hit = (radial <= half[0] + m) & (np.abs(local[:, 2]) <= half[2] + m)

@@ -191,7 +191,7 @@ def fit_cpu(cell: Cell, info: CameraInfo, image: DepthImage) -> float:
     adds."""
     state = cell.joint_states.take()
     assert state is not None, "no joint_states"
-    start = time.process_time()
+    start = time.thread_time()  # this thread's: not the Zenoh threads the process also runs
     eye = info.pose.pose.position
     LOCAL.find(
         point_cloud(image, info),
@@ -200,7 +200,7 @@ def fit_cpu(cell: Cell, info: CameraInfo, image: DepthImage) -> float:
         view=camera_key(info),
         robot=lambda points: cell.robot_filter.robot_points(points, state),
     )
-    return time.process_time() - start
+    return time.thread_time() - start
 
 
 def baseline_block(cell: Cell) -> tuple[Pose | None, float, float]:

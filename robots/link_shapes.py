@@ -1,13 +1,14 @@
 """Cheap per-link shapes of a robot, for a point-cloud self-filter (as MoveIt's robot_self_filter).
 
 Each link's geometry is what the camera renders: its ``<visual>`` elements (and its
-``<collision>`` elements when it has no visual), as oriented boxes, cylinders and spheres in the
-link's frame. URDF primitives are taken as they are; a mesh becomes oriented boxes along its
-principal axes (PCA of its vertices), halved along the longest side wherever the halves are much
-tighter, so that an arm's tube is not boxed with its joints' bulges, nor a pedestal's column
-with its wide foot. Meshes are read from the derived
-URDF's paths (slow formats already converted to binary STL by :mod:`robots.mesh_cache`), once:
-the shapes are cached as JSON in the cache folder, named by a digest of what they come from.
+``<collision>`` elements when it has no visual), as convex pieces in the link's frame. URDF
+boxes, cylinders and spheres are taken as they are. A mesh's surface is sampled (its vertices,
+and a grid over its long triangles) and bounded along its principal axes by 18-sided k-DOPs (a
+box, six diagonal slabs cutting its edges, a sphere cutting its corners), cut into slabs where
+that makes the pieces much tighter: an arm's tube is not bounded with its joints' bulges, nor a
+pedestal's column with its wide foot. Meshes are read from the derived URDF's paths (slow
+formats already converted to binary STL by :mod:`robots.mesh_cache`), once: the shapes are
+cached as JSON in the cache folder, named by a digest of what they come from.
 """
 
 from __future__ import annotations

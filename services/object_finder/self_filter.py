@@ -3,11 +3,11 @@ robot_self_filter does for a depth sensor).
 
 The robot's kinematic model (:class:`robots.kinematics.LinkPoses`, pinocchio over the derived
 URDF without meshes) places every link at a joint state; each link's cheap shapes
-(:func:`robots.link_shapes.link_shapes`: oriented boxes from its meshes, its primitives),
-padded by ``margin``, contain its points. The model is built lazily (pinocchio and the shapes
-cost ~0.3 s of CPU, not spent at the service's start: :meth:`SelfFilter.build` runs in the
-background once the service is ready). Never the simulator's ground truth: the joint state
-the fleet publishes, and the robot's URDF.
+(:func:`robots.link_shapes.link_shapes`: k-DOPs from its meshes, its primitives), padded by
+``margin``, contain its points. The model is built lazily (16–22 ms of CPU once the shapes are
+cached, 2–9 s the first time on a machine), not at the service's start:
+:meth:`SelfFilter.build` runs in the background once the service is ready. Never the
+simulator's ground truth: the joint state the fleet publishes, and the robot's URDF.
 """
 
 from __future__ import annotations

@@ -19,8 +19,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from objectgrabber import transforms as tf
-from objectgrabber.frame_tree import FrameTree
-from robots.link_shapes import DIAGONALS
 from robots.spec import RobotSpec
 from schemas.trajectory import JointState
 from services.object_finder.models import Array
@@ -34,8 +32,10 @@ class _Model:
     """The kinematic model and the shapes as arrays (one row per shape)."""
 
     def __init__(self, spec: RobotSpec) -> None:
+        # here, not with the service: its start imports none of them (see SelfFilter.build)
+        from objectgrabber.frame_tree import FrameTree
         from robots.kinematics import LinkPoses, kinematic_urdf
-        from robots.link_shapes import link_shapes
+        from robots.link_shapes import DIAGONALS, link_shapes
 
         self.poses = LinkPoses(kinematic_urdf(spec))
         shapes = [s for s in link_shapes(spec) if s.link in set(self.poses.links)]
@@ -45,6 +45,8 @@ class _Model:
         self.rotations = np.array([s.rotation for s in shapes], dtype=float).reshape(-1, 3, 3)
         self.halves = np.array([s.half for s in shapes], dtype=float).reshape(-1, 3)
         self.radii = np.array([s.radius for s in shapes], dtype=float)
+        #: the k-DOPs' diagonal directions, and each mesh piece's extents along them
+        self.directions = DIAGONALS
         self.diagonals = np.array(
             [s.diagonal or (np.inf,) * len(DIAGONALS) for s in shapes], dtype=float
         ).reshape(-1, len(DIAGONALS))
@@ -117,7 +119,9 @@ class SelfFilter:
             if kind == _BOX:
                 hit = np.all(np.abs(local) <= half + m, axis=1)
                 if np.isfinite(model.diagonals[k, 0]):  # a mesh's piece: its k-DOP
-                    hit &= np.all(np.abs(local @ DIAGONALS.T) <= model.diagonals[k] + m, axis=1)
+                    hit &= np.all(
+                        np.abs(local @ model.directions.T) <= model.diagonals[k] + m, axis=1
+                    )
             elif kind == _CYLINDER:
                 radial = np.hypot(local[:, 0], local[:, 1])
                 hit = (radial <= half[0] + m) & (np.abs(local[:, 2]) <= half[2] + m)

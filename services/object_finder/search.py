@@ -192,6 +192,12 @@ def _occupancy(
     return grid
 
 
+#: A cluster whose cells cover less than this fraction of ``min_area`` of the footprint is not
+#: searched: a placement's covered cells, counted in a grid turned to its yaw, cannot reach
+#: ``min_area`` (the turned grid counts a cluster's cells within a factor ~1.5 of the
+#: axis-aligned one; 0.5 leaves room).
+HOPELESS = 0.5
+
 #: How many distinct first placements a cluster of several objects tries.
 ALTERNATIVES = 3
 #: First placements closer than this in position [m] and yaw [rad] are the same one.
@@ -216,12 +222,14 @@ def search(
     object on it, an arm over it); those cells are visible and not covered, so an object
     hidden under another one is not reported (a shadow, with no points, hides nothing).
     """
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if _hopeless(model, area, config):
+        return []
     seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
     firsts = placements(model, top, free, cell, config, seen)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
         return []
-    area = occupied(top, cell)[0].sum() * cell * cell
     if area <= SINGLE_AREA * model.footprint_area:
         return _greedy(model, top, free, cell, config, firsts[0], seen)
     distinct: list[Candidate] = []
@@ -232,6 +240,12 @@ def search(
             break
     runs = [_greedy(model, top, free, cell, config, first, seen) for first in distinct]
     return max(runs, key=lambda run: sum(c.area for c in run))
+
+
+def _hopeless(model: ObjectModel, area: float, config: MatchConfig) -> bool:
+    """Whether points whose cells cover ``area`` [m²] are too few for any placement of
+    ``model`` to cover ``min_area`` of its footprint (a can's side at a block's height, say)."""
+    return area < HOPELESS * config.min_area * model.footprint_area
 
 
 def _same(model: ObjectModel, a: Placement, b: Placement) -> bool:
@@ -260,6 +274,8 @@ def _greedy(
         local = model.local(xyh, candidate.placement)
         remaining = remaining[~model.inside_footprint(local, config.border)]
         if len(found) >= config.max_objects or len(remaining) == 0:
+            break
+        if _hopeless(model, occupied(remaining, cell)[0].sum() * cell * cell, config):
             break
         candidate = best_placement(model, remaining, free, cell, config, seen)
     return found

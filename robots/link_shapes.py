@@ -3,7 +3,7 @@
 Each link's geometry is what the camera renders: its ``<visual>`` elements (and its
 ``<collision>`` elements when it has no visual), as convex pieces in the link's frame. URDF
 boxes, cylinders and spheres are taken as they are. A mesh's surface is sampled (its vertices,
-and a grid over its long triangles) and bounded along its principal axes by 18-sided k-DOPs (a
+and points along its long edges) and bounded along its principal axes by 18-sided k-DOPs (a
 box, six diagonal slabs cutting its edges, a sphere cutting its corners), cut into slabs where
 that makes the pieces much tighter: an arm's tube is not bounded with its joints' bulges, nor a
 pedestal's column with its wide foot. Meshes are read from the derived URDF's paths (slow
@@ -31,7 +31,7 @@ from robots.spec import RobotSpec, RobotSpecError
 from robots.urdf import derived_urdf_text, source_urdf
 
 #: Bumped when the derivation changes, so old cache entries are not reused.
-FORMAT_VERSION = 9
+FORMAT_VERSION = 10
 #: The diagonal directions of a mesh piece's k-DOP, in its box's axes (unit vectors).
 DIAGONALS = np.array(
     [[1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1], [0, 1, 1], [0, 1, -1]], dtype=float
@@ -101,18 +101,24 @@ def _shape(
 
 
 def surface_points(vertices: Array, triangles: NDArray[np.int64], spacing: float) -> Array:
-    """Points [m] on a mesh's surface no farther than ``spacing`` apart along its triangles'
-    edges: each triangle's corners and, for a long one, a grid over it (a tube's triangles run
-    its whole length)."""
+    """Points [m] on a mesh's triangles' edges no farther than ``spacing`` apart: the corners
+    and, along a long edge, points between them (a tube's triangles run its whole length).
+
+    Edges are enough for what the points bound: the part of a triangle inside a slab (a box's
+    cut) is a polygon whose corners all lie on the triangle's edges, so its extent along any
+    direction is its edges' extent there, to within ``spacing``."""
     corners = vertices[triangles]  # (m, 3, 3)
-    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
-    steps = np.clip(np.ceil(edges / spacing), 1, MAX_STEPS).astype(int)
+    ends = np.roll(corners, -1, axis=1)  # each corner's edge runs to the next corner
+    lengths = np.linalg.norm(ends - corners, axis=2)  # (m, 3)
+    steps = np.clip(np.ceil(lengths / spacing), 1, MAX_STEPS).astype(int)
     points = [vertices[np.unique(triangles)]]
-    for k in np.unique(steps[steps > 1]):
-        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
-        keep = i + j <= k
-        weights = np.column_stack([i[keep], j[keep], k - i[keep] - j[keep]]) / k  # (g, 3)
-        points.append(np.einsum("gc,mcd->mgd", weights, corners[steps == k]).reshape(-1, 3))
+    starts, stops = corners.reshape(-1, 3), ends.reshape(-1, 3)
+    flat = steps.reshape(-1)
+    for k in np.unique(flat[flat > 1]):
+        pick = flat == k
+        fractions = np.arange(1, k)[:, None, None] / k  # (k - 1, 1, 1)
+        a, b = starts[pick], stops[pick]
+        points.append((a + fractions * (b - a)).reshape(-1, 3))
     return np.concatenate(points)
 
 

@@ -44,9 +44,41 @@ def content_digest(path: Path) -> str:
     return digest.hexdigest()
 
 
+#: A binary STL facet: normal, three corners, attribute byte count.
+_FACET = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
+def read_binary_stl(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """A binary STL file's vertices (N×3, shared corners merged) and triangles (M×3 indices),
+    read with numpy; None when the file is not binary STL (ASCII STL, another format)."""
+    if path.suffix.lower() != ".stl":
+        return None
+    data = path.read_bytes()
+    if len(data) < 84:
+        return None
+    count = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+    if len(data) != 84 + count * _FACET.itemsize:
+        return None  # ASCII STL (or a damaged file: the general loader says what is wrong)
+    corners = np.ascontiguousarray(
+        np.frombuffer(data, dtype=_FACET, offset=84)["corners"].reshape(-1, 3)
+    )
+    # Merge equal corners by their 12 bytes (a 1-D sort, 3x faster than unique rows).
+    unique, index = np.unique(corners.view(np.dtype((np.void, 12))).ravel(), return_inverse=True)
+    vertices = unique.view("<f4").reshape(-1, 3).astype(np.float64)
+    return vertices, index.reshape(-1, 3).astype(np.int64)
+
+
 def read_triangles(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """A mesh file's vertices (N×3 [file units]) and triangles (M×3 vertex indices)."""
-    import coal  # only on a cache miss: importing coal costs ~0.2 s
+    try:
+        fast = read_binary_stl(path)
+    except OSError as exc:
+        raise RobotSpecError(f"mesh file {path}: {exc.strerror or exc}") from exc
+    if fast is not None:
+        if len(fast[1]) == 0:
+            raise RobotSpecError(f"mesh file {path} holds no triangles")
+        return fast
+    import coal  # only for other formats: importing coal costs ~0.2 s
 
     try:
         model = coal.MeshLoader().load(str(path), np.ones(3))
@@ -68,10 +100,7 @@ def write_binary_stl(path: Path, vertices: np.ndarray, triangles: np.ndarray) ->
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     lengths = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
-    facet = np.dtype(
-        [("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")], align=False
-    )
-    records = np.zeros(len(triangles), dtype=facet)
+    records = np.zeros(len(triangles), dtype=_FACET)
     records["normal"] = normals
     records["corners"] = corners
     header = b"objectgrabber mesh cache".ljust(80, b" ")

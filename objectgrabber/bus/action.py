@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import queue
 import threading
 import time
 import uuid
@@ -82,6 +83,50 @@ def result_code(result: Any, field: str | None = None) -> int:
         if isinstance(result, dict) and name in result:
             return int(result[name])
     return 0
+
+
+#: How long an idle goal worker waits for the next goal before it ends [s].
+WORKER_IDLE = 30.0
+
+
+class _GoalWorkers:
+    """Threads that run goals, kept between goals: a goal is handed to an idle worker (or a
+    new one when none is idle) instead of starting a thread per goal, whose start the
+    send_goal reply waited for (0.25 ms a goal). Any number run at once; a worker idle for
+    :data:`WORKER_IDLE` s ends."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+        self._tasks: queue.SimpleQueue[tuple[Callable[[Any], None], Any]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._idle = 0  # workers waiting for a task that no submitted task has claimed yet
+
+    def submit(self, fn: Callable[[Any], None], arg: Any) -> None:
+        """Run ``fn(arg)`` on a worker now."""
+        with self._lock:
+            spawn = self._idle == 0
+            if not spawn:
+                self._idle -= 1
+        self._tasks.put((fn, arg))
+        if spawn:
+            threading.Thread(target=self._work, name=f"{self._name}-goals", daemon=True).start()
+
+    def _work(self) -> None:
+        while True:
+            try:
+                fn, arg = self._tasks.get(timeout=WORKER_IDLE)
+            except queue.Empty:
+                with self._lock:
+                    if self._idle > 0:  # nobody counts on this worker: end it
+                        self._idle -= 1
+                        return
+                continue  # a task was promised to a waiting worker: it is on its way
+            try:
+                fn(arg)
+            except Exception:  # reported like an uncaught exception in a thread; next goal
+                log.exception("%s: a goal's worker failed", self._name)
+            with self._lock:
+                self._idle += 1
 
 
 @dataclass
@@ -166,6 +211,7 @@ class ActionServer(Generic[Goal, Result]):
         self._active: dict[str, _GoalRecord] = {}
         self._finished: collections.deque[_GoalRecord] = collections.deque()
         self._lock = threading.Lock()
+        self._workers = _GoalWorkers(self.name)
         self._status_pub = session.declare_publisher(
             keys.action_key(key, keys.STATUS), encoding=codec.MSGPACK
         )
@@ -229,9 +275,7 @@ class ActionServer(Generic[Goal, Result]):
             self._goals[request.goal_id] = record
             self._active[request.goal_id] = record
         self._publish_status([record])
-        threading.Thread(
-            target=self._run, args=(record,), name=f"goal-{record.goal_id[:8]}", daemon=True
-        ).start()
+        self._workers.submit(self._run, record)
         return SendGoalReply(request.goal_id, True, "")
 
     def _get_result(self, query: zenoh.Query) -> None:
@@ -320,7 +364,7 @@ class ActionServer(Generic[Goal, Result]):
 
     def _reply_result(self, query: zenoh.Query, fmt: codec.WireFormat, rec: _GoalRecord) -> None:
         reply = ResultReply(rec.goal_id, int(rec.status), rec.result, rec.feedback_count)
-        query.reply(query.key_expr, codec.encode(reply, fmt), encoding=fmt.value)
+        query.reply(query.key_expr, codec.encode(reply, fmt), encoding=codec.zenoh_encoding(fmt))
 
     def publish_feedback(self, goal_id: str, feedback: Any) -> None:
         """Publish feedback for a goal, numbered (so that a client can tell, when the result
@@ -334,7 +378,7 @@ class ActionServer(Generic[Goal, Result]):
         self._session.put(
             keys.feedback_key(self.key, goal_id),
             codec.encode(FeedbackMessage(goal_id, feedback, seq), codec.WireFormat.MSGPACK),
-            encoding=codec.MSGPACK,
+            encoding=codec.zenoh_encoding(codec.WireFormat.MSGPACK),
         )
 
     def _publish_status(self, changed: list[_GoalRecord]) -> None:
@@ -383,7 +427,9 @@ class ActionServer(Generic[Goal, Result]):
 def _reply_error(query: zenoh.Query, fmt: codec.WireFormat, code: str, message: str) -> None:
     from schemas.errors import ErrorReply
 
-    query.reply_err(codec.encode(ErrorReply(code, message), fmt), encoding=fmt.value)
+    query.reply_err(
+        codec.encode(ErrorReply(code, message), fmt), encoding=codec.zenoh_encoding(fmt)
+    )
 
 
 @dataclass
@@ -646,10 +692,10 @@ class ActionClient(Generic[Goal, Result]):
             query.done.set()
 
         self._session.get(
-            keys.action_key(self.key, keys.GET_RESULT),
+            codec.key_expr(keys.action_key(self.key, keys.GET_RESULT)),
             zenoh.handlers.Callback(on_reply, query.done.set),
             payload=codec.encode(GoalIdRequest(goal_id), self._fmt),
-            encoding=self._fmt.value,
+            encoding=codec.zenoh_encoding(self._fmt),
             timeout=timeout,
         )
         return query

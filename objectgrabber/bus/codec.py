@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import enum
 import re
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import msgspec
+import zenoh
 
 MSGPACK = "application/msgpack"
 JSON = "application/json"
@@ -29,6 +30,23 @@ class WireFormat(enum.Enum):
 
 class UnsupportedEncodingError(ValueError):
     """A payload arrived in an encoding that is neither JSON nor msgpack."""
+
+
+def zenoh_encoding(fmt: WireFormat) -> zenoh.Encoding:
+    """The Zenoh encoding of ``fmt``, made once (a string is parsed again at every put or
+    query)."""
+    return _ENCODINGS[fmt]
+
+
+@lru_cache(maxsize=4096)
+def key_expr(key: str) -> zenoh.KeyExpr | str:
+    """``key`` as a Zenoh key expression, parsed once for every query to it (a string key is
+    parsed and checked at each query: ~0.07 ms); a key Zenoh refuses stays a string, so that
+    the query itself reports it as before."""
+    try:
+        return zenoh.KeyExpr(key)
+    except zenoh.ZError:
+        return key
 
 
 def format_of(encoding: object) -> WireFormat:
@@ -52,6 +70,7 @@ def _msgpack_decoder(tp: Any) -> msgspec.msgpack.Decoder[Any]:
     return msgspec.msgpack.Decoder(tp)
 
 
+_ENCODINGS = {fmt: zenoh.Encoding(fmt.value) for fmt in WireFormat}
 _JSON_ENCODER = msgspec.json.Encoder()
 _MSGPACK_ENCODER = msgspec.msgpack.Encoder()
 

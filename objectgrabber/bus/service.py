@@ -107,7 +107,9 @@ class Service(Generic[Req]):
                 reply = self._handler(str(query.key_expr), request)  # type: ignore[call-arg]
             else:
                 reply = self._handler(request)  # type: ignore[call-arg]
-            query.reply(query.key_expr, codec.encode(reply, fmt), encoding=fmt.value)
+            query.reply(
+                query.key_expr, codec.encode(reply, fmt), encoding=codec.zenoh_encoding(fmt)
+            )
         except ServiceError as exc:
             self._reply_err(query, fmt, exc.code, exc.message)
         except codec.UnsupportedEncodingError as exc:
@@ -123,7 +125,9 @@ class Service(Generic[Req]):
     def _reply_err(self, query: zenoh.Query, fmt: codec.WireFormat, code: str, msg: str) -> None:
         with self._lock:
             self.errors += 1
-        query.reply_err(codec.encode(ErrorReply(code, msg), fmt), encoding=fmt.value)
+        query.reply_err(
+            codec.encode(ErrorReply(code, msg), fmt), encoding=codec.zenoh_encoding(fmt)
+        )
 
 
 def _describe_decode_error(exc: Exception) -> str:
@@ -177,8 +181,9 @@ class ServiceClient(Generic[Rep]):
         kwargs: dict[str, Any] = {"timeout": self.timeout if timeout is None else timeout}
         if request is not None:
             kwargs["payload"] = codec.encode(request, self._fmt)
-            kwargs["encoding"] = self._fmt.value
-        return PendingReply(self.key, self._session.get(self.key, **kwargs), self._reply_type)
+            kwargs["encoding"] = codec.zenoh_encoding(self._fmt)
+        replies = self._session.get(codec.key_expr(self.key), **kwargs)
+        return PendingReply(self.key, replies, self._reply_type)
 
 
 class PendingReply(Generic[Rep]):

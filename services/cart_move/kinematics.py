@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -40,6 +41,8 @@ Joints = NDArray[np.float64]
 
 #: The frame every robot's tool poses refer to (added by the derived URDF).
 TOOL_FRAME = "generic_gripper_frame"
+#: Forward kinematics results kept (the latest first dropped last).
+FK_CACHE = 64
 #: IK convergence: position [m] and orientation [rad] error of a solution.
 POSITION_TOLERANCE = 1e-6
 ROTATION_TOLERANCE = 1e-5
@@ -85,6 +88,9 @@ class ArmKinematics:
         self.spec = spec
         self.urdf = urdf if urdf is not None else derived_urdf(spec.name, visuals=False)
         self._lock = threading.RLock()
+        #: The latest forward kinematics, by joints and frame: a plan's start or end is asked
+        #: again for its result (0.2 ms each).
+        self._fk_cache: OrderedDict[tuple[bytes, str], Matrix] = OrderedDict()
         self.robot = placo.RobotWrapper(str(self.urdf), placo.Flags.ignore_collisions)
         frames = list(self.robot.frame_names())
         if tool_frame not in frames:
@@ -214,10 +220,18 @@ class ArmKinematics:
 
     def fk(self, q: Sequence[float] | Joints, frame: str | None = None) -> Matrix:
         """World pose (4×4) of ``frame`` (default the tool frame) at arm joints ``q`` [rad]."""
+        arr = np.ascontiguousarray(q, dtype=float)
+        key = (arr.tobytes(), frame or self.tool_frame)
         with self._lock:
-            self._set_arm(np.asarray(q, dtype=float))
-            self.robot.update_kinematics()
-            return np.array(self.robot.get_T_world_frame(frame or self.tool_frame), dtype=float)
+            cached = self._fk_cache.get(key)
+            if cached is None:
+                self._set_arm(arr)
+                self.robot.update_kinematics()
+                cached = np.array(self.robot.get_T_world_frame(key[1]), dtype=float)
+                self._fk_cache[key] = cached
+                if len(self._fk_cache) > FK_CACHE:
+                    self._fk_cache.popitem(last=False)
+            return cached.copy()
 
     # ------------------------------------------------------------------- IK
 

@@ -73,10 +73,16 @@ class Scene:
     def request_state(self, tool: np.ndarray) -> Callable[[], SceneState]:
         """Ask for :meth:`state` now and return at once; the returned function waits for the
         answers (a plan computes its path meanwhile)."""
+        answers = self.ask()
+        return lambda: answers(tool)
+
+    def ask(self) -> Callable[[np.ndarray], SceneState]:
+        """Send the scene's queries now, before the tool pose is known; the returned function
+        waits for their answers and makes the :meth:`state` at that tool pose (4×4)."""
         hardware = self._hw.request_state()
         parts = self._sim.request_model_parts()
 
-        def state() -> SceneState:
+        def state(tool: np.ndarray) -> SceneState:
             raw = parts()
             found = [_obstacle(part) for part in raw]
             masses = {model_of(part.model_name): part.mass for part in raw}

@@ -337,20 +337,21 @@ class CartMoveServer:
     ) -> list[tuple[str, Plan, float]]:
         """Plan ``steps`` (planning commands, :meth:`_prepare`-d) in order, the first from its
         ``q_start`` (or the arm's joints), each next one from the previous plan's end, against
-        one scene asked from the simulator now (every request asks again: a model spawned since
-        the last one counts); each plan stored as it is made and appended to ``done`` (with its
-        planning time [s])."""
+        one scene asked from the simulator as the request starts (every request asks again: a
+        model spawned since the last one counts); each plan stored as it is made and appended to
+        ``done`` (with its planning time [s])."""
         done = [] if done is None else done
+        # the scene's queries first: answered while the joints, the tool and the path are made
+        answers = self.scene.ask()
         q_now, other = self.current()
         q0 = self._q_start(steps[0][1])
         with self._plan_lock:
             checker = self.planner.checker
             tool_now = self.planner.tool_pose(q_now)
-            scene = self.scene.request_state(tool_now)  # answered while the path is computed
 
             @functools.cache
             def world() -> SceneState:
-                state = scene()
+                state = answers(tool_now)
                 if checker is not None:
                     checker.set_world(self.scene.obstacles(state))
                     if other:

@@ -235,3 +235,43 @@ def test_status_publishes_changes_and_answers_the_history(server: Bus) -> None:
     history = ServiceClient[Any](server.session, KEY + "/_action/status").call({})
     kept = {e["goal_id"]: e["status"] for e in history["status_list"]}
     assert all(kept.get(g) == GoalStatus.SUCCEEDED for g in [*ids, last]), kept
+
+
+def test_goals_run_at_once_on_kept_workers(bus: Bus) -> None:
+    """A server that runs goals side by side gives each its own worker while they run (three
+    goals block until all three have started), and later goals reuse the kept workers."""
+    from objectgrabber.bus.action import ActionServer
+
+    started: list[int] = []
+    all_in = threading.Event()
+    lock = threading.Lock()
+
+    def execute(_handle: Any) -> CountdownResult:
+        with lock:
+            started.append(threading.get_ident())
+            if len(started) >= 3:
+                all_in.set()
+        assert all_in.wait(10.0), "goals did not run at the same time"
+        return CountdownResult(0, "done", 0)
+
+    key = "grabber/t/side_by_side"
+    server = ActionServer(
+        bus.session,
+        key,
+        dict,
+        execute,
+        lambda message: CountdownResult(1, message, 0),
+        one_at_a_time=False,
+    )
+    try:
+        c: ActionClient[Any, CountdownResult] = ActionClient(bus.session, key, CountdownResult)
+        goals = [c.send_goal({}) for _ in range(3)]
+        outcomes = [g.result(timeout=15) for g in goals]
+        assert [o.status for o in outcomes] == [GoalStatus.SUCCEEDED] * 3
+        assert len(set(started)) == 3
+        for _ in range(5):
+            assert c.run({}, timeout=10).status == GoalStatus.SUCCEEDED
+        # one more thread at most: a goal that came while all three were finishing their last
+        assert len(set(started)) <= 4
+    finally:
+        server.close()

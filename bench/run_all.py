@@ -53,6 +53,11 @@ def main() -> int:
     run("JSON mirror and moving frames", ["introspection.py", *n], results)
     run("motion planning", ["motion.py", "--runs", "20" if args.quick else "100"], results)
     run(
+        "one cart_move request's fixed cost",
+        ["request.py", "--runs", "100" if args.quick else "600"],
+        results,
+    )
+    run(
         "simulation speed: the executor's loop vs a bare PyBullet loop",
         ["sim_speed.py", "--rounds", "3" if args.quick else "7"],
         results,

@@ -43,7 +43,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -81,6 +81,9 @@ BACKOFF_MAX = 8.0
 #: A service ready this long [s] before it exits has its restart count reset.
 STABLE_AFTER = 30.0
 TICK = 0.05
+#: The loop's period once the fleet is ready [s]: a service's exit wakes it at once (its output
+#: ends), a liveliness token's change too; the tick itself only polls what has no event.
+IDLE_TICK = 0.25
 #: How long the supervisor asks the router whether a token it saw deleted is still live [s].
 TOKEN_CHECK_TIMEOUT = 1.0
 
@@ -321,7 +324,7 @@ class Supervisor:
         self._save()
         while not self._stop_requested:
             self._tick(start_phase=False)
-            self._wait()
+            self._wait(IDLE_TICK)
         return 0
 
     def _check_name_free(self) -> None:
@@ -366,8 +369,8 @@ class Supervisor:
             self._wait()
         return False
 
-    def _wait(self) -> None:
-        self._wake.wait(TICK)
+    def _wait(self, period: float = TICK) -> None:
+        self._wake.wait(period)
         self._wake.clear()
 
     def _connected(self) -> bool:
@@ -467,10 +470,20 @@ class Supervisor:
         svc.create_time = create_time(proc.pid)
         svc.sink.write(f"--- pid {proc.pid} ({how}): {shlex.join(['-m', svc.spec.module, *args])}")
         svc.pump = threading.Thread(
-            target=pump, args=(proc.stdout, svc.sink), name=f"log-{svc.name}", daemon=True
+            target=self._pump_then_wake,
+            args=(proc.stdout, svc.sink),
+            name=f"log-{svc.name}",
+            daemon=True,
         )
         svc.pump.start()
         self._set_state(svc, ServiceState.STARTING, f"pid {proc.pid}")
+
+    def _pump_then_wake(self, stream: Iterable[bytes], sink: LogSink) -> None:
+        """Copy a service's output to its log; its end (the process exited) wakes the loop."""
+        try:
+            pump(stream, sink)
+        finally:
+            self._wake.set()
 
     # ------------------------------------------------------------ zygote
 

@@ -45,9 +45,9 @@ def _disk(radius_cells: float) -> NDArray[np.float64]:
     return (u * u + v * v <= radius_cells * radius_cells).astype(float)
 
 
-def _grid(points: Array, cell: float, pad: float) -> tuple[NDArray[np.float64], Array]:
-    """Occupancy of ``points`` (x, y) [m] in cells of ``cell`` [m], ``pad`` [m] around; returns
-    the grid and the centre of cell (0, 0)."""
+def _grid(points: Array, cell: float, pad: float | Array) -> tuple[NDArray[np.float64], Array]:
+    """Occupancy of ``points`` (x, y) [m] in cells of ``cell`` [m], ``pad`` [m] around (one
+    figure, or one per axis); returns the grid and the centre of cell (0, 0)."""
     low = points.min(axis=0) - pad
     size = np.ceil((points.max(axis=0) + pad - low) / cell).astype(int) + 1
     index = np.floor((points - low) / cell).astype(int)
@@ -100,11 +100,15 @@ def placements(
     ring = config.border / cell
     low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
     free = free[((free >= low) & (free <= high)).all(axis=1)]
+    # The turned grid reaches past the points by the footprint's half extent and its ring
+    # along each of the model's axes: a placement centred farther out covers no point (the
+    # filters count zeros outside the grid).
+    reach = np.asarray(half[:2], dtype=float) + config.border + cell
     found: list[Candidate] = []
     for yaw in _yaws(model, top, cell, config):
         c, s = math.cos(yaw), math.sin(yaw)
         turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
-        grid, origin = _grid(turned, cell, pad)
+        grid, origin = _grid(turned, cell, reach)
         through = _occupancy(free, c, s, origin, grid.shape, cell)
         visible = np.maximum(through, _occupancy(seen, c, s, origin, grid.shape, cell))
         if model.round:

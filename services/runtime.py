@@ -68,6 +68,7 @@ def run_node(
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
     argv: Sequence[str] | None = None,
     warm_up: Sequence[str | Callable[[], object]] = (),
+    shared_memory: bool = False,
 ) -> int:
     """Run a service process: parse args, open the session, ``setup``, declare ready, spin.
 
@@ -75,7 +76,9 @@ def run_node(
     scipy's), or callables that build what it loads lazily: they are imported or called in a
     background thread once the service is ready, so neither the start-up nor, usually, the
     first request waits for them (a request that comes sooner waits on Python's import lock,
-    or the callable's own lock, for the rest of it)."""
+    or the callable's own lock, for the rest of it). ``shared_memory``: the session uses
+    Zenoh's shared-memory transport (the depth images' path; off elsewhere, see
+    :data:`objectgrabber.bus.session.SHARED_MEMORY`)."""
     parser = service_argparser(name, description)
     if add_arguments is not None:
         add_arguments(parser)
@@ -90,7 +93,7 @@ def run_node(
         fleet = load_fleet(args.fleet_file or args.fleet)
         if args.world:
             fleet = msgspec.structs.replace(fleet, world=args.world)
-        session = open_client(args.connect or default_endpoints())
+        session = open_client(args.connect or default_endpoints(), shared_memory=shared_memory)
     except (FleetError, RobotSpecError, BusError) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         return 2

@@ -301,3 +301,19 @@ def test_a_polled_service_answers_on_the_thread_that_serves_its_channel(fleet: B
         service.close()
     assert service._pump is not None and not service._pump.is_alive()
     service.serve_pending()  # closed: returns at once (a stepping thread may still call it)
+
+
+def test_shared_memory_only_where_asked() -> None:
+    """Zenoh's shared-memory transport costs an idle session ten times the CPU: off in a client
+    unless asked (the executor and object_finder ask), on in a router (it forwards the depth
+    images the executor sends in it)."""
+    from objectgrabber.bus.session import SHARED_MEMORY, client_config, router_config
+
+    def enabled(conf: object) -> bool:
+        return bool(json.loads(conf.get_json(SHARED_MEMORY)))  # type: ignore[attr-defined]
+
+    endpoint = ["tcp/127.0.0.1:7447"]
+    assert not enabled(client_config(endpoint))
+    assert enabled(client_config(endpoint, shared_memory=True))
+    assert enabled(router_config(endpoint))
+    assert not enabled(router_config(endpoint, shared_memory=False))

@@ -23,6 +23,11 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ENDPOINT_ENV = "GRABBER_ZENOH_CONNECT"
 #: Extra Zenoh configuration (a JSON5 object file) merged into every session, e.g. credentials.
 CONFIG_ENV = "GRABBER_ZENOH_CONFIG"
+#: Zenoh's shared-memory transport. It is off unless a session asks for it: an idle session with
+#: it on costs ten times the CPU of one without (0.13–0.15 % of a core against 0.012–0.016 %,
+#: Zenoh's shared-memory upkeep), and only the processes that pass depth images (~0.6 MB) gain
+#: from it (docs/performance.md).
+SHARED_MEMORY = "transport/shared_memory/enabled"
 #: How long a refused session's endpoints are probed with a plain TCP connect [s].
 PROBE_TIMEOUT = 0.5
 
@@ -33,10 +38,13 @@ def default_endpoints() -> list[str]:
     return [e.strip() for e in raw.split(",") if e.strip()] or [DEFAULT_ENDPOINT]
 
 
-def _base_config(mode: str, extra: dict[str, Any] | None) -> zenoh.Config:
+def _base_config(
+    mode: str, extra: dict[str, Any] | None, shared_memory: bool = False
+) -> zenoh.Config:
     path = os.environ.get(CONFIG_ENV)
     conf = zenoh.Config.from_file(path) if path else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5(SHARED_MEMORY, json.dumps(shared_memory))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     # Reconnect quickly after a router restart (the default backs off to several seconds).
@@ -50,10 +58,13 @@ def _base_config(mode: str, extra: dict[str, Any] | None) -> zenoh.Config:
 
 
 def client_config(
-    endpoints: Sequence[str] | None = None, extra: dict[str, Any] | None = None
+    endpoints: Sequence[str] | None = None,
+    extra: dict[str, Any] | None = None,
+    shared_memory: bool = False,
 ) -> zenoh.Config:
-    """Configuration of a client session connecting to ``endpoints`` (default: see module)."""
-    conf = _base_config("client", extra)
+    """Configuration of a client session connecting to ``endpoints`` (default: see module);
+    ``shared_memory``: with Zenoh's shared-memory transport (see :data:`SHARED_MEMORY`)."""
+    conf = _base_config("client", extra, shared_memory)
     conf.insert_json5("connect/endpoints", json.dumps(list(endpoints or default_endpoints())))
     conf.insert_json5("listen/endpoints", "[]")
     return conf
@@ -63,9 +74,11 @@ def router_config(
     listen: Sequence[str] | None = None,
     connect: Sequence[str] = (),
     extra: dict[str, Any] | None = None,
+    shared_memory: bool = True,
 ) -> zenoh.Config:
-    """Configuration of a router listening on ``listen``, linked to the routers in ``connect``."""
-    conf = _base_config("router", extra)
+    """Configuration of a router listening on ``listen``, linked to the routers in ``connect``
+    (with the shared-memory transport by default: it forwards what the executor sends in it)."""
+    conf = _base_config("router", extra, shared_memory)
     conf.insert_json5("listen/endpoints", json.dumps(list(listen or default_endpoints())))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     # A router keeps trying its peers; it must not exit because one is not up yet.
@@ -74,11 +87,14 @@ def router_config(
 
 
 def open_client(
-    endpoints: Sequence[str] | None = None, extra: dict[str, Any] | None = None
+    endpoints: Sequence[str] | None = None,
+    extra: dict[str, Any] | None = None,
+    shared_memory: bool = False,
 ) -> zenoh.Session:
-    """Open a client session; raise :class:`NoRouterError` if no router answers."""
+    """Open a client session (``shared_memory``: see :data:`SHARED_MEMORY`); raise
+    :class:`NoRouterError` if no router answers."""
     eps = list(endpoints or default_endpoints())
-    conf = client_config(eps, extra)
+    conf = client_config(eps, extra, shared_memory)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
@@ -125,6 +141,7 @@ def open_router(
     listen: Sequence[str] | None = None,
     connect: Sequence[str] = (),
     extra: dict[str, Any] | None = None,
+    shared_memory: bool = True,
 ) -> zenoh.Session:
     """Open a router session (the Python wheel has no ``zenohd``)."""
-    return zenoh.open(router_config(listen, connect, extra))
+    return zenoh.open(router_config(listen, connect, extra, shared_memory))

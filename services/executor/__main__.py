@@ -255,7 +255,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main() -> int:
     """Entry point."""
-    return run_node(keys.EXECUTOR, setup, description=__doc__ or "", add_arguments=add_arguments)
+    return run_node(
+        keys.EXECUTOR,
+        setup,
+        description=__doc__ or "",
+        add_arguments=add_arguments,
+        shared_memory=True,  # it sends the depth images
+    )
 
 
 if __name__ == "__main__":

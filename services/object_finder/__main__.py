@@ -108,7 +108,13 @@ warm_ups: list[str | Callable[[], object]] = list(WARM_UP)
 
 def main() -> int:
     """Entry point."""
-    return run_node(keys.OBJECT_FINDER, setup, description=__doc__ or "", warm_up=warm_ups)
+    return run_node(
+        keys.OBJECT_FINDER,
+        setup,
+        description=__doc__ or "",
+        warm_up=warm_ups,
+        shared_memory=True,  # it receives the depth images
+    )
 
 
 if __name__ == "__main__":

@@ -725,6 +725,8 @@ class Supervisor:
             "pid": snap["pid"],
             "run_dir": snap["run_dir"],
             "router": "own" if snap["router"]["owned"] else "shared",
+            "file": snap["file"],
+            "world": self.spec.world,
         }
         if self.host:
             body["host"] = self.host

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import zenoh
@@ -34,23 +35,47 @@ def live_services(
     return {f: dict(sorted(s.items())) for f, s in sorted(found.items())}
 
 
-def supervisor_states(
-    session: zenoh.Session, fleet: str | None = None, timeout: float = 2.0
-) -> dict[str, dict[str, str]]:
-    """Service states reported by running supervisors: ``grabber/<fleet>/_supervisor/state``,
-    or ``_supervisor/<host>/state`` for each host part of a fleet that spans hosts (merged)."""
+def _supervisor_replies(
+    session: zenoh.Session, fleet: str | None, timeout: float
+) -> Iterator[dict[str, Any]]:
+    """The decoded ``…/_supervisor/…/state`` replies of ``fleet``'s supervisors (every fleet's
+    when None); undecodable ones are skipped."""
     import msgspec
 
     pattern = f"{keys.fleet_prefix(fleet) if fleet else keys.ROOT + '/*'}/_supervisor/**"
-    states: dict[str, dict[str, str]] = {}
     replies = session.get(pattern, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
     for reply in replies:
         if reply.ok is None or not str(reply.ok.key_expr).endswith("/state"):
             continue
         try:
             data: Any = msgspec.json.decode(reply.ok.payload.to_bytes())
-            part = {str(k): str(v) for k, v in data["services"].items()}
-        except (msgspec.DecodeError, KeyError, TypeError, AttributeError):
+        except msgspec.DecodeError:
             continue
-        states.setdefault(str(data["fleet"]), {}).update(part)
+        if isinstance(data, dict):
+            yield data
+
+
+def supervisor_states(
+    session: zenoh.Session, fleet: str | None = None, timeout: float = 2.0
+) -> dict[str, dict[str, str]]:
+    """Service states reported by running supervisors: ``grabber/<fleet>/_supervisor/state``,
+    or ``_supervisor/<host>/state`` for each host part of a fleet that spans hosts (merged)."""
+    states: dict[str, dict[str, str]] = {}
+    for data in _supervisor_replies(session, fleet, timeout):
+        try:
+            name, part = str(data["fleet"]), {str(k): str(v) for k, v in data["services"].items()}
+        except (KeyError, TypeError, AttributeError):
+            continue
+        states.setdefault(name, {}).update(part)
     return states
+
+
+def started_with(
+    session: zenoh.Session, fleet: str, timeout: float = 2.0
+) -> tuple[str, str] | None:
+    """The fleet file and world a running supervisor of ``fleet`` was started with (its
+    state's ``file`` and ``world``), or None when no supervisor of that name answers."""
+    for data in _supervisor_replies(session, fleet, timeout):
+        if isinstance(data.get("file"), str):
+            return str(data["file"]), str(data.get("world") or "")
+    return None

@@ -253,6 +253,20 @@ def test_the_restart_cap_marks_a_service_failed(tmp_path: Path) -> None:
         assert json.loads(listed.stdout) == {"cap": {"crasher": "failed"}}
 
 
+def test_a_running_fleet_says_its_file_and_world(pf: Path, tmp_path: Path) -> None:
+    """What `grabber view` of a renamed fleet needs: its supervisor names the file and world."""
+    from objectgrabber.bus.session import open_client
+    from objectgrabber.fleet_status import started_with
+
+    with Fleet(str(pf), name="pfrenamed", run_dir=tmp_path / "runs") as fleet:
+        session = open_client([fleet.endpoint])
+        try:
+            assert started_with(session, "pfrenamed") == (str(pf), load_fleet(str(pf)).world)
+            assert started_with(session, "nosuchfleet", timeout=0.5) is None
+        finally:
+            session.close()
+
+
 def test_a_frozen_service_turns_stale_then_ready(pf: Path, tmp_path: Path) -> None:
     with Fleet(str(pf), run_dir=tmp_path / "runs", lease=1.0) as fleet:
         pid = fleet.pids()["params"]

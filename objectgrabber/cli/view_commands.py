@@ -12,6 +12,7 @@ from typing import Any
 import msgspec
 
 from objectgrabber.cli.common import EXIT_ERROR_REPLY, EXIT_USAGE, CliExit, session
+from objectgrabber.fleet_status import started_with
 from objectgrabber.viewer import DEFAULT_PORT
 from schemas import keys
 
@@ -34,8 +35,23 @@ def cmd_view(args: argparse.Namespace) -> int:
     try:
         spec = load_fleet_spec(args.fleet_file or fleet)
     except ViewerError as exc:
-        hint = "" if args.fleet_file else " (a renamed fleet: give its file with --fleet-file)"
-        raise CliExit(EXIT_USAGE, f"{exc}{hint}") from exc
+        if args.fleet_file:
+            raise CliExit(EXIT_USAGE, str(exc)) from exc
+        # a renamed fleet (`grabber up ur10 --name cell2`): its supervisor knows its file
+        try:
+            with session(args) as s:
+                running = started_with(s, fleet)
+        except CliExit:  # no router to ask: say what was looked for
+            running = None
+        if running is None:
+            hint = " (a renamed fleet: give its file with --fleet-file, or start it first)"
+            raise CliExit(EXIT_USAGE, f"{exc}{hint}") from exc
+        try:
+            spec = load_fleet_spec(running[0])
+        except ViewerError as again:
+            raise CliExit(EXIT_USAGE, f"{running[0]}: {again}") from again
+        if running[1] and not args.world:
+            args.world = running[1]  # drawn as if given: the world it was started with
     if args.world:  # the world a fleet was started with (`grabber up F --world W`)
         try:
             load_world_spec(args.world)

@@ -1,4 +1,4 @@
-"""Depth image → point cloud: the pinhole deprojection of ``camera/info`` (DESIGN §7).
+"""Depth image → point cloud: the pinhole deprojection of ``camera/info`` (docs/perception.md).
 
 Pure maths on the wire types, shared by object_finder and the viewer. A pixel (u, v) of depth
 d (along the optical axis, units of ``depth_scale``) is the point

@@ -1,9 +1,10 @@
 """The depth camera's point cloud, on request: one image from ``camera/depth``, in ``world``.
 
-:class:`CloudSource` asks the fleet's ``camera/info`` and ``camera/depth`` (DESIGN §7) for one
-image, deprojects it with the shared pinhole model (:mod:`objectgrabber.depth_cloud`) into
-``system_ref_frame``, turns it into ``world`` through the robot's static frames, keeps every
-k-th return so that at most :data:`MAX_POINTS` remain, and colours each point by its height.
+:class:`CloudSource` asks the fleet's ``camera/info`` and ``camera/depth`` (docs/perception.md)
+for one image, deprojects it with the shared pinhole model (:mod:`objectgrabber.depth_cloud`)
+into ``system_ref_frame``, turns it into ``world`` through the robot's static frames, keeps
+every k-th return so that at most :data:`MAX_POINTS` remain, and colours each point by its
+height.
 """
 
 from __future__ import annotations

@@ -68,13 +68,7 @@ class Scene:
 
     def state(self, tool: np.ndarray) -> SceneState:
         """Every model's parts and what the gripper holds (tool pose 4×4); asked at once."""
-        return self.request_state(tool)()
-
-    def request_state(self, tool: np.ndarray) -> Callable[[], SceneState]:
-        """Ask for :meth:`state` now and return at once; the returned function waits for the
-        answers (a plan computes its path meanwhile)."""
-        answers = self.ask()
-        return lambda: answers(tool)
+        return self.ask()(tool)
 
     def ask(self) -> Callable[[np.ndarray], SceneState]:
         """Send the scene's queries now, before the tool pose is known; the returned function

@@ -257,13 +257,10 @@ class Fingers:
         """Current gap between the pads [m] (exact for asymmetric fingers too)."""
         return self.gap_and_speed()[0]
 
-    def gap_speed(self) -> float:
-        """Current gap rate [m/s] (positive: opening)."""
-        return self.gap_and_speed()[1]
-
     def gap_and_speed(self) -> tuple[float, float]:
-        """Gap [m] and gap rate [m/s] from one joint-state read, in plain floats (this runs
-        every physics step: a numpy round trip for two joints cost more than the read)."""
+        """Gap [m] and gap rate [m/s] (positive: opening) from one joint-state read, in plain
+        floats (this runs every physics step: a numpy round trip for two joints cost more than
+        the read)."""
         states = self.client.getJointStates(self.robot.body, self._joint_list)
         n = len(states)
         pairs = list(zip(states, self._offset_list, self._multiplier_list, strict=True))

@@ -24,7 +24,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Annotated, Any, Generic, TypeVar
 
 import msgspec
 import zenoh
@@ -43,7 +43,9 @@ from objectgrabber.bus.service import Service, ServiceClient, decode_error_reply
 from schemas import keys
 from schemas.action import (
     CancelReply,
+    ClientId,
     FeedbackMessage,
+    GoalId,
     GoalIdRequest,
     GoalStatusEntry,
     ResultReply,
@@ -83,6 +85,27 @@ def result_code(result: Any, field: str | None = None) -> int:
         if isinstance(result, dict) and name in result:
             return int(result[name])
     return 0
+
+
+class _TypedSendGoalRequest(msgspec.Struct, Generic[Goal], forbid_unknown_fields=True):
+    """:class:`~schemas.action.SendGoalRequest` as a server decodes it: the same fields,
+    ``goal`` decoded straight into the action's goal type in the same pass (not into plain
+    objects first, then converted); a request without ``goal`` leaves it unset."""
+
+    goal_id: GoalId
+    goal: Goal | msgspec.UnsetType = msgspec.UNSET
+    deadline: Annotated[float, msgspec.Meta(ge=0.0)] = 0.0
+    client_id: ClientId = ""
+
+
+class _TypedResultReply(msgspec.Struct, Generic[Result]):
+    """:class:`~schemas.action.ResultReply` as a client decodes it: ``result`` straight into
+    the action's result type in the same pass."""
+
+    goal_id: str
+    status: int
+    result: Result
+    feedback_count: int = 0
 
 
 #: How long an idle goal worker waits for the next goal before it ends [s].
@@ -219,7 +242,8 @@ class ActionServer(Generic[Goal, Result]):
             Service(
                 session,
                 keys.action_key(key, keys.SEND_GOAL),
-                SendGoalRequest,
+                # the goal decoded into goal_type with its envelope, in one pass
+                _TypedSendGoalRequest[goal_type],  # type: ignore[valid-type]
                 self._send_goal,
                 name=f"{self.name}/send_goal",
             ),
@@ -247,11 +271,13 @@ class ActionServer(Generic[Goal, Result]):
         self._token = session.liveliness().declare_token(keys.action_key(key, keys.SERVER))
 
     # ---- queries -------------------------------------------------------------------------
-    def _send_goal(self, request: SendGoalRequest) -> SendGoalReply:
-        try:
-            goal = msgspec.convert(request.goal, self._goal_type)
-        except msgspec.ValidationError as exc:
-            raise ServiceError(ErrorCode.INVALID_REQUEST, f"goal: {exc}") from exc
+    def _send_goal(self, request: _TypedSendGoalRequest[Goal]) -> SendGoalReply:
+        goal = request.goal
+        if goal is msgspec.UNSET:  # no goal in the request: the goal type's defaults
+            try:
+                goal = msgspec.convert({}, self._goal_type)
+            except msgspec.ValidationError as exc:
+                raise ServiceError(ErrorCode.INVALID_REQUEST, f"goal: {exc}") from exc
         if request.deadline and time.time() > request.deadline:
             late = time.time() - request.deadline
             log.warning(
@@ -357,10 +383,10 @@ class ActionServer(Generic[Goal, Result]):
             self._active.pop(record.goal_id, None)
             self._finished.append(record)
             waiters, record.waiters = record.waiters, []
-        self._publish_status([record])
-        for query, fmt in waiters:
+        for query, fmt in waiters:  # the result first: a client waits for it, not the status
             self._reply_result(query, fmt, record)
             query.drop()
+        self._publish_status([record])
 
     def _reply_result(self, query: zenoh.Query, fmt: codec.WireFormat, rec: _GoalRecord) -> None:
         reply = ResultReply(rec.goal_id, int(rec.status), rec.result, rec.feedback_count)
@@ -501,6 +527,8 @@ class ActionClient(Generic[Goal, Result]):
         self.key = key
         self._session = session
         self._result_type = result_type
+        #: The get_result reply with its result decoded into ``result_type`` in one pass.
+        self._reply_type: Any = _TypedResultReply[result_type]
         self._feedback_type = feedback_type
         self._fmt = fmt
         self._query_timeout = query_timeout
@@ -620,9 +648,9 @@ class ActionClient(Generic[Goal, Result]):
         if feedback is not None:
             self._listen_feedback(gid, feedback)
         try:
-            request = SendGoalRequest(
-                gid, msgspec.to_builtins(goal), time.time() + wait, self.client_id
-            )
+            # the goal Struct goes into the envelope as it is: encoded once, as the map
+            # msgspec.to_builtins would have made of it
+            request = SendGoalRequest(gid, goal, time.time() + wait, self.client_id)
             pending = self._send.request(request, timeout=wait)
             # Ask for the result right behind the goal, not after its acceptance: the server
             # sees the two in order and holds the second until the goal ends (one round trip
@@ -728,10 +756,9 @@ class ActionClient(Generic[Goal, Result]):
                 raise err
             return None  # Zenoh's own query timeout, or a query that overtook its goal
         data = codec.decode(
-            reply.ok.payload.to_bytes(), ResultReply, codec.format_of(reply.ok.encoding)
+            reply.ok.payload.to_bytes(), self._reply_type, codec.format_of(reply.ok.encoding)
         )
-        result = msgspec.convert(data.result, self._result_type)
-        return GoalOutcome(data.goal_id, GoalStatus(data.status), result, data.feedback_count)
+        return GoalOutcome(data.goal_id, GoalStatus(data.status), data.result, data.feedback_count)
 
     def run(
         self,

@@ -421,6 +421,39 @@ def test_self_collision_is_checked() -> None:
     checker.close()
 
 
+def test_a_world_set_again_follows_every_move() -> None:
+    """set_world skips a world equal to the one last set (cart_move sets the scene at every
+    request), never one where a model moved, changed size or appeared."""
+    kin = arm_kinematics("ur10")
+    checker = CollisionChecker(kin.spec)
+    grasp = object_pose(PICK_YAW) @ inverse(make((0.0, 0.0, 0.0175), (0.0, 1.0, 0.0, 0.0)))
+    q = kin.ik(grasp, kin.waiting_pose)
+    here = Obstacle("toy_block", "box", BLOCK_SIZE, object_pose(PICK_YAW))
+    far = translation(3.0, 0.0, 0.0) @ object_pose(PICK_YAW)
+
+    def touches(name: str = "toy_block") -> bool:
+        return any(name in (c.a, c.b) for c in checker.contacts(q))
+
+    def block(size: tuple[float, ...] = BLOCK_SIZE, pose: Matrix = here.pose) -> Obstacle:
+        return Obstacle("toy_block", "box", size, pose)
+
+    checker.set_world([*TABLE, here])
+    assert touches()
+    checker.set_world([*TABLE, block()])
+    assert touches()  # the same world again
+    checker.set_world([*TABLE, block(pose=far)])
+    assert not touches()  # the same model moved away
+    checker.set_world([*TABLE, block()])
+    assert touches()  # ... and back
+    checker.set_world([*TABLE, block((0.01, 0.01, 0.01))])
+    assert not touches()  # shrunk to a dot at its centre, 17 mm below the gripper
+    checker.set_world([*TABLE, block(), Obstacle("lid", "box", (0.3, 0.3, 0.05), far)])
+    assert touches() and not touches("lid")
+    checker.set_world([*TABLE, Obstacle("lid", "box", (0.3, 0.3, 0.05), here.pose)])
+    assert touches("lid") and not touches()  # one model gone, another where it was
+    checker.close()
+
+
 def test_a_finely_sampled_path_is_checked_at_the_resolution_not_at_every_sample() -> None:
     """A trajectory sampled every 10 ms holds more samples than its joint travel needs: the
     check keeps the ends and enough samples between that every sample lies within the

@@ -130,6 +130,11 @@ class CollisionChecker:
                 physicsClientId=self._client,
             )
         self._read_structure()
+        #: The joints outside the arm as last set [rad or m] (set again only when they change).
+        self._other: dict[str, float] = {}
+        #: The world last set by :meth:`set_world` (names, shapes, sizes, pose bytes), None
+        #: while none is, or while one is being set.
+        self._world_key: tuple[tuple[str, str, tuple[float, ...], bytes], ...] | None = None
         self._set_defaults(other_joints or {})
         self._filter_robot_pairs()
         self._obstacles: dict[str, _Body] = {}
@@ -233,12 +238,15 @@ class CollisionChecker:
             )
         with self._lock:
             for joint, value in positions.items():
+                if self._other.get(joint) == float(value):
+                    continue  # already there (only this class moves these joints)
                 pybullet.resetJointState(
                     self._robot,
                     self._joint_index[joint],
                     float(value),
                     physicsClientId=self._client,
                 )
+                self._other[joint] = float(value)
 
     def _filter_robot_pairs(self) -> None:
         """Disable self-collision pairs that never matter (see the module docstring)."""
@@ -307,8 +315,17 @@ class CollisionChecker:
     # ------------------------------------------------------------------- world
 
     def set_world(self, obstacles: Sequence[Obstacle]) -> None:
-        """Replace the world by ``obstacles`` (bodies are reused when shape and size match)."""
+        """Replace the world by ``obstacles`` (bodies are reused when shape and size match;
+        nothing is done when every obstacle's name, shape, size and pose is the same as in the
+        world last set, as between two requests to a scene that did not change)."""
+        key = tuple(
+            (o.name, o.shape, tuple(o.size), np.asarray(o.pose, dtype=float).tobytes())
+            for o in obstacles
+        )
         with self._lock:
+            if key == self._world_key:
+                return
+            self._world_key = None  # until this world is wholly set
             names = [o.name for o in obstacles]
             if len(set(names)) != len(names):
                 raise MotionError(f"obstacle names must be unique, got {names}")
@@ -328,6 +345,7 @@ class CollisionChecker:
                                 body.uid, self._robot, -1, link, 0, physicsClientId=self._client
                             )
                 _place(self._client, self._obstacles[obstacle.name].uid, obstacle.pose)
+            self._world_key = key
 
     @property
     def obstacles(self) -> list[str]:

@@ -65,6 +65,9 @@ class Scene:
         self._sim = sim
         self._hw = hw
         self._robot = robot
+        #: The last answer's parts as they came and as obstacles: a scene that did not change
+        #: since (equal parts, compared field by field) is not converted again.
+        self._last: tuple[list[ModelPart], list[Obstacle], dict[str, float]] = ([], [], {})
 
     def state(self, tool: np.ndarray) -> SceneState:
         """Every model's parts and what the gripper holds (tool pose 4×4); asked at once."""
@@ -78,9 +81,13 @@ class Scene:
 
         def state(tool: np.ndarray) -> SceneState:
             raw = parts()
-            found = [_obstacle(part) for part in raw]
-            masses = {model_of(part.model_name): part.mass for part in raw}
-            return SceneState(found, masses, self._held(found, masses, tool, hardware.result()))
+            last_raw, found, masses = self._last
+            if raw != last_raw:
+                found = [_obstacle(part) for part in raw]
+                masses = {model_of(part.model_name): part.mass for part in raw}
+                self._last = (raw, found, masses)
+            held = self._held(found, masses, tool, hardware.result())
+            return SceneState(list(found), dict(masses), held)
 
         return state
 

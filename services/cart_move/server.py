@@ -223,7 +223,8 @@ class CartMoveServer:
             failure, message = _failure(exc)
             return CartMoveResult(int(failure), message, goal.plan_id)
 
-    def _q_start(self, goal: CartMoveGoal) -> np.ndarray:
+    def _q_start(self, goal: CartMoveGoal, q_now: np.ndarray | None = None) -> np.ndarray:
+        """The goal's ``q_start``, else the arm's joints (``q_now`` when the caller has them)."""
         if goal.q_start:
             if len(goal.q_start) != len(self.joint_names):
                 raise CommandFailed(
@@ -232,7 +233,7 @@ class CartMoveServer:
                     f"{len(self.joint_names)} ({', '.join(self.joint_names)})",
                 )
             return np.array(goal.q_start, dtype=float)
-        return self.current()[0]
+        return self.current()[0] if q_now is None else q_now
 
     def _tool_stamped(self, q: np.ndarray, frame: str) -> PoseStamped:
         t_world_tool = self.planner.tool_pose(q)
@@ -344,7 +345,7 @@ class CartMoveServer:
         # the scene's queries first: answered while the joints, the tool and the path are made
         answers = self.scene.ask()
         q_now, other = self.current()
-        q0 = self._q_start(steps[0][1])
+        q0 = self._q_start(steps[0][1], q_now)
         with self._plan_lock:
             checker = self.planner.checker
             tool_now = self.planner.tool_pose(q_now)

@@ -275,3 +275,45 @@ def test_goals_run_at_once_on_kept_workers(bus: Bus) -> None:
         assert len(set(started)) <= 4
     finally:
         server.close()
+
+
+def test_work_after_the_result_runs_once_it_is_replied(bus: Bus) -> None:
+    """``GoalHandle.after_result`` work (a log line) runs only once the goal's result is
+    replied and its final status published: here it waits for that status, which could not
+    come if it ran first; one that raises is logged and the server goes on serving."""
+    from objectgrabber.bus.action import ActionServer
+
+    key = "grabber/t/after_result"
+    ended: set[str] = set()
+    changed = threading.Condition()
+
+    def on_status(message: StatusMessage) -> None:
+        with changed:
+            ended.update(g.goal_id for g in message.status_list if g.status == GoalStatus.SUCCEEDED)
+            changed.notify_all()
+
+    after: list[bool] = []
+
+    def execute(handle: Any) -> CountdownResult:
+        def later() -> None:
+            with changed:
+                after.append(changed.wait_for(lambda: handle.goal_id in ended, 10.0))
+
+        handle.after_result(later)
+        handle.after_result(lambda: 1 / 0)
+        return CountdownResult(0, "done", 0)
+
+    status = Subscriber(bus.session, keys.action_key(key, keys.STATUS), StatusMessage, on_status)
+    server = ActionServer(
+        bus.session, key, dict, execute, lambda message: CountdownResult(1, message, 0)
+    )
+    try:
+        c: ActionClient[Any, CountdownResult] = ActionClient(bus.session, key, CountdownResult)
+        for _ in range(2):
+            assert c.run({}, timeout=5).status == GoalStatus.SUCCEEDED
+            assert wait_until(lambda: len(after) > 0, 15.0)
+            assert after == [True]
+            after.clear()
+    finally:
+        server.close()
+        status.close()

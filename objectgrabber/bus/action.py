@@ -161,6 +161,7 @@ class _GoalRecord:
     finished_at: float = 0.0
     cancel_event: threading.Event = field(default_factory=threading.Event)
     waiters: list[tuple[zenoh.Query, codec.WireFormat]] = field(default_factory=list)
+    after: list[Callable[[], None]] = field(default_factory=list)
     feedback_count: int = 0
     client_id: str = ""
 
@@ -195,6 +196,11 @@ class GoalHandle(Generic[Goal]):
     def publish_feedback(self, feedback: Any) -> None:
         """Publish ``feedback/<goal_id>``."""
         self._server.publish_feedback(self._record.goal_id, feedback)
+
+    def after_result(self, fn: Callable[[], None]) -> None:
+        """Call ``fn()`` once the goal's result is replied and its status published (work the
+        client need not wait for, such as a log line)."""
+        self._record.after.append(fn)
 
 
 class ActionServer(Generic[Goal, Result]):
@@ -387,6 +393,14 @@ class ActionServer(Generic[Goal, Result]):
             self._reply_result(query, fmt, record)
             query.drop()
         self._publish_status([record])
+        after, record.after = record.after, []
+        for fn in after:
+            try:
+                fn()
+            except Exception:  # reported like a failed goal's worker; the others still run
+                log.exception(
+                    "%s: goal %s: a call after its result failed", self.name, record.goal_id
+                )
 
     def _reply_result(self, query: zenoh.Query, fmt: codec.WireFormat, rec: _GoalRecord) -> None:
         reply = ResultReply(rec.goal_id, int(rec.status), rec.result, rec.feedback_count)

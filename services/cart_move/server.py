@@ -71,6 +71,16 @@ CLOCK_RESTART = 1.0
 FOLLOW_ACCEPT = 2.0
 
 
+#: Takes work that may wait until a goal's result is replied (a log line): the action
+#: server's :meth:`GoalHandle.after_result`, or :func:`_now`.
+Later = Callable[[Callable[[], None]], None]
+
+
+def _now(fn: Callable[[], None]) -> None:
+    """Do ``fn`` now (the :data:`Later` of a caller without an action server)."""
+    fn()
+
+
 #: A planning goal's target pose (4×4 world or None), whether it is a straight line, and the
 #: pose of the object it grasps or places (4×4 world or None).
 Prepared = tuple[np.ndarray | None, bool, np.ndarray | None]
@@ -218,7 +228,7 @@ class CartMoveServer:
                 finally:
                     self._exec_lock.release()  # claimed by accept()
             _only_plans_chain(code, goal)
-            return self.query_or_plan(code, goal)
+            return self.query_or_plan(code, goal, handle.after_result)
         except (CommandFailed, PlanningTimeoutError, MotionError) as exc:
             failure, message = _failure(exc)
             return CartMoveResult(int(failure), message, goal.plan_id)
@@ -240,8 +250,11 @@ class CartMoveServer:
         t = tf.inverse(self.world_from(frame)) @ t_world_tool
         return PoseStamped(tf.to_pose(t), Header(frame, self.sim_time))
 
-    def query_or_plan(self, code: CartCommand, goal: CartMoveGoal) -> CartMoveResult:
-        """Every command but execution."""
+    def query_or_plan(
+        self, code: CartCommand, goal: CartMoveGoal, later: Later = _now
+    ) -> CartMoveResult:
+        """Every command but execution; its log line handed to ``later`` (the action server
+        calls it once the result is replied: a line costs ~0.2 ms in a fleet's service)."""
         if code == CartCommand.ARM_TEST_MODE:
             q, _ = self.current()
             return CartMoveResult(
@@ -264,13 +277,15 @@ class CartMoveServer:
             self._plans[plan_id] = plan
             return self._plan_result(plan_id, plan, "rescaled")
         if goal.then:
-            return self.plan_chain(code, goal)
+            return self.plan_chain(code, goal, later)
         plan_id, plan, took = self._plan_all([(code, goal)], [self._prepare(code, goal)])[0]
         message = _planned(plan, took)
-        log.info("%s %s (%.3f s)", plan_id, message, plan.duration)
+        later(functools.partial(log.info, "%s %s (%.3f s)", plan_id, message, plan.duration))
         return self._plan_result(plan_id, plan, message)
 
-    def plan_chain(self, code: CartCommand, goal: CartMoveGoal) -> CartMoveResult:
+    def plan_chain(
+        self, code: CartCommand, goal: CartMoveGoal, later: Later = _now
+    ) -> CartMoveResult:
         """A goal with ``then``: its motions planned one from the other's end against one scene;
         a failing motion ends the chain with its code, the motions before it in ``plans``."""
         steps: list[tuple[CartCommand, CartMoveGoal]] = [(code, goal)]
@@ -314,9 +329,11 @@ class CartMoveServer:
                 plans=[self._plan_result(i, p, _planned(p, t)) for i, p, t in done],
             )
         results = [self._plan_result(i, p, _planned(p, t)) for i, p, t in done]
-        log.info(  # one line a request (a log line costs ~0.1 ms)
-            "%s",
-            "; ".join(f"{i} {_planned(p, t)} ({p.duration:.3f} s)" for i, p, t in done),
+        # one line a request, written once the result is on its way
+        later(
+            lambda: log.info(
+                "%s", "; ".join(f"{i} {_planned(p, t)} ({p.duration:.3f} s)" for i, p, t in done)
+            )
         )
         last = results[-1]
         return CartMoveResult(

@@ -112,6 +112,7 @@ class CartMoveServer:
         self._joints: JointState | None = None
         self._sim_time = 0.0
         self._frames: dict[str, np.ndarray] = {}
+        self._frames_inverse: dict[str, np.ndarray] = {}
         self._frames_client = ServiceClient[TransformStamped](
             node.session, node.key(keys.FRAMES), TransformStamped, timeout=5.0
         )
@@ -193,6 +194,13 @@ class CartMoveServer:
             self._frames[frame] = tf.make(t.translation.as_list(), t.rotation.as_list())
         return self._frames[frame]
 
+    def frame_from_world(self, frame: str) -> np.ndarray:
+        """T_frame_world (4×4), the inverse of :meth:`world_from` (cached likewise)."""
+        inverse = self._frames_inverse.get(frame)
+        if inverse is None:
+            inverse = self._frames_inverse[frame] = tf.inverse(self.world_from(frame))
+        return inverse
+
     def goal_in_world(self, goal: CartMoveGoal) -> np.ndarray:
         """The requested gripper pose in world (4×4)."""
         if goal.des_pose_gripper is None:
@@ -245,10 +253,11 @@ class CartMoveServer:
             return np.array(goal.q_start, dtype=float)
         return self.current()[0] if q_now is None else q_now
 
-    def _tool_stamped(self, q: np.ndarray, frame: str) -> PoseStamped:
-        t_world_tool = self.planner.tool_pose(q)
-        t = tf.inverse(self.world_from(frame)) @ t_world_tool
-        return PoseStamped(tf.to_pose(t), Header(frame, self.sim_time))
+    def _tool_stamped(self, q: np.ndarray, frame: str, stamp: float | None = None) -> PoseStamped:
+        """The tool pose at joints ``q`` [rad] in ``frame``, stamped ``stamp`` [s] (default:
+        the latest simulated time)."""
+        t = self.frame_from_world(frame) @ self.planner.tool_pose(q)
+        return PoseStamped(tf.to_pose(t), Header(frame, self.sim_time if stamp is None else stamp))
 
     def query_or_plan(
         self, code: CartCommand, goal: CartMoveGoal, later: Later = _now
@@ -328,7 +337,8 @@ class CartMoveServer:
                 failed_goal.plan_id,
                 plans=[self._plan_result(i, p, _planned(p, t)) for i, p, t in done],
             )
-        results = [self._plan_result(i, p, _planned(p, t)) for i, p, t in done]
+        now = self.sim_time  # one stamp for the request's results
+        results = [self._plan_result(i, p, _planned(p, t), now) for i, p, t in done]
         # one line a request, written once the result is on its way
         later(
             lambda: log.info(
@@ -475,14 +485,17 @@ class CartMoveServer:
             )
         return key, self._plans[key]
 
-    def _plan_result(self, plan_id: str, plan: Plan, message: str) -> CartMoveResult:
+    def _plan_result(
+        self, plan_id: str, plan: Plan, message: str, stamp: float | None = None
+    ) -> CartMoveResult:
+        """One plan's result; its end's tool pose stamped ``stamp`` [s] (default: now)."""
         return CartMoveResult(
             0,
             f"{message}: {plan.duration:.3f} s (time-optimal bound {plan.bound:.3f} s)",
             plan_id,
             plan.duration,
             [float(v) for v in plan.q_end],
-            self._tool_stamped(plan.q_end, "system_ref_frame"),
+            self._tool_stamped(plan.q_end, "system_ref_frame", stamp),
         )
 
     # ---- execution ---------------------------------------------------------------------------

@@ -71,6 +71,9 @@ CLOCK_RESTART = 1.0
 FOLLOW_ACCEPT = 2.0
 
 
+#: The scene's queries in flight: waits for their answers, the state at a tool pose (4×4).
+Answers = Callable[[np.ndarray], SceneState]
+
 #: Takes work that may wait until a goal's result is replied (a log line): the action
 #: server's :meth:`GoalHandle.after_result`, or :func:`_now`.
 Later = Callable[[Callable[[], None]], None]
@@ -113,6 +116,9 @@ class CartMoveServer:
         self._sim_time = 0.0
         self._frames: dict[str, np.ndarray] = {}
         self._frames_inverse: dict[str, np.ndarray] = {}
+        #: Planning goals accepted and not yet run, with their scene's queries in flight (by
+        #: the goal's id; the goal kept to tell a reused id).
+        self._asked: dict[int, tuple[CartMoveGoal, Answers]] = {}
         self._frames_client = ServiceClient[TransformStamped](
             node.session, node.key(keys.FRAMES), TransformStamped, timeout=5.0
         )
@@ -215,11 +221,17 @@ class CartMoveServer:
         executing = goal.command_code == CartCommand.EXECUTE_PLANNED_PATH
         if executing and not self._exec_lock.acquire(blocking=False):
             return "busy"
+        if goal.command_code in PLAN_COMMANDS:
+            # the scene's queries go out now, before the goal's worker starts (on this thread,
+            # not beside the send_goal reply: 0.2-0.3 ms of the worker's wait for the GIL)
+            self._asked[id(goal)] = (goal, self.scene.ask())
         return None
 
     def run(self, handle: GoalHandle[CartMoveGoal]) -> CartMoveResult:
         """Run one command; failures are results with cart_move's codes."""
         goal = handle.goal
+        asked = self._asked.pop(id(goal), None)
+        answers = asked[1] if asked is not None and asked[0] is goal else None
         try:
             code = CartCommand(goal.command_code)
         except ValueError:
@@ -236,7 +248,7 @@ class CartMoveServer:
                 finally:
                     self._exec_lock.release()  # claimed by accept()
             _only_plans_chain(code, goal)
-            return self.query_or_plan(code, goal, handle.after_result)
+            return self.query_or_plan(code, goal, handle.after_result, answers)
         except (CommandFailed, PlanningTimeoutError, MotionError) as exc:
             failure, message = _failure(exc)
             return CartMoveResult(int(failure), message, goal.plan_id)
@@ -260,10 +272,15 @@ class CartMoveServer:
         return PoseStamped(tf.to_pose(t), Header(frame, self.sim_time if stamp is None else stamp))
 
     def query_or_plan(
-        self, code: CartCommand, goal: CartMoveGoal, later: Later = _now
+        self,
+        code: CartCommand,
+        goal: CartMoveGoal,
+        later: Later = _now,
+        answers: Answers | None = None,
     ) -> CartMoveResult:
         """Every command but execution; its log line handed to ``later`` (the action server
-        calls it once the result is replied: a line costs ~0.2 ms in a fleet's service)."""
+        calls it once the result is replied: a line costs ~0.2 ms in a fleet's service); a
+        plan's scene from ``answers`` when its queries were sent as the goal was accepted."""
         if code == CartCommand.ARM_TEST_MODE:
             q, _ = self.current()
             return CartMoveResult(
@@ -286,14 +303,20 @@ class CartMoveServer:
             self._plans[plan_id] = plan
             return self._plan_result(plan_id, plan, "rescaled")
         if goal.then:
-            return self.plan_chain(code, goal, later)
-        plan_id, plan, took = self._plan_all([(code, goal)], [self._prepare(code, goal)])[0]
+            return self.plan_chain(code, goal, later, answers)
+        plan_id, plan, took = self._plan_all(
+            [(code, goal)], [self._prepare(code, goal)], answers=answers
+        )[0]
         message = _planned(plan, took)
         later(functools.partial(log.info, "%s %s (%.3f s)", plan_id, message, plan.duration))
         return self._plan_result(plan_id, plan, message)
 
     def plan_chain(
-        self, code: CartCommand, goal: CartMoveGoal, later: Later = _now
+        self,
+        code: CartCommand,
+        goal: CartMoveGoal,
+        later: Later = _now,
+        answers: Answers | None = None,
     ) -> CartMoveResult:
         """A goal with ``then``: its motions planned one from the other's end against one scene;
         a failing motion ends the chain with its code, the motions before it in ``plans``."""
@@ -327,7 +350,7 @@ class CartMoveServer:
                 exc.code, f"motion {len(prepared) + 1} of {len(steps)} ({failed.name}): {exc}"
             ) from exc
         try:
-            self._plan_all(steps, prepared, done)
+            self._plan_all(steps, prepared, done, answers)
         except (CommandFailed, PlanningTimeoutError, MotionError) as exc:
             failed, failed_goal = steps[len(done)]
             code_, message = _failure(exc)
@@ -362,15 +385,18 @@ class CartMoveServer:
         steps: Sequence[tuple[CartCommand, CartMoveGoal]],
         prepared: Sequence[Prepared],
         done: list[tuple[str, Plan, float]] | None = None,
+        answers: Answers | None = None,
     ) -> list[tuple[str, Plan, float]]:
         """Plan ``steps`` (planning commands, :meth:`_prepare`-d) in order, the first from its
         ``q_start`` (or the arm's joints), each next one from the previous plan's end, against
         one scene asked from the simulator as the request starts (every request asks again: a
         model spawned since the last one counts); each plan stored as it is made and appended to
-        ``done`` (with its planning time [s])."""
+        ``done`` (with its planning time [s]); ``answers``: the scene's queries already sent
+        (as the goal was accepted)."""
         done = [] if done is None else done
         # the scene's queries first: answered while the joints, the tool and the path are made
-        answers = self.scene.ask()
+        if answers is None:
+            answers = self.scene.ask()
         q_now, other = self.current()
         q0 = self._q_start(steps[0][1], q_now)
         with self._plan_lock:

@@ -389,10 +389,14 @@ class ActionServer(Generic[Goal, Result]):
             self._active.pop(record.goal_id, None)
             self._finished.append(record)
             waiters, record.waiters = record.waiters, []
-        for query, fmt in waiters:  # the result first: a client waits for it, not the status
+        # The final status before the result, as before. With the result first (0.03-0.05 ms
+        # sooner) test_cart_move's chain test failed in 2 runs of 10 (0 of 4 before): cart_move
+        # read the arm a step before the executor's end; suspected: an executor's result
+        # overtaking its last joint_states.
+        self._publish_status([record])
+        for query, fmt in waiters:
             self._reply_result(query, fmt, record)
             query.drop()
-        self._publish_status([record])
         after, record.after = record.after, []
         for fn in after:
             try:

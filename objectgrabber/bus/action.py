@@ -737,9 +737,12 @@ class ActionClient(Generic[Goal, Result]):
             query.box.append(reply)
             query.done.set()
 
+        # Called on Zenoh's own thread (indirect=False): the callback only keeps the reply and
+        # sets an event. Zenoh's default starts a Python thread for every query's callback:
+        # sending the query cost 97-102 us of CPU and 0.38-0.55 ms of wall clock, against 6 us.
         self._session.get(
             codec.key_expr(keys.action_key(self.key, keys.GET_RESULT)),
-            zenoh.handlers.Callback(on_reply, query.done.set),
+            zenoh.handlers.Callback(on_reply, query.done.set, indirect=False),
             payload=codec.encode(GoalIdRequest(goal_id), self._fmt),
             encoding=codec.zenoh_encoding(self._fmt),
             timeout=timeout,

@@ -9,6 +9,9 @@ perception scenes instead of 100 / 30, 10 viewer point clouds instead of 30, 20 
 scenes per robot instead of 100 and 20 coordinator trials instead of 500, and 40 s windows of
 the many-cells
 benchmark instead of 90 s and 2 fleets' worth of services forked instead of 3.
+
+The last table is the scorecard (``bench/scorecard.py``): every goal of the performance and
+perception issues beside its figure from this run, met or not.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+from scorecard import print_scorecard  # noqa: E402
 
 
 def run(name: str, argv: list[str], results: dict[str, object]) -> None:
@@ -117,6 +123,7 @@ def main() -> int:
     path = Path(args.json)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(results, indent=2))
+    print_scorecard(results)
     print(f"\nfigures written to {path}")
     return max(int(r["exit_code"]) for r in results.values())  # type: ignore[index]
 

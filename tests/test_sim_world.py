@@ -846,3 +846,50 @@ def test_the_arm_at_its_waiting_pose_hides_none_of_the_table(world: SimWorld) ->
     shown = segmentation()
     assert alone.sum() > 50_000 and (shown[alone] == table).all()
     assert (shown == world.robot.body).sum() > 5_000  # the robot is in view, behind the table
+
+
+# ---------------------------------------------------------------------------- same physics
+#: Where a fresh world's scripted pick-and-place (:func:`_scripted_pick_and_place`) leaves the
+#: block [m] and its yaw [rad], recorded before the executor's stepping was made cheaper
+#: (docs/performance.md): a change to how the loop measures, commands or steps must leave it
+#: there within 1e-6 m. Bullet is deterministic for one build; a new PyBullet release may move
+#: it, and then these are recorded again from the release's first run (and said so).
+PLACED = {
+    "ur10": ((0.6200039517952121, -0.15000703154762968, 0.7924854512446436), 0.7000136137508183),
+    "baxter": ((0.6200245861247515, -0.14999925767432298, 0.79248545112632), 0.7004485069777484),
+}
+
+
+def _scripted_pick_and_place(world: SimWorld) -> Pose:
+    """Pick the block, carry it to (0.62, -0.15) turned to yaw 0.7 rad, put it down, let go,
+    lift the tool off and let the world settle; the block's pose then."""
+    pick_block(world)
+    x, y, yaw = 0.62, -0.15, 0.7
+    if world.vacuum is not None:  # the tool at the block's top face, 2 mm above it at the grasp
+        r_tool = Rotation.from_euler("z", yaw) * Rotation.from_quat([0.0, 1.0, 0.0, 0.0]).inv()
+        over = (np.array([x, y, BLOCK_REST[2] + 0.0175 + 0.1]), r_tool.as_quat())
+        down = (over[0] - [0.0, 0.0, 0.098], over[1])
+    else:
+        over, down = _tool_over(x, y, yaw, 0.1), _tool_over(x, y, yaw, 0.0)
+    above = ik(world, *over)
+    assert move_to(world, above, 2.0).status == GoalStatus.SUCCEEDED
+    assert move_to(world, ik(world, *down), 1.0).status == GoalStatus.SUCCEEDED
+    if world.vacuum is not None:
+        world.set_vacuum(False)
+    else:
+        world.set_fingers(world.fingers.hardware.max_gap)
+        assert world.step_until(lambda: not world.fingers_state().moving, 1.0)
+    assert move_to(world, above, 1.0).status == GoalStatus.SUCCEEDED
+    world.step(240)
+    return world.get_model_state("toy_block")
+
+
+@pytest.mark.parametrize("robot", ["ur10", "baxter"])
+def test_a_pick_and_place_ends_where_it_always_did(robot: str) -> None:
+    """The same scripted pick-and-place in a fresh world puts the block where it did before the
+    loop was optimised (the physics unchanged), within 1e-6 m and 1e-6 rad."""
+    with SimWorld(robot) as world:
+        placed = _scripted_pick_and_place(world)
+    position, yaw = PLACED[robot]
+    assert placed.position.as_list() == pytest.approx(list(position), abs=1e-6)
+    assert yaw_of(placed) == pytest.approx(yaw, abs=1e-6)

@@ -23,7 +23,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -257,15 +257,17 @@ class Fingers:
         """Current gap between the pads [m] (exact for asymmetric fingers too)."""
         return self.gap_and_speed()[0]
 
-    def gap_and_speed(self) -> tuple[float, float]:
-        """Gap [m] and gap rate [m/s] (positive: opening) from one joint-state read, in plain
-        floats (this runs every physics step: a numpy round trip for two joints cost more than
-        the read)."""
-        states = self.client.getJointStates(self.robot.body, self._joint_list)
+    def gap_and_speed(self, states: Sequence[Sequence[Any]] | None = None) -> tuple[float, float]:
+        """Gap [m] and gap rate [m/s] (positive: opening) from one joint-state read (``states``:
+        PyBullet's of the finger joints, read by the caller), in plain floats (this runs every
+        physics step: a numpy round trip for two joints cost more than the read)."""
+        if states is None:
+            states = self.client.getJointStates(self.robot.body, self._joint_list)
+        gap = speed = 0.0
+        for s, o, m in zip(states, self._offset_list, self._multiplier_list, strict=True):
+            gap += (s[0] - o) / m
+            speed += s[1] / m
         n = len(states)
-        pairs = list(zip(states, self._offset_list, self._multiplier_list, strict=True))
-        gap = sum((s[0] - o) / m for s, o, m in pairs)
-        speed = sum(s[1] / m for s, _, m in pairs)
         return gap / n, speed / n
 
     def state(self) -> FingersState:
@@ -317,10 +319,11 @@ class Fingers:
                 maxVelocity=float(v_max),
             )
 
-    def update(self, dt: float) -> None:
-        """Refresh ``moving`` / ``stalled`` after a physics step of ``dt`` [s]."""
+    def update(self, dt: float, states: Sequence[Sequence[Any]] | None = None) -> None:
+        """Refresh ``moving`` / ``stalled`` after a physics step of ``dt`` [s] (``states``: the
+        finger joints' PyBullet states now, if the caller has read them)."""
         self._since_command += dt
-        gap, gap_speed = self.gap_and_speed()
+        gap, gap_speed = self.gap_and_speed(states)
         arrived = abs(gap - self.target) <= self.ARRIVED
         still = abs(gap_speed) < self.STOP_SPEED
         self._still_for = self._still_for + dt if still else 0.0

@@ -171,14 +171,17 @@ class RobotBody:
         """Arm joint positions [rad] and velocities [rad/s], in ``spec.arm.joints`` order."""
         return self.measure(self.arm_joints)
 
-    def command_arm(self, positions: FloatArray, velocities: FloatArray) -> None:
-        """Position control of the arm toward ``positions`` [rad] at ``velocities`` [rad/s]."""
+    def command_arm(
+        self, positions: FloatArray | list[float], velocities: FloatArray | list[float]
+    ) -> None:
+        """Position control of the arm toward ``positions`` [rad] at ``velocities`` [rad/s]
+        (plain lists go to PyBullet as they are: the simulation loop's every step)."""
         self.client.setJointMotorControlArray(
             self.body,
             self.arm_joints,
             self._position_control,
-            targetPositions=positions.tolist(),
-            targetVelocities=velocities.tolist(),
+            targetPositions=positions if isinstance(positions, list) else positions.tolist(),
+            targetVelocities=velocities if isinstance(velocities, list) else velocities.tolist(),
             forces=self._motor_force_list,
         )
 

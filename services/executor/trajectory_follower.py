@@ -23,7 +23,9 @@ Methods are not thread-safe on their own: the world calls them under its lock.
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import sub
 from typing import Any
 
 import numpy as np
@@ -87,6 +89,9 @@ class StopProfile:
         return np.asarray(q, dtype=float), np.asarray(v, dtype=float)
 
 
+#: Grid rows turned into plain lists at a time (a second at 240 Hz).
+ROWS = 240
+
 #: Longest stretch of a trajectory sampled on the step grid at its start [s] (at 240 Hz, 30 s
 #: are 7,200 steps, ≈ 0.8 MB for 7 joints); later steps sample as they go.
 GRID_SPAN = 30.0
@@ -113,17 +118,28 @@ class TrajectoryExecution:
         )
         self._dt = dt
         self._elapsed = 0.0
-        #: The setpoint of every step, sampled at once (a step then only looks it up).
+        #: The setpoint of every step, sampled at once (a step then only looks it up), handed
+        #: out as plain lists :data:`ROWS` rows at a time (:meth:`_grid_row`).
         self._grid_q, self._grid_v = trajectory.sample_grid(dt, GRID_SPAN)
+        self._rows_from = 0
+        self._rows_q: list[list[float]] = []
+        self._rows_v: list[list[float]] = []
+        #: Whether the trajectory drives every arm joint in arm order (the usual case: its
+        #: setpoints are then the arm's commands as they are).
+        self.all_joints = bool(np.array_equal(trajectory.indices, np.arange(len(accel_limits))))
+        self._index_list = trajectory.indices.tolist()
+        self._duration = trajectory.duration
         self._step = 0
         self._status = GoalStatus.EXECUTING
-        self._setpoint = trajectory.sample(0.0)
-        self._error = np.zeros(len(trajectory.indices))
+        q0, v0 = trajectory.sample(0.0)
+        self._setpoint: tuple[list[float], list[float]] = (q0.tolist(), v0.tolist())
+        self._error: list[float] = [0.0] * len(trajectory.indices)
         self._progress = 0.0
         self._stop: StopProfile | None = None
         self._stop_elapsed = 0.0
         self._cancel_requested = False
         self._result: FollowJointTrajectoryResult | None = None
+        self._finished = False  # (read every step: a plain flag, the event for waiters)
         self._done = threading.Event()
 
     # --- read side (service threads; values are replaced, never mutated in place) ---
@@ -140,7 +156,7 @@ class TrajectoryExecution:
     @property
     def done(self) -> bool:
         """True once the execution has ended (result available)."""
-        return self._done.is_set()
+        return self._finished
 
     @property
     def result(self) -> FollowJointTrajectoryResult | None:
@@ -166,54 +182,64 @@ class TrajectoryExecution:
     def abort(
         self,
         message: str,
-        hold: FloatArray,
+        hold: FloatArray | Sequence[float],
         code: int = TrajectoryError.PATH_TOLERANCE_VIOLATED,
     ) -> None:
         """End now with ABORTED and ``code``; the arm holds ``hold`` [rad]."""
-        self._setpoint = (hold.copy(), np.zeros_like(hold))
+        held = [float(q) for q in hold]
+        self._setpoint = (held, [0.0] * len(held))
         self._finish(GoalStatus.ABORTED, code, message)
 
-    def advance(self, measured: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Given the measured arm joints [rad] now, the setpoint (positions [rad], velocities
-        [rad/s]) of the trajectory joints for the coming step.
+    def advance(self, measured: Sequence[float]) -> tuple[list[float], list[float]]:
+        """Given the measured arm joints [rad] now (all of them, in arm order), the setpoint
+        (positions [rad], velocities [rad/s]) of the trajectory joints for the coming step.
 
         The setpoint is the desired state *now*: PyBullet's position motor ends a step at
-        target + target velocity · dt, i.e. on the desired state of the step's end.
+        target + target velocity · dt, i.e. on the desired state of the step's end. This runs
+        every physics step: plain floats, no numpy for a handful of joints (the same IEEE
+        arithmetic, a fifth of the time).
         """
-        q = measured[self.trajectory.indices]
-        if self.done:
+        if self._finished:
             return self._setpoint
+        q = measured if self.all_joints else [measured[i] for i in self._index_list]
         if self._cancel_requested and self._stop is None:
             self._status = GoalStatus.CANCELING
             now_q, now_v = self.trajectory.sample(self._elapsed)
             self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
         if self._stop is not None:
             return self._advance_stop(q)
-        if self._step < len(self._grid_q):
-            desired = (self._grid_q[self._step], self._grid_v[self._step])
+        step = self._step
+        if step < len(self._grid_q):
+            row = step - self._rows_from
+            if row >= len(self._rows_q):
+                self._rows_from, row = step, 0
+                self._rows_q = self._grid_q[step : step + ROWS].tolist()
+                self._rows_v = self._grid_v[step : step + ROWS].tolist()
+            desired = (self._rows_q[row], self._rows_v[row])
         else:  # past the grid: a long trajectory's later part, or after the end
-            desired = self.trajectory.sample(self._elapsed)
-        self._error = desired[0] - q
-        duration = self.trajectory.duration
-        worst = int(np.argmax(np.abs(self._error)))
+            dq, dv = self.trajectory.sample(self._elapsed)
+            desired = (dq.tolist(), dv.tolist())
+        self._error = error = list(map(sub, desired[0], q))
+        largest = max(map(abs, error))
+        duration = self._duration
         if self._elapsed <= duration:
-            if abs(self._error[worst]) > self.tolerances.path_tolerance:
-                self.abort(self._joint_message("path tolerance violated", worst), q)
+            if largest > self.tolerances.path_tolerance:
+                self.abort(self._joint_message("path tolerance violated", _worst(error)), q)
                 return self._setpoint
             self._progress = min(self._elapsed / duration, 1.0) if duration > 0 else 1.0
-        elif abs(self._error[worst]) <= self.tolerances.goal_tolerance:
+        elif largest <= self.tolerances.goal_tolerance:
             self._setpoint = desired
             self._finish(
                 GoalStatus.SUCCEEDED,
                 TrajectoryError.SUCCESSFUL,
                 f"reached the goal in {self._elapsed:.3f} s (largest error "
-                f"{abs(self._error[worst]):.2g} rad on {self.trajectory.names[worst]!r})",
+                f"{largest:.2g} rad on {self.trajectory.names[_worst(error)]!r})",
             )
             return self._setpoint
         elif self._elapsed - duration > self.tolerances.goal_time:
             message = self._joint_message(
                 "goal tolerance violated",
-                worst,
+                _worst(error),
                 self.tolerances.goal_tolerance,
                 f" {self.tolerances.goal_time} s after the last point",
             )
@@ -221,14 +247,14 @@ class TrajectoryExecution:
             return self._setpoint
         self._setpoint = desired
         self._elapsed += self._dt
-        self._step += 1
+        self._step = step + 1
         return self._setpoint
 
-    def _advance_stop(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _advance_stop(self, q: Sequence[float]) -> tuple[list[float], list[float]]:
         assert self._stop is not None
-        desired = self._stop.sample(self._stop_elapsed)
-        self._error = desired[0] - q
-        self._setpoint = desired
+        dq, dv = self._stop.sample(self._stop_elapsed)
+        self._error = (dq - np.asarray(q, dtype=float)).tolist()
+        self._setpoint = (dq.tolist(), dv.tolist())
         if self._stop_elapsed >= self._stop.duration:
             self._finish(
                 GoalStatus.CANCELED,
@@ -255,4 +281,11 @@ class TrajectoryExecution:
         if status == GoalStatus.SUCCEEDED:
             self._progress = 1.0
         self._result = FollowJointTrajectoryResult(error_code=code, message=message)
+        self._finished = True
         self._done.set()
+
+
+def _worst(error: Sequence[float]) -> int:
+    """The index of the largest error by magnitude (the first of equals, as ``np.argmax``)."""
+    magnitudes = [abs(e) for e in error]
+    return magnitudes.index(max(magnitudes))

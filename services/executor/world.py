@@ -132,8 +132,13 @@ class SimWorld:
                 "rename the model"
             )
         self._waiting = np.array(self.spec.arm.waiting_pose, dtype=float)
-        self._q_cmd = self._waiting.copy()
-        self._v_cmd = np.zeros_like(self._q_cmd)
+        #: The arm's motor command (positions [rad], velocities [rad/s]) as sent last.
+        self._q_cmd: list[float] = self._waiting.tolist()
+        self._v_cmd: list[float] = [0.0] * len(self._q_cmd)
+        #: The joint states read last (arm, then gripper joints: one read serves the tracking
+        #: check, the fingers and the publication) and the (step, revision) they were read at.
+        self._states: Sequence[Sequence[Any]] = ()
+        self._states_at = (-1, -1)
         self._models: dict[str, _Model] = {}
         #: Collision and visual shapes by their description: PyBullet never frees a shape (its
         #: removeCollisionShape refuses one a removed body used), so a model spawned again
@@ -158,6 +163,7 @@ class SimWorld:
         )
         urdf = derived_urdf(robot)
         self.robot = RobotBody(c, self.spec, urdf)
+        self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
         if self.spec.render.link_color is not None:
             render.colour_plain_links(
                 c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
@@ -261,19 +267,35 @@ class SimWorld:
     def _step_once(self) -> None:
         execution = self._execution
         if execution is not None and not execution.done:
-            positions, _ = self.robot.measure_arm()
-            q, v = execution.advance(positions)
-            idx = execution.trajectory.indices
-            self._q_cmd[idx] = q
-            self._v_cmd[:] = 0.0
-            self._v_cmd[idx] = v
+            q, v = execution.advance(self._arm_positions())
+            if execution.all_joints:
+                self._q_cmd, self._v_cmd = q, v
+            else:  # the other joints hold their last command, at rest
+                q_cmd, v_cmd = list(self._q_cmd), [0.0] * len(self._v_cmd)
+                for i, qi, vi in zip(execution.trajectory.indices.tolist(), q, v, strict=True):
+                    q_cmd[i], v_cmd[i] = qi, vi
+                self._q_cmd, self._v_cmd = q_cmd, v_cmd
             self.robot.command_arm(self._q_cmd, self._v_cmd)
         self.client.stepSimulation()
         self._steps += 1
         if self.vacuum is not None and self.vacuum.enabled and not self.vacuum.holding:
             self.vacuum.update(self._movable())
         if self.fingers is not None:
-            self.fingers.update(self.dt)
+            self.fingers.update(self.dt, self._joint_states()[len(self.robot.arm_joints) :])
+
+    def _joint_states(self) -> Sequence[Sequence[Any]]:
+        """PyBullet's states of the arm joints, then the gripper joints, now: read once per step
+        and world revision (caller holds the lock); nothing but a physics step or a change from
+        outside (which counts in :attr:`revision`) moves a joint."""
+        now = (self._steps, self._revision)
+        if self._states_at != now:
+            self._states = self.client.getJointStates(self.robot.body, self._read_joints)
+            self._states_at = now
+        return self._states
+
+    def _arm_positions(self) -> list[float]:
+        """Measured arm joint positions [rad] now, from :meth:`_joint_states`."""
+        return [s[0] for s in self._joint_states()[: len(self.robot.arm_joints)]]
 
     def busy(self, speed: float = 1e-3) -> bool:
         """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than
@@ -283,7 +305,8 @@ class SimWorld:
                 return True
             if self.fingers is not None and self.fingers.moving:
                 return True
-            if float(np.max(np.abs(self.robot.measure_arm()[1]))) > speed:
+            arm = self._joint_states()[: len(self.robot.arm_joints)]
+            if max(abs(state[1]) for state in arm) > speed:
                 return True
             for uid in self._movable().values():
                 linear, angular = self.client.getBaseVelocity(uid)
@@ -449,8 +472,8 @@ class SimWorld:
             for model in self._models.values():
                 self.client.resetBasePositionAndOrientation(model.body, *model.first_pose)
                 self.client.resetBaseVelocity(model.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-            self._q_cmd = self._waiting.copy()
-            self._v_cmd = np.zeros_like(self._q_cmd)
+            self._q_cmd = self._waiting.tolist()
+            self._v_cmd = [0.0] * len(self._q_cmd)
             self.robot.reset_arm(self._waiting)
             if self.fingers is not None:
                 self.fingers.open_now()
@@ -549,11 +572,13 @@ class SimWorld:
     def joint_state(self) -> JointState:
         """Arm joints (then finger joints [m], for fingers) with positions and velocities."""
         with self.lock:
-            joints = self.robot.arm_joints + self.robot.gripper_joints
             names = self.spec.arm.joints + list(getattr(self.spec.gripper_hardware, "joints", []))
-            q, v = self.robot.measure(joints)
+            states = self._joint_states()
             return JointState(
-                stamp=self.sim_time, name=list(names), position=q.tolist(), velocity=v.tolist()
+                stamp=self.sim_time,
+                name=list(names),
+                position=[float(s[0]) for s in states],
+                velocity=[float(s[1]) for s in states],
             )
 
     def link_pose(self, link: str) -> Pose:

@@ -98,7 +98,7 @@ def bare_round(world: SimWorld, goal: np.ndarray) -> tuple[float, float]:
             c.stepSimulation()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     world.robot.reset_arm(goal)  # where the executor's move would have left it
-    world.robot.command_arm(goal, np.zeros_like(goal))
+    world.robot.command_arm(goal.tolist(), [0.0] * len(goal))
     return steps * world.dt / wall, steps * world.dt / cpu
 
 

@@ -1,14 +1,21 @@
-"""The executor's trajectory maths without a simulator: interpolation and the stop profile."""
+"""The executor's trajectory maths without a simulator: interpolation, the stop profile and the
+tracking check."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from schemas.codes import GoalStatus, TrajectoryError
 from schemas.trajectory import JointTrajectory, TrajectoryPoint
 from services.executor.errors import InvalidTrajectoryError
-from services.executor.timed_trajectory import ArmLimits, validate_trajectory
-from services.executor.trajectory_follower import StopProfile
+from services.executor.timed_trajectory import ArmLimits, TimedTrajectory, validate_trajectory
+from services.executor.trajectory_follower import (
+    TRACKING_LATENCY,
+    StopProfile,
+    Tolerances,
+    TrajectoryExecution,
+)
 
 LIMITS = ArmLimits(joints=("a", "b"), lower=np.array([-1.0, -1.0]), upper=np.array([1.0, 1.0]))
 
@@ -85,3 +92,45 @@ def test_a_trajectory_beyond_the_velocity_limits_is_refused() -> None:
         validate_trajectory(quick, limits, np.zeros(2))
     ok = _points((0.0, (0.0, 0.0), [], []), (1.0, (2.0, 1.0), [], []))
     assert validate_trajectory(ok, limits, np.zeros(2)).duration == 1.0
+
+
+def _follow_blocked(
+    timed: TimedTrajectory, dt: float, blocked_at: int
+) -> tuple[TrajectoryExecution, int, int]:
+    """Follow ``timed`` with joint b stuck at 0.5 rad from step ``blocked_at`` on (joint a on
+    its setpoint); the execution, the steps taken and how many times the joints were read."""
+    execution = TrajectoryExecution(timed, np.ones(2), Tolerances(), dt, 0.0)
+    reads = steps = 0
+
+    def measure() -> list[float]:
+        nonlocal reads
+        reads += 1
+        q = timed.sample(steps * dt)[0]
+        return [float(q[0]), 0.5 if steps >= blocked_at else float(q[1])]
+
+    while not execution.done and steps < 1000:
+        execution.advance(measure)
+        steps += 1
+    return execution, steps, reads
+
+
+@pytest.mark.parametrize("rate", [100.0, 240.0, 1000.0])
+def test_a_path_violation_is_noticed_within_the_tracking_latency(rate: float) -> None:
+    """The path check runs every few steps (the joints are read on those only); a joint blocked
+    at any step ends the execution ABORTED within TRACKING_LATENCY of simulated time, holding
+    where the arm was measured."""
+    dt = 1.0 / rate
+    trajectory = _points((0.0, (0.0, 0.0), (), ()), (2.0, (0.8, -0.8), (), ()))
+    timed = validate_trajectory(trajectory, LIMITS, np.zeros(2))
+    check_every = 1 + int(TRACKING_LATENCY / dt + 1e-9)
+    assert (check_every - 1) * dt <= TRACKING_LATENCY
+    for blocked_at in range(10, 10 + check_every):
+        execution, steps, reads = _follow_blocked(timed, dt, blocked_at)
+        assert execution.status == GoalStatus.ABORTED
+        assert execution.result is not None
+        assert execution.result.error_code == TrajectoryError.PATH_TOLERANCE_VIOLATED
+        assert "'b'" in execution.result.message
+        noticed = steps - 1  # the step that aborted
+        assert blocked_at <= noticed and (noticed - blocked_at) * dt <= TRACKING_LATENCY
+        assert reads == noticed // check_every + 1  # the joints read on the checked steps only
+        assert execution.advance(lambda: [0.0, 0.0])[0][1] == 0.5  # holds where it stopped

@@ -171,17 +171,15 @@ class RobotBody:
         """Arm joint positions [rad] and velocities [rad/s], in ``spec.arm.joints`` order."""
         return self.measure(self.arm_joints)
 
-    def command_arm(
-        self, positions: FloatArray | list[float], velocities: FloatArray | list[float]
-    ) -> None:
+    def command_arm(self, positions: list[float], velocities: list[float]) -> None:
         """Position control of the arm toward ``positions`` [rad] at ``velocities`` [rad/s]
-        (plain lists go to PyBullet as they are: the simulation loop's every step)."""
+        (plain lists, as PyBullet takes them: the simulation loop sends one every step)."""
         self.client.setJointMotorControlArray(
             self.body,
             self.arm_joints,
             self._position_control,
-            targetPositions=positions if isinstance(positions, list) else positions.tolist(),
-            targetVelocities=velocities if isinstance(velocities, list) else velocities.tolist(),
+            targetPositions=positions,
+            targetVelocities=velocities,
             forces=self._motor_force_list,
         )
 
@@ -207,7 +205,7 @@ class RobotBody:
     def reset_arm(self, positions: FloatArray) -> None:
         """Put the arm at ``positions`` [rad] at rest and hold it there."""
         self.reset_joints(self.arm_joints, positions)
-        self.command_arm(positions, np.zeros_like(positions))
+        self.command_arm(positions.tolist(), [0.0] * len(positions))
         for joint, target in zip(self.passive_joints, self._passive_targets, strict=True):
             self.client.resetJointState(self.body, joint, target, 0.0)
         self.hold_passive_joints()

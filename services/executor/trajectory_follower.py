@@ -1,12 +1,13 @@
 """Following one timed trajectory at the physics rate: setpoints, feedback, cancel and end checks.
 
 :class:`TrajectoryExecution` is a small state machine driven by the simulation: every physics
-step the world hands it the measured joints and gets the setpoint for the step. It knows no
-PyBullet, so it can be tested alone.
+step the world asks it for the step's setpoint, handing it a way to measure the joints. It knows
+no PyBullet, so it can be tested alone.
 
 - EXECUTING: setpoints from the :class:`TimedTrajectory`; the tracking error (desired − measured)
   is kept for feedback. An error above ``path_tolerance`` aborts with PATH_TOLERANCE_VIOLATED and
-  holds the measured joints (the arm is blocked: stop pushing).
+  holds the measured joints (the arm is blocked: stop pushing). The path check runs every few
+  steps, noticing a violation within :data:`TRACKING_LATENCY` (5 ms) of simulated time.
 - after the last point: the setpoint holds the final point; the goal is reached as soon as every
   joint is within ``goal_tolerance`` of it, else after ``goal_time`` it aborts with
   GOAL_TOLERANCE_VIOLATED naming the worst joint, and holds the measured joints. The default
@@ -23,7 +24,7 @@ Methods are not thread-safe on their own: the world calls them under its lock.
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import sub
 from typing import Any
@@ -89,6 +90,13 @@ class StopProfile:
         return np.asarray(q, dtype=float), np.asarray(v, dtype=float)
 
 
+#: Longest time [s, simulated] by which the path-tolerance check may notice a violation after
+#: the state that shows it: the check runs every 1 + floor(TRACKING_LATENCY / dt) steps (every
+#: other step at 240 Hz: 4.2 ms late at most; each check reads the joints, ~10 % of a UR10
+#: step). The goal check after the last point runs every step (it decides when the goal is
+#: reached).
+TRACKING_LATENCY = 0.005
+
 #: Grid rows turned into plain lists at a time (a second at 240 Hz).
 ROWS = 240
 
@@ -129,6 +137,10 @@ class TrajectoryExecution:
         self.all_joints = bool(np.array_equal(trajectory.indices, np.arange(len(accel_limits))))
         self._index_list = trajectory.indices.tolist()
         self._duration = trajectory.duration
+        self._grid_len = len(self._grid_q)
+        self._path_tolerance = tolerances.path_tolerance
+        #: Every how many steps the path tolerance is checked (:data:`TRACKING_LATENCY`).
+        self._check_every = 1 + int(TRACKING_LATENCY / dt + 1e-9)
         self._step = 0
         self._status = GoalStatus.EXECUTING
         q0, v0 = trajectory.sample(0.0)
@@ -190,9 +202,10 @@ class TrajectoryExecution:
         self._setpoint = (held, [0.0] * len(held))
         self._finish(GoalStatus.ABORTED, code, message)
 
-    def advance(self, measured: Sequence[float]) -> tuple[list[float], list[float]]:
-        """Given the measured arm joints [rad] now (all of them, in arm order), the setpoint
-        (positions [rad], velocities [rad/s]) of the trajectory joints for the coming step.
+    def advance(self, measure: Callable[[], Sequence[float]]) -> tuple[list[float], list[float]]:
+        """The setpoint (positions [rad], velocities [rad/s]) of the trajectory joints for the
+        coming step; ``measure()`` gives the measured arm joints [rad] now (all of them, in arm
+        order), asked only on the steps that check the tracking (:data:`TRACKING_LATENCY`).
 
         The setpoint is the desired state *now*: PyBullet's position motor ends a step at
         target + target velocity · dt, i.e. on the desired state of the step's end. This runs
@@ -201,15 +214,14 @@ class TrajectoryExecution:
         """
         if self._finished:
             return self._setpoint
-        q = measured if self.all_joints else [measured[i] for i in self._index_list]
-        if self._cancel_requested and self._stop is None:
-            self._status = GoalStatus.CANCELING
-            now_q, now_v = self.trajectory.sample(self._elapsed)
-            self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
-        if self._stop is not None:
-            return self._advance_stop(q)
+        if self._cancel_requested:
+            if self._stop is None:
+                self._status = GoalStatus.CANCELING
+                now_q, now_v = self.trajectory.sample(self._elapsed)
+                self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
+            return self._advance_stop(self._measured(measure))
         step = self._step
-        if step < len(self._grid_q):
+        if step < self._grid_len:
             row = step - self._rows_from
             if row >= len(self._rows_q):
                 self._rows_from, row = step, 0
@@ -219,36 +231,46 @@ class TrajectoryExecution:
         else:  # past the grid: a long trajectory's later part, or after the end
             dq, dv = self.trajectory.sample(self._elapsed)
             desired = (dq.tolist(), dv.tolist())
-        self._error = error = list(map(sub, desired[0], q))
-        largest = max(map(abs, error))
-        duration = self._duration
-        if self._elapsed <= duration:
-            if largest > self.tolerances.path_tolerance:
-                self.abort(self._joint_message("path tolerance violated", _worst(error)), q)
+        elapsed = self._elapsed
+        if elapsed <= self._duration:
+            if step % self._check_every == 0:
+                q = self._measured(measure)
+                self._error = error = list(map(sub, desired[0], q))
+                if max(map(abs, error)) > self._path_tolerance:
+                    self.abort(self._joint_message("path tolerance violated", _worst(error)), q)
+                    return self._setpoint
+            self._progress = min(elapsed / self._duration, 1.0) if self._duration > 0 else 1.0
+        else:  # after the last point: the goal check, every step
+            q = self._measured(measure)
+            self._error = error = list(map(sub, desired[0], q))
+            largest = max(map(abs, error))
+            if largest <= self.tolerances.goal_tolerance:
+                self._setpoint = desired
+                self._finish(
+                    GoalStatus.SUCCEEDED,
+                    TrajectoryError.SUCCESSFUL,
+                    f"reached the goal in {elapsed:.3f} s (largest error "
+                    f"{largest:.2g} rad on {self.trajectory.names[_worst(error)]!r})",
+                )
                 return self._setpoint
-            self._progress = min(self._elapsed / duration, 1.0) if duration > 0 else 1.0
-        elif largest <= self.tolerances.goal_tolerance:
-            self._setpoint = desired
-            self._finish(
-                GoalStatus.SUCCEEDED,
-                TrajectoryError.SUCCESSFUL,
-                f"reached the goal in {self._elapsed:.3f} s (largest error "
-                f"{largest:.2g} rad on {self.trajectory.names[_worst(error)]!r})",
-            )
-            return self._setpoint
-        elif self._elapsed - duration > self.tolerances.goal_time:
-            message = self._joint_message(
-                "goal tolerance violated",
-                _worst(error),
-                self.tolerances.goal_tolerance,
-                f" {self.tolerances.goal_time} s after the last point",
-            )
-            self.abort(message, q, TrajectoryError.GOAL_TOLERANCE_VIOLATED)
-            return self._setpoint
+            if elapsed - self._duration > self.tolerances.goal_time:
+                message = self._joint_message(
+                    "goal tolerance violated",
+                    _worst(error),
+                    self.tolerances.goal_tolerance,
+                    f" {self.tolerances.goal_time} s after the last point",
+                )
+                self.abort(message, q, TrajectoryError.GOAL_TOLERANCE_VIOLATED)
+                return self._setpoint
         self._setpoint = desired
-        self._elapsed += self._dt
+        self._elapsed = elapsed + self._dt
         self._step = step + 1
         return self._setpoint
+
+    def _measured(self, measure: Callable[[], Sequence[float]]) -> Sequence[float]:
+        """The trajectory joints' measured positions [rad] now."""
+        measured = measure()
+        return measured if self.all_joints else [measured[i] for i in self._index_list]
 
     def _advance_stop(self, q: Sequence[float]) -> tuple[list[float], list[float]]:
         assert self._stop is not None

@@ -164,6 +164,7 @@ class SimWorld:
         urdf = derived_urdf(robot)
         self.robot = RobotBody(c, self.spec, urdf)
         self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
+        self._arm_range = range(len(self.robot.arm_joints))
         if self.spec.render.link_color is not None:
             render.colour_plain_links(
                 c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
@@ -267,7 +268,7 @@ class SimWorld:
     def _step_once(self) -> None:
         execution = self._execution
         if execution is not None and not execution.done:
-            q, v = execution.advance(self._arm_positions())
+            q, v = execution.advance(self._arm_positions)
             if execution.all_joints:
                 self._q_cmd, self._v_cmd = q, v
             else:  # the other joints hold their last command, at rest
@@ -295,7 +296,8 @@ class SimWorld:
 
     def _arm_positions(self) -> list[float]:
         """Measured arm joint positions [rad] now, from :meth:`_joint_states`."""
-        return [s[0] for s in self._joint_states()[: len(self.robot.arm_joints)]]
+        states = self._joint_states()
+        return [states[i][0] for i in self._arm_range]
 
     def busy(self, speed: float = 1e-3) -> bool:
         """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than

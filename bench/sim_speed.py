@@ -8,7 +8,13 @@ the same arm motion, a 1 s rest-to-rest move of every joint and back, in alterna
 * bare: ``setJointMotorControlArray`` with precomputed targets and ``stepSimulation``, nothing
   else: the floor for this physics.
 
-    python bench/sim_speed.py [--robots ur10 baxter] [--rounds 5] [--json out.json]
+    python bench/sim_speed.py [--robots ur10 baxter] [--rounds 5] [--duration 1.0]
+                              [--json out.json] [--profile]
+
+``--profile`` instead times the parts of the executor's loop during one long move (5 s): each
+PyBullet call and loop method it makes, wrapped with a clock (exclusive times: the joint read
+inside the trajectory's advance counts as the read), per physics step; "the rest" is the loop's
+own Python (and the wrappers' ~0.1 µs a call).
 
 The fleet's own figure (the same loop plus publication, queries and the other processes on the
 machine) is in bench/executor.py and bench/cycle.py.
@@ -19,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -38,6 +45,12 @@ from services.executor.world import SimWorld  # noqa: E402
 #: Joint travel of the benchmark's move [rad] and its duration [s].
 TRAVEL = 0.15
 DURATION = 1.0
+
+
+def set_duration(duration: float) -> None:
+    """The benchmark's move takes ``duration`` [s]."""
+    global DURATION
+    DURATION = duration
 
 
 def rest_to_rest(world: SimWorld, goal: np.ndarray) -> JointTrajectory:
@@ -102,6 +115,89 @@ def bare_round(world: SimWorld, goal: np.ndarray) -> tuple[float, float]:
     return steps * world.dt / wall, steps * world.dt / cpu
 
 
+class _Spans:
+    """Exclusive wall-clock time [ns] and calls per name of wrapped callables."""
+
+    def __init__(self) -> None:
+        self.time: dict[str, int] = {}
+        self.calls: dict[str, int] = {}
+        self._inner = [0]  # time spent in wrapped callees of the call under way
+
+    def wrap(self, name: str, function: Any) -> Any:
+        clock, inner = time.perf_counter_ns, self._inner
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            inner.append(0)
+            start = clock()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                took = clock() - start
+                nested = inner.pop()
+                inner[-1] += took
+                self.time[name] = self.time.get(name, 0) + took - nested
+                self.calls[name] = self.calls.get(name, 0) + 1
+
+        return timed
+
+
+def profile_robot(robot: str, duration: float = 5.0) -> list[tuple[str, float, float]]:
+    """Per physics step [µs] and calls per step of each part of the executor's loop during a
+    ``duration`` [s] move at ``--rate max`` (the loop on its thread, as in the fleet)."""
+    with SimWorld(robot) as world:
+        home = np.array(world.arm_positions())
+        room = home + TRAVEL <= world.robot.limits.upper - 0.05
+        goal = np.where(room, home + TRAVEL, home - TRAVEL)
+        spans = _Spans()
+        c = world.client
+        for name, label in (
+            ("stepSimulation", "stepSimulation (physics)"),
+            ("getJointStates", "getJointStates (tracking check, fingers)"),
+            ("setJointMotorControlArray", "setJointMotorControlArray (arm command)"),
+        ):
+            setattr(c, name, spans.wrap(label, getattr(c, name)))
+        loop = SimLoop(world, math.inf, lambda: None, lambda: None)
+        loop.between_steps.run_pending = spans.wrap(  # type: ignore[method-assign]
+            "between steps (queued queries)", loop.between_steps.run_pending
+        )
+        world.lock.hand_over = spans.wrap("lock hand-over", world.lock.hand_over)  # type: ignore[method-assign]
+        world.busy = spans.wrap("busy() (rest detection, per chunk)", world.busy)  # type: ignore[method-assign]
+        if world.fingers is not None:
+            world.fingers.update = spans.wrap(  # type: ignore[method-assign]
+                "fingers.update (stall / arrival)", world.fingers.update
+            )
+        global DURATION
+        saved, DURATION = DURATION, duration
+        try:
+            trajectory = rest_to_rest(world, goal)
+        finally:
+            DURATION = saved
+        loop.start()
+        try:
+            with world.lock:  # (the loop stepped at rest meanwhile)
+                t0, steps0 = time.perf_counter_ns(), loop.steps
+                spans.time.clear()
+                spans.calls.clear()
+                execution = world.follow_trajectory(trajectory)
+            execution.advance = spans.wrap(  # type: ignore[method-assign]
+                "trajectory advance (setpoint, tracking check)", execution.advance
+            )
+            assert execution.wait(60.0), "the move did not end"
+            with world.lock:  # between two chunks: the spans and the steps match
+                total, steps = time.perf_counter_ns() - t0, loop.steps - steps0
+                took, calls = dict(spans.time), dict(spans.calls)
+        finally:
+            loop.stop()
+    rows = [(name, took[name] / steps / 1000, calls[name] / steps) for name in took]
+    rows.sort(key=lambda r: -r[1])
+    rest = total / steps / 1000 - sum(r[1] for r in rows)
+    return [
+        *rows,
+        ("the rest (loop's own Python, wrappers)", rest, 0.0),
+        ("total", total / steps / 1000, 1.0),
+    ]
+
+
 def bench_robot(robot: str, rounds: int) -> dict[str, Any]:
     with SimWorld(robot) as world:
         home = np.array(world.arm_positions())
@@ -135,8 +231,18 @@ def main() -> int:
     )
     parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--duration", type=float, default=DURATION, help="the move [s]")
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--profile", action="store_true", help="time the loop's parts instead")
     args = parser.parse_args()
+    if args.profile:
+        load = os.getloadavg()[0]
+        print(f"the executor's loop per physics step, a 5 s move at --rate max (load {load:.2f})")
+        for robot in args.robots:
+            for name, us, calls in profile_robot(robot):
+                print(f"{robot:<8}{name:<48}{us:>8.1f} µs{calls:>6.2f} calls")
+        return 0
+    set_duration(args.duration)
     results = [bench_robot(r, args.rounds) for r in args.robots]
     print(
         "simulation speed during an arm move, in process, median of rounds: x real time (wall"

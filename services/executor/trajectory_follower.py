@@ -134,8 +134,8 @@ class TrajectoryExecution:
         self._rows_v: list[list[float]] = []
         #: Whether the trajectory drives every arm joint in arm order (the usual case: its
         #: setpoints are then the arm's commands as they are).
-        self.all_joints = bool(np.array_equal(trajectory.indices, np.arange(len(accel_limits))))
         self._index_list = trajectory.indices.tolist()
+        self.all_joints = self._index_list == list(range(len(accel_limits)))
         self._duration = trajectory.duration
         self._grid_len = len(self._grid_q)
         self._path_tolerance = tolerances.path_tolerance
@@ -143,8 +143,11 @@ class TrajectoryExecution:
         self._check_every = 1 + int(TRACKING_LATENCY / dt + 1e-9)
         self._step = 0
         self._status = GoalStatus.EXECUTING
-        q0, v0 = trajectory.sample(0.0)
-        self._setpoint: tuple[list[float], list[float]] = (q0.tolist(), v0.tolist())
+        #: The setpoint handed out last (the first step's until then).
+        self._setpoint: tuple[list[float], list[float]] = (
+            self._grid_q[0].tolist(),
+            self._grid_v[0].tolist(),
+        )
         self._error: list[float] = [0.0] * len(trajectory.indices)
         self._progress = 0.0
         self._stop: StopProfile | None = None

@@ -874,7 +874,7 @@ def _scripted_pick_and_place(world: SimWorld) -> Pose:
     above = ik(world, *over)
     assert move_to(world, above, 2.0).status == GoalStatus.SUCCEEDED
     assert move_to(world, ik(world, *down), 1.0).status == GoalStatus.SUCCEEDED
-    if world.vacuum is not None:
+    if world.fingers is None:
         world.set_vacuum(False)
     else:
         world.set_fingers(world.fingers.hardware.max_gap)

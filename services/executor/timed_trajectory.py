@@ -97,8 +97,9 @@ class TimedTrajectory:
         k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coefficients) - 1)
         tau = t - self.times[k]
         c = self.coefficients[k]  # steps × joints × order
-        q = np.einsum("sjo,so->sj", c, tau[:, None] ** self._exponents)
-        factors = self._derivative_factors * tau[:, None] ** self._exponents[:-1]
+        powers = tau[:, None] ** self._exponents  # (once: the velocities use the lower ones)
+        q = np.einsum("sjo,so->sj", c, powers)
+        factors = self._derivative_factors * powers[:, :-1]
         v = np.einsum("sjo,so->sj", c[:, :, 1:], factors)
         after = t >= self.times[-1]
         q[after] = self.final

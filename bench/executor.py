@@ -150,7 +150,8 @@ def idle_cpu(fleet: Fleet, seconds: float) -> dict[str, Any]:
 
 
 def bench_robot(robot: str, n: int, cycles: int, idle: float) -> dict[str, Any]:
-    with Fleet(robot, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
+    name = f"{robot}-bench-{os.getpid()}"  # a fleet of its own on a shared machine
+    with Fleet(robot, name=name, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
         cpu = idle_cpu(fleet, idle)
         latency = query_latency(fleet, n, cycles)
     return {"robot": robot, "idle_cpu": cpu, "query": latency}

@@ -36,12 +36,12 @@ MAX_STATE_RATE = 250.0
 #: Wall-clock time between state messages while the world is at rest [s] (10 Hz).
 REST_STATE_PERIOD = 0.1
 #: Physics steps per chunk taken under the world's lock: one when paced (a trajectory starts
-#: and ends within a step of being asked), a few when running flat out (the clock, publication
-#: and rest checks once per chunk: 8 steps are 0.4 ms of a UR10's wall clock, 2.4 ms of
-#: Baxter's, within the 4 ms between state messages at MAX_STATE_RATE; queries are answered
-#: between any two steps).
+#: and ends within a step of being asked), a few when running flat out (less overhead; 8 were
+#: no faster in process than 4, within the runs' spread, and the fleet's query p99 at
+#: --rate max looked worse with them: 7.5-22 ms in six runs at load 2-3, against 5.5-12 ms
+#: with 4 in three).
 CHUNK_PACED = 1
-CHUNK_MAX = 8
+CHUNK_MAX = 4
 #: Simulated time a "max" loop keeps running flat out after the world came to rest, and any
 #: loop keeps stepping the physics before it coasts [s].
 IDLE_AFTER = 0.25

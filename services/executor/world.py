@@ -479,6 +479,7 @@ class SimWorld:
             self.robot.reset_arm(self._waiting)
             if self.fingers is not None:
                 self.fingers.open_now()
+            self._states_at = (-1, -1)  # the joints moved: read them again, whatever came between
 
     def _model(self, name: str) -> _Model:
         if name not in self._models:

@@ -153,9 +153,11 @@ def profile_robot(robot: str, duration: float = 5.0) -> list[tuple[str, float, f
         for name, label in (
             ("stepSimulation", "stepSimulation (physics)"),
             ("getJointStates", "getJointStates (tracking check, fingers)"),
-            ("setJointMotorControlArray", "setJointMotorControlArray (arm command)"),
         ):
             setattr(c, name, spans.wrap(label, getattr(c, name)))
+        world.robot.command_arm = spans.wrap(  # type: ignore[method-assign]
+            "setJointMotorControlArray (arm command)", world.robot.command_arm
+        )
         loop = SimLoop(world, math.inf, lambda: None, lambda: None)
         loop.between_steps.run_pending = spans.wrap(  # type: ignore[method-assign]
             "between steps (queued queries)", loop.between_steps.run_pending

@@ -1,4 +1,4 @@
-"""Executor benchmark, through real fleets at ``--rate max``:
+"""Executor benchmark, through real fleets at ``--rate max`` (or another ``--rate``):
 
 * query latency: ``sim/get_model_state`` round trips, back to back, while the fleet runs the
   example's pick-and-place a few times (the simulation thread stepping flat out), against the
@@ -6,7 +6,8 @@
 * idle CPU: each process of the fleet over a window with no goals [% of one core], beside a bare
   process that only holds a Zenoh session open, measured in the same window.
 
-    python bench/executor.py [--robots ur10 baxter] [--n 500] [--idle 30] [--json out.json]
+    python bench/executor.py [--robots ur10 baxter] [--n 500] [--idle 30] [--rate max]
+                             [--json out.json]
 """
 
 from __future__ import annotations
@@ -149,9 +150,9 @@ def idle_cpu(fleet: Fleet, seconds: float) -> dict[str, Any]:
     return {"seconds": wall, "percent": percent, "fleet_total_percent": fleet_total}
 
 
-def bench_robot(robot: str, n: int, cycles: int, idle: float) -> dict[str, Any]:
+def bench_robot(robot: str, n: int, cycles: int, idle: float, rate: str = "max") -> dict[str, Any]:
     name = f"{robot}-bench-{os.getpid()}"  # a fleet of its own on a shared machine
-    with Fleet(robot, name=name, overrides={"executor.rate": "max"}, ready_timeout=120) as fleet:
+    with Fleet(robot, name=name, overrides={"executor.rate": rate}, ready_timeout=120) as fleet:
         cpu = idle_cpu(fleet, idle)
         latency = query_latency(fleet, n, cycles)
     return {"robot": robot, "idle_cpu": cpu, "query": latency}
@@ -199,9 +200,15 @@ def main() -> int:
     parser.add_argument("--n", type=int, default=500, help="queries per condition")
     parser.add_argument("--cycles", type=int, default=3, help="pick-and-places while querying")
     parser.add_argument("--idle", type=float, default=30.0, help="idle window [s]")
+    parser.add_argument(
+        "--rate",
+        default="max",
+        help="the executor's rate (a factor: the same simulation speed"
+        " for two versions of the loop)",
+    )
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args()
-    results = [bench_robot(r, args.n, args.cycles, args.idle) for r in args.robots]
+    results = [bench_robot(r, args.n, args.cycles, args.idle, args.rate) for r in args.robots]
     print_report(results)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))

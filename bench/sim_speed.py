@@ -14,7 +14,7 @@ the same arm motion, a 1 s rest-to-rest move of every joint and back, in alterna
 ``--profile`` instead times the parts of the executor's loop during one long move (5 s): each
 PyBullet call and loop method it makes, wrapped with a clock (exclusive times: the joint read
 inside the trajectory's advance counts as the read), per physics step; "the rest" is the loop's
-own Python (and the wrappers' ~0.1 µs a call).
+own Python (and the wrappers' own 0.6 µs a call).
 
 The fleet's own figure (the same loop plus publication, queries and the other processes on the
 machine) is in bench/executor.py and bench/cycle.py.

@@ -292,7 +292,11 @@ def test_reset_restores_the_world(world: SimWorld) -> None:
     world.step(240)  # the block and the crate fall, the arm is on its way
     if world.fingers is not None:
         world.set_fingers(0.02)
+    moving = world.joint_state()  # (read once per step: not served stale after the reset)
     world.reset()
+    n = len(world.arm_joints)
+    assert world.joint_state().position[:n] == pytest.approx(world.spec.arm.waiting_pose, abs=1e-9)
+    assert world.joint_state().position[:n] != pytest.approx(moving.position[:n], abs=1e-3)
     assert execution.done and execution.status == GoalStatus.ABORTED
     assert "reset" in result_of(execution).message
     assert world.list_models() == [world.robot_name, "table", "toy_block", "crate"]

@@ -44,6 +44,8 @@ class MatchConfig(msgspec.Struct, forbid_unknown_fields=True):
 
     layer: Length
     yaw_step: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
+    coarse_yaw_step: Annotated[float, msgspec.Meta(gt=0.0, le=90.0)]
+    refine_best: Count
     min_coverage: Fraction
     min_area: Fraction
     border: Length

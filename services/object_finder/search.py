@@ -45,17 +45,6 @@ def _disk(radius_cells: float) -> NDArray[np.float64]:
     return (u * u + v * v <= radius_cells * radius_cells).astype(float)
 
 
-def _grid(points: Array, cell: float, pad: float | Array) -> tuple[NDArray[np.float64], Array]:
-    """Occupancy of ``points`` (x, y) [m] in cells of ``cell`` [m], ``pad`` [m] around (one
-    figure, or one per axis); returns the grid and the centre of cell (0, 0)."""
-    low = points.min(axis=0) - pad
-    size = np.ceil((points.max(axis=0) + pad - low) / cell).astype(int) + 1
-    index = np.floor((points - low) / cell).astype(int)
-    grid = np.zeros(size, dtype=float)
-    grid[index[:, 0], index[:, 1]] = 1.0
-    return grid, low + cell / 2.0
-
-
 def cells(points: Array, cell: float) -> Array:
     """The centres of the cells of ``cell`` [m] that hold any of ``points`` (x, y) [m]."""
     if len(points) == 0:
@@ -89,70 +78,134 @@ def placements(
 ) -> list[Candidate]:
     """The best placement of each searched yaw, best score first (see :func:`best_placement`);
     ``seen`` (x, y) [m]: where the camera saw something at or above the top face's height (the
-    top-layer points, those other placements took, what is higher), default ``top``."""
+    top-layer points, those other placements took, what is higher), default ``top``.
+
+    A sweep over the whole symmetry period is coarse to fine: every ``coarse_yaw_step``
+    first, then the ``yaw_step`` yaws within a coarse step of the ``refine_best`` best."""
     seen = top if seen is None else seen
     if len(top) == 0:
         return []
+    half = model.half_extents
+    pad = float(np.hypot(half[0], half[1])) + config.border + cell
+    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
+    free = free[((free >= low) & (free <= high)).all(axis=1)]
+    yaws, sweep = _yaws(model, top, cell, config)
+    ratio = round(config.coarse_yaw_step / config.yaw_step)
+    if not sweep or ratio < 2 or len(yaws) < 2 * ratio:
+        return _sorted(_evaluate(model, top, free, seen, yaws, cell, config))
+    # every ratio-th yaw, then the yaws within ratio steps of the best few
+    coarse = list(range(0, len(yaws), ratio))
+    found: dict[int, Candidate | None] = {}
+    for pick in (coarse, None):
+        if pick is None:
+            best = sorted(
+                (k for k, c in found.items() if c is not None), key=lambda k: _by_score(found[k])
+            )
+            near = {
+                (k + d) % len(yaws)
+                for k in best[: config.refine_best]
+                for d in range(1 - ratio, ratio)
+            }
+            pick = sorted(near - set(found))
+        evaluated = _evaluate(model, top, free, seen, [yaws[k] for k in pick], cell, config)
+        found.update(zip(pick, evaluated, strict=True))
+    return _sorted(list(found.values()))
+
+
+def _sorted(found: list[Candidate | None]) -> list[Candidate]:
+    """The candidates of ``found``, best score first."""
+    return sorted((c for c in found if c is not None), key=_by_score)
+
+
+def _by_score(candidate: Candidate | None) -> float:
+    """Sort key: best score first, none last."""
+    return -candidate.score if candidate is not None else math.inf
+
+
+def _evaluate(
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    seen: Array,
+    yaw_list: list[float],
+    cell: float,
+    config: MatchConfig,
+) -> list[Candidate | None]:
+    """Per yaw of ``yaw_list`` [rad], the best placement of ``model`` over ``top`` (None where
+    none covers ``min_area`` of the footprint): see :func:`placements`."""
     from scipy import ndimage  # at first use (clusters.WARM_UP)
 
     half = model.half_extents
-    pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell
-    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
-    free = free[((free >= low) & (free <= high)).all(axis=1)]
     # The turned grid reaches past the points by the footprint's half extent and its ring
     # along each of the model's axes: a placement centred farther out covers no point (the
     # filters count zeros outside the grid).
     reach = np.asarray(half[:2], dtype=float) + config.border + cell
-    found: list[Candidate] = []
-    for yaw in _yaws(model, top, cell, config):
-        c, s = math.cos(yaw), math.sin(yaw)
-        turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
-        grid, origin = _grid(turned, cell, reach)
-        through = _occupancy(free, c, s, origin, grid.shape, cell)
-        visible = np.maximum(through, _occupancy(seen, c, s, origin, grid.shape, cell))
-        if model.round:
-            inner = _disk(half[0] / cell)
-            outer = _disk(half[0] / cell + ring)
-            core = _disk(max(half[0] / cell - 1.0, 0.5))
-            covered = ndimage.correlate(grid, inner, mode="constant")
-            known = ndimage.correlate(visible, inner, mode="constant")
-            around = ndimage.correlate(grid, outer, mode="constant") - covered
-            surface = ndimage.correlate(through, core, mode="constant")
-            area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
-        else:
-            size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
-            big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
-            small = (max(1, size[0] - 2), max(1, size[1] - 2))
-            area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
-            core_area = small[0] * small[1]
-            covered = ndimage.uniform_filter(grid, size, mode="constant") * area
-            known = ndimage.uniform_filter(visible, size, mode="constant") * area
-            around = ndimage.uniform_filter(grid, big, mode="constant") * (big[0] * big[1])
-            around -= covered
-            surface = ndimage.uniform_filter(through, small, mode="constant") * core_area
-        score = (
-            covered / area
-            - config.free_weight * surface / core_area
-            - config.border_weight * around / max(ring_area, 1.0)
-        )
-        i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-        u, v = origin + cell * np.array([i, j], dtype=float)
+    yaws = np.asarray(yaw_list, dtype=float)
+    # every yaw at once: one grid per yaw stacked along the first axis (each as large as the
+    # largest, its own cells first; the filters skip the yaw axis and count zeros outside)
+    c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+    u, v = c * top[:, 0] + s * top[:, 1], c * top[:, 1] - s * top[:, 0]
+    low = np.stack([u.min(axis=1), v.min(axis=1)], axis=1) - reach
+    high = np.stack([u.max(axis=1), v.max(axis=1)], axis=1) + reach
+    sizes = np.ceil((high - low) / cell).astype(np.intp) + 1
+    shape = (len(yaws), int(sizes[:, 0].max()), int(sizes[:, 1].max()))
+    origins = low + cell / 2.0
+    grid = _stacked(u, v, origins, sizes, shape, cell)
+    through = _occupancy(free, c, s, origins, sizes, shape, cell)
+    visible = np.maximum(through, _occupancy(seen, c, s, origins, sizes, shape, cell))
+    if model.round:
+        inner = _disk(half[0] / cell)[None]
+        outer = _disk(half[0] / cell + ring)[None]
+        core = _disk(max(half[0] / cell - 1.0, 0.5))[None]
+        covered = ndimage.correlate(grid, inner, mode="constant")
+        known = ndimage.correlate(visible, inner, mode="constant")
+        around = ndimage.correlate(grid, outer, mode="constant") - covered
+        surface = ndimage.correlate(through, core, mode="constant")
+        area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
+    else:
+        size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
+        big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
+        small = (max(1, size[0] - 2), max(1, size[1] - 2))
+        area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
+        core_area = small[0] * small[1]
+        covered = ndimage.uniform_filter(grid, (1, *size), mode="constant") * area
+        known = ndimage.uniform_filter(visible, (1, *size), mode="constant") * area
+        around = ndimage.uniform_filter(grid, (1, *big), mode="constant") * (big[0] * big[1])
+        around -= covered
+        surface = ndimage.uniform_filter(through, (1, *small), mode="constant") * core_area
+    score = (
+        covered / area
+        - config.free_weight * surface / core_area
+        - config.border_weight * around / max(ring_area, 1.0)
+    )
+    # a yaw's cells beyond its own grid are none of its placements
+    rows, columns = np.arange(shape[1]), np.arange(shape[2])
+    beyond = (rows[None, :, None] >= sizes[:, 0, None, None]) | (
+        columns[None, None, :] >= sizes[:, 1, None, None]
+    )
+    score[beyond] = -np.inf
+    best = np.argmax(score.reshape(len(yaws), -1), axis=1)
+    found: list[Candidate | None] = []
+    for k, yaw in enumerate(yaws.tolist()):
+        i, j = divmod(int(best[k]), shape[2])
+        cu, cv = origins[k] + cell * np.array([i, j], dtype=float)
         if not model.round:  # an even window's centre is half a cell before its index
-            u -= cell / 2 if size[0] % 2 == 0 else 0.0
-            v -= cell / 2 if size[1] % 2 == 0 else 0.0
-        x, y = c * u - s * v, s * u + c * v
-        if covered[i, j] < config.min_area * area:
+            cu -= cell / 2 if size[0] % 2 == 0 else 0.0
+            cv -= cell / 2 if size[1] % 2 == 0 else 0.0
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        x, y = cos * cu - sin * cv, sin * cu + cos * cv
+        hit = float(covered[k, i, j])
+        if hit < config.min_area * area:
+            found.append(None)
             continue
         # of the footprint's cells the camera could see (a top face or the camera's view
         # through its height), the fraction covered: what a taller object's shadow hides
         # lowers neither
-        coverage = float(covered[i, j] / max(known[i, j], 1.0))
+        coverage = float(hit / max(float(known[k, i, j]), 1.0))
         placement = Placement(float(x), float(y), float(yaw))
-        found.append(
-            Candidate(placement, coverage, float(score[i, j]), float(covered[i, j] / area))
-        )
-    return sorted(found, key=lambda c: -c.score)
+        found.append(Candidate(placement, coverage, float(score[k, i, j]), hit / area))
+    return found
 
 
 #: A cluster whose top covers at most this many times the footprint's area is one object: its
@@ -162,38 +215,64 @@ SINGLE_AREA = 1.3
 AXIS_STEPS = 2
 
 
-def _yaws(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> list[float]:
+def _yaws(
+    model: ObjectModel, top: Array, cell: float, config: MatchConfig
+) -> tuple[list[float], bool]:
     """The yaws [rad] to search: one for a round model; a few around the principal axis of the
-    points of a single elongated object; else every ``yaw_step`` over the symmetry's period."""
+    points of a single elongated object; else every ``yaw_step`` over the symmetry's period
+    (a sweep: then True)."""
     if model.round:
-        return [0.0]
+        return [0.0], False
     step = math.radians(config.yaw_step)
     half = model.half_extents
-    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
-    area = occupied(top, cell)[0].sum() * cell * cell
-    if elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3:
+    if _single(model, top, cell):
         centred = top - top.mean(axis=0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         along = math.atan2(axis[1], axis[0]) - (0.0 if half[0] >= half[1] else math.pi / 2)
-        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)]
+        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)], False
     period = model.yaw_period or 2.0 * math.pi
-    return list(np.arange(0.0, period, step))
+    return [float(y) for y in np.arange(0.0, period, step)], True
+
+
+def _stacked(
+    u: Array, v: Array, origins: Array, sizes: NDArray[np.intp], shape: tuple[int, ...], cell: float
+) -> NDArray[np.float64]:
+    """Occupancy grids of ``shape`` (yaws, rows, columns), one per yaw, of the turned points
+    (u, v) [m] (yaws, n): yaw k's cell (0, 0) is centred at ``origins[k]``, its grid is
+    ``sizes[k]`` cells and the points beyond it are left out."""
+    grid = np.zeros(shape, dtype=float)
+    if u.shape[1] == 0:
+        return grid
+    i = np.floor((u - origins[:, 0:1]) / cell + 0.5).astype(np.intp)
+    j = np.floor((v - origins[:, 1:2]) / cell + 0.5).astype(np.intp)
+    keep = (i >= 0) & (j >= 0) & (i < sizes[:, 0:1]) & (j < sizes[:, 1:2])
+    k = np.broadcast_to(np.arange(shape[0])[:, None], i.shape)
+    grid[k[keep], i[keep], j[keep]] = 1.0
+    return grid
+
+
+def _single(model: ObjectModel, top: Array, cell: float) -> bool:
+    """Whether ``top`` (x, y) [m] are the top of one elongated object (its yaw: their
+    principal axis)."""
+    half = model.half_extents
+    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
+    area = occupied(top, cell)[0].sum() * cell * cell
+    return bool(elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3)
 
 
 def _occupancy(
-    points: Array, c: float, s: float, origin: Array, shape: tuple[int, ...], cell: float
+    points: Array,
+    c: Array,
+    s: Array,
+    origins: Array,
+    sizes: NDArray[np.intp],
+    shape: tuple[int, ...],
+    cell: float,
 ) -> NDArray[np.float64]:
-    """Occupancy of ``points`` (x, y) [m] turned by the yaw (cos ``c``, sin ``s``) in a grid of
-    ``shape`` whose cell (0, 0) is centred at ``origin``."""
-    grid = np.zeros(shape, dtype=float)
-    if len(points) == 0:
-        return grid
+    """:func:`_stacked` of ``points`` (x, y) [m] turned by each yaw (cosines ``c``, sines
+    ``s``, shape (yaws, 1))."""
     x, y = points[:, 0], points[:, 1]
-    u = np.floor((c * x + s * y - origin[0]) / cell + 0.5).astype(np.intp)
-    v = np.floor((c * y - s * x - origin[1]) / cell + 0.5).astype(np.intp)
-    keep = (u >= 0) & (v >= 0) & (u < shape[0]) & (v < shape[1])
-    grid[u[keep], v[keep]] = 1.0
-    return grid
+    return _stacked(c * x + s * y, c * y - s * x, origins, sizes, shape, cell)
 
 
 #: A cluster whose cells cover less than this fraction of ``min_area`` of the footprint is not

@@ -11,6 +11,10 @@ simulator's ground truth.
   and principal axis of its points) without the model fit; ratios are finder / baseline.
 
     python bench/perception.py [--robots ur10 baxter] [--n 100] [--clutter 30] [--json out.json]
+        [--seed S] [--save DIR]
+
+``--save DIR`` records every scene (depth image, camera info, joint state, the models' true poses)
+for ``bench/perception_replay.py``, which profiles and scores the finder on them in process.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from typing import Any
 # the in-process fit's CPU time would count a spinning second thread
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import msgspec
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,6 +53,7 @@ from robots.spec import load_robot  # noqa: E402
 from schemas import keys  # noqa: E402
 from schemas.camera import CameraInfo, DepthImage  # noqa: E402
 from schemas.geometry import Pose  # noqa: E402
+from schemas.object_finder import FoundObject  # noqa: E402
 from schemas.sim import SpawnModel  # noqa: E402
 from schemas.trajectory import JointState  # noqa: E402
 from services.object_finder.cloud import camera_key, point_cloud  # noqa: E402
@@ -70,6 +76,34 @@ LATENCY_GOAL = 0.150  # [s]
 LOCAL = LocalFinder(load_object_catalogue(), load_config())
 for _module in WARM_UP:  # as the service does once ready: the first timed fit imports none
     importlib.import_module(_module)
+
+
+class Recorded(msgspec.Struct):
+    """One benchmark scene as the finder saw it, and the truth (``--save``)."""
+
+    kind: str  # "single", "clutter" or "touching"
+    robot: str
+    info: CameraInfo
+    image: DepthImage
+    state: JointState
+    truth: dict[str, Pose]
+
+
+#: Where ``--save`` records the scenes (None: nowhere).
+SAVE: list[Path] = []
+
+
+def record(
+    kind: str, cell: Cell, info: CameraInfo, image: DepthImage, truth: dict[str, Pose]
+) -> None:
+    """Write one scene to the ``--save`` directory, if any."""
+    if not SAVE:
+        return
+    state = cell.joint_states.take()
+    assert state is not None, "no joint_states"
+    name = f"{cell.robot}-{kind}-{len(list(SAVE[0].glob(f'{cell.robot}-{kind}-*'))):03d}.msgpack"
+    scene = Recorded(kind, cell.robot, info, image, state, truth)
+    (SAVE[0] / name).write_bytes(msgspec.msgpack.encode(scene))
 
 
 def yaw_of(pose: Pose) -> float:
@@ -203,12 +237,14 @@ def fit_cpu(cell: Cell, info: CameraInfo, image: DepthImage) -> float:
     return time.thread_time() - start
 
 
-def baseline_block(cell: Cell) -> tuple[Pose | None, float, float]:
+def baseline_block(cell: Cell, truth: Pose) -> tuple[Pose | None, float, float]:
     """The plain top-face fit: the centroid and principal axis of the points at the block's top
     height over the surface; its time [s] after the depth image arrived; and the finder's CPU
-    time on the same image (:func:`fit_cpu`)."""
+    time on the same image (:func:`fit_cpu`). ``truth``: the block's true pose, recorded with
+    the image (``--save``)."""
     info = cell.finder.camera_info()
     image = cell.finder.depth_image()
+    record("single", cell, info, image, {"toy_block": truth})
     cpu = fit_cpu(cell, info, image)
     start = time.perf_counter()
     points = point_cloud(image, info)
@@ -255,7 +291,7 @@ def single_scenes(cell: Cell, n: int, rng: np.random.Generator) -> dict[str, Any
             pose = best.object_pose.pose
             pos.append(float(np.linalg.norm(np.array(pose.position.as_list()) - true_xyz)))
             yaw.append(math.degrees(wrap(yaw_of(pose) - yaw_of(truth), math.pi)))
-        guess, seconds, cpu = baseline_block(cell)
+        guess, seconds, cpu = baseline_block(cell, truth)
         base_time.append(seconds)
         fit_cpus.append(cpu)
         if guess is not None:
@@ -320,25 +356,15 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
         request.append(t2 - t1)
         render.append(t1 - t0)
         fit.append((t2 - t1) - (t1 - t0))
-        fit_cpus.append(fit_cpu(cell, cell.finder.camera_info(), image))
+        info = cell.finder.camera_info()
+        fit_cpus.append(fit_cpu(cell, info, image))
         truth = cell.sim.get_model_states(["toy_block", "block_b", "can"])
+        record("touching" if touching else "clutter", cell, info, image, truth)
         expected += 3
-        claimed: set[str] = set()
-        for obj in reply.objects:
-            kinds = ["can"] if obj.object_id == 1001 else ["toy_block", "block_b"]
-            seen = np.array(obj.object_pose.pose.position.as_list())
-            name = min(kinds, key=lambda k: np.linalg.norm(seen - truth[k].position.as_list()))
-            d = float(np.linalg.norm(seen - truth[name].position.as_list()))
-            if d > MATCH_RADIUS or name in claimed:
-                fp += 1
-                continue
-            claimed.add(name)
-            found += 1
-            pos.append(d)
-            if name != "can":
-                yaw.append(
-                    math.degrees(wrap(yaw_of(obj.object_pose.pose) - yaw_of(truth[name]), math.pi))
-                )
+        hits, wrong, errors, turns = score(reply.objects, truth)
+        found, fp = found + hits, fp + wrong
+        pos += errors
+        yaw += turns
     cell.hide("block_b", "can")
     return {
         "scenes": n,
@@ -352,6 +378,36 @@ def clutter_scenes(cell: Cell, n: int, touching: bool, rng: np.random.Generator)
         "fit_s": summary(fit),
         "fit_cpu_s": summary(fit_cpus),
     }
+
+
+def score(
+    objects: list[FoundObject], truth: dict[str, Pose]
+) -> tuple[int, int, list[float], list[float]]:
+    """What a reply's ``objects`` got right of the models' ``truth`` (name: pose; "can" the can,
+    every other a block): how many it found, its false positives (farther than MATCH_RADIUS
+    from every model of the kind, or a model found twice), the position errors [m] and the
+    blocks' yaw errors [deg] folded by their symmetry."""
+    found, fp, pos, yaw = 0, 0, [], []
+    claimed: set[str] = set()
+    for obj in objects:
+        kinds = [k for k in truth if (k == "can") == (obj.object_id == 1001)]
+        if not kinds:
+            fp += 1
+            continue
+        seen = np.array(obj.object_pose.pose.position.as_list())
+        name = min(kinds, key=lambda k: np.linalg.norm(seen - truth[k].position.as_list()))
+        d = float(np.linalg.norm(seen - truth[name].position.as_list()))
+        if d > MATCH_RADIUS or name in claimed:
+            fp += 1
+            continue
+        claimed.add(name)
+        found += 1
+        pos.append(d)
+        if name != "can":
+            yaw.append(
+                math.degrees(wrap(yaw_of(obj.object_pose.pose) - yaw_of(truth[name]), math.pi))
+            )
+    return found, fp, pos, yaw
 
 
 def summary(values: list[float]) -> dict[str, float]:
@@ -425,7 +481,11 @@ def main() -> int:
     parser.add_argument("--clutter", type=int, default=30, help="cluttered and touching scenes")
     parser.add_argument("--seed", type=int, default=18)
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--save", type=Path, help="record every scene here (for replays)")
     args = parser.parse_args()
+    if args.save:
+        args.save.mkdir(parents=True, exist_ok=True)
+        SAVE.append(args.save)
     figures: dict[str, Any] = {}
     for robot in args.robots:
         rng = np.random.default_rng(args.seed)

@@ -174,9 +174,10 @@ class ObjectFinder:
         index = np.flatnonzero(
             (h > -self.config.match.layer) & (h < self.config.segment.max_height)
         )
-        xyh = np.column_stack([points[index, :2], h[index]])
-        over = surface.over(xyh)
-        xyh, index = xyh[over], index[over]
+        # np.take: a row gather several times faster than fancy indexing over ~10⁵ points
+        index = index[surface.over(np.take(points[:, :2], index, axis=0))]
+        xyh = np.take(points, index, axis=0)
+        xyh[:, 2] = np.take(h, index)
         return xyh, index, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
 
     def _locate(
@@ -257,6 +258,9 @@ class ObjectFinder:
         # the top layers and what is higher are all above the lowest top layer's bottom
         lowest = min([seg.min_height, *(m.height - match_cfg.layer for m in self.models.values())])
         raised = xyh[xyh[:, 2] > lowest]
+        # each model's top layer at each base, its clusters and the box a placement over them
+        # (or the fit's shift) can reach
+        layers: list[tuple[float, ObjectModel, Array, list[Index], tuple[Array, Array]]] = []
         for base in self._bases:
             for model in models:
                 layer = np.abs(raised[:, 2] - base - model.height) < match_cfg.layer
@@ -264,25 +268,54 @@ class ObjectFinder:
                 groups = clusters(top, 2 * seg.cell, seg.min_cluster_points)
                 if not groups:
                     continue
-                # only what a placement over these points (or the fit's shift) can reach
                 reach = float(np.hypot(*model.half_extents[:2])) + match_cfg.border + seg.cell
                 reach += self.config.refine.max_shift
-                low, high = top.min(axis=0) - reach, top.max(axis=0) + reach
-                # where a top face at this height would have hidden what the camera saw
-                through = self._free(xyh, base, base + model.height, viewpoint, (low, high))
-                free = cells(through, seg.cell)
-                higher = raised[raised[:, 2] > base + model.height + match_cfg.layer, :2]
-                above = cells(_within(higher, low, high), seg.cell)
-                for group in groups:
-                    found = search(model, top[group], free, seg.cell, match_cfg, above)
-                    for candidate in found:
-                        placement = replace(candidate.placement, base=base)
-                        match = Match(model, placement, candidate.coverage)
-                        match.through = self._near(match, through)
-                        matches.append(match)
-        level = xyh[np.abs(xyh[:, 2]) < match_cfg.layer]
-        body = raised[raised[:, 2] > seg.min_height]
-        return [m for m in self._fit(matches, body) if not self._floating(m, level)]
+                box = (top.min(axis=0) - reach, top.max(axis=0) + reach)
+                layers.append((base, model, top, groups, box))
+        # the points any of them asks, in one pass over the surface's (most of the image)
+        near = self._nearby(
+            xyh, [(base + model.height, box) for base, model, *_, box in layers], viewpoint
+        )
+        for base, model, top, groups, (low, high) in layers:
+            # where a top face at this height would have hidden what the camera saw
+            through = self._free(near, base, base + model.height, viewpoint, (low, high))
+            free = cells(through, seg.cell)
+            higher = raised[raised[:, 2] > base + model.height + match_cfg.layer, :2]
+            above = cells(_within(higher, low, high), seg.cell)
+            for group in groups:
+                found = search(model, top[group], free, seg.cell, match_cfg, above)
+                for candidate in found:
+                    placement = replace(candidate.placement, base=base)
+                    match = Match(model, placement, candidate.coverage)
+                    match.through = self._near(match, through)
+                    matches.append(match)
+        fitted = self._fit(matches, raised[raised[:, 2] > seg.min_height])
+        if not fitted:
+            return []
+        # the surface's own points near the matches (their footprints' reach beyond the fit)
+        reach = max(float(np.hypot(*m.model.half_extents[:2])) for m in fitted)
+        centres = np.array([[m.placement.x, m.placement.y] for m in fitted])
+        close = _within(xyh, centres.min(axis=0) - reach, centres.max(axis=0) + reach)
+        level = close[np.abs(close[:, 2]) < match_cfg.layer]
+        return [m for m in fitted if not self._floating(m, level)]
+
+    def _nearby(
+        self, xyh: Array, tops: list[tuple[float, tuple[Array, Array]]], viewpoint: Array | None
+    ) -> Array:
+        """Of the points ``xyh`` (x, y, h) [m], those :meth:`_free` may ask for any of ``tops``:
+        (the top face's height [m], the box of its low and high corners)."""
+        if not tops:
+            return xyh[:0]
+        corners = [c for _, box in tops for c in box]
+        if viewpoint is not None:
+            # a ray from the camera to a point crosses a top face's height nearer the camera
+            # than the point: the box scaled about the viewpoint (see _free)
+            layer, eye = self.config.match.layer, viewpoint[2]
+            lowest = min(float(xyh[:, 2].min()), -layer) if len(xyh) else -layer
+            scales = [(eye - h) / (eye - top) for top, _ in tops for h in (lowest, top - layer)]
+            corners = [viewpoint[:2] + (c - viewpoint[:2]) * k for c in corners for k in scales]
+        low, high = np.min(corners, axis=0), np.max(corners, axis=0)
+        return _within(xyh, low, high)
 
     def _near(self, match: Match, through: Array) -> Array:
         """Of the points ``through`` (x, y) [m] the camera saw through at the match's top face,

@@ -40,7 +40,8 @@ class Surface:
     def heights(self, points: Points) -> NDArray[np.float64]:
         """Height of each point above the plane [m]."""
         a, b, c = self.coefficients
-        return np.asarray(points[:, 2] - (a * points[:, 0] + b * points[:, 1] + c))
+        # one matrix-vector product: a pass over the points, not one per coordinate
+        return np.asarray(points @ np.array([-a, -b, 1.0]) - c)
 
     def over(self, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Which points (x, y) [m] lie over the seen region."""

@@ -39,10 +39,32 @@ class Candidate:
     area: float = 0.0
 
 
-def _disk(radius_cells: float) -> NDArray[np.float64]:
-    r = math.ceil(radius_cells)
+def _disk(radius_cells: float, width: int = 0) -> NDArray[np.float64]:
+    """The cells within ``radius_cells`` of the centre of a square of ``width`` cells (odd; at
+    least the disk's, the default)."""
+    r = max(math.ceil(radius_cells), (width - 1) // 2)
     u, v = np.mgrid[-r : r + 1, -r : r + 1]
     return (u * u + v * v <= radius_cells * radius_cells).astype(float)
+
+
+class _DiskSums:
+    """Per cell of stacked grids (yaws, rows, columns), the sum of the cells under a centred
+    symmetric kernel of ``width`` × ``width`` cells (odd), zeros outside: a correlation, by
+    FFT (the disks' ~200 taps make ``ndimage.correlate`` ~10 × slower), rounded to the whole
+    counts of 0/1 grids."""
+
+    def __init__(self, grids: NDArray[np.float64], width: int) -> None:
+        self.rows, self.columns = grids.shape[1], grids.shape[2]
+        self.width = width
+        self.padded = (self.rows + width - 1, self.columns + width - 1)
+        self.spectrum = np.fft.rfft2(grids, self.padded, axes=(1, 2))
+
+    def __call__(self, kernel: NDArray[np.float64]) -> NDArray[np.float64]:
+        full = np.fft.irfft2(
+            self.spectrum * np.fft.rfft2(kernel, self.padded), self.padded, axes=(1, 2)
+        )
+        r = self.width // 2
+        return np.rint(full[:, r : r + self.rows, r : r + self.columns])
 
 
 def cells(points: Array, cell: float) -> Array:
@@ -59,12 +81,12 @@ def best_placement(
     free: Array,
     cell: float,
     config: MatchConfig,
-    seen: Array | None = None,
+    others: Array | None = None,
 ) -> Candidate | None:
     """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
     with ``free`` (x, y) [m] the centres of the cells the camera saw through at the top face's
     height (:func:`cells`)."""
-    found = placements(model, top, free, cell, config, seen)
+    found = placements(model, top, free, cell, config, others)
     return found[0] if found else None
 
 
@@ -74,15 +96,15 @@ def placements(
     free: Array,
     cell: float,
     config: MatchConfig,
-    seen: Array | None = None,
+    others: Array | None = None,
 ) -> list[Candidate]:
     """The best placement of each searched yaw, best score first (see :func:`best_placement`);
-    ``seen`` (x, y) [m]: where the camera saw something at or above the top face's height (the
-    top-layer points, those other placements took, what is higher), default ``top``.
+    ``others`` (x, y) [m]: where the camera saw something at or above the top face's height
+    besides ``top`` (the top-layer points other placements took, what is higher).
 
     A sweep over the whole symmetry period is coarse to fine: every ``coarse_yaw_step``
     first, then the ``yaw_step`` yaws within a coarse step of the ``refine_best`` best."""
-    seen = top if seen is None else seen
+    others = top[:0] if others is None else others
     if len(top) == 0:
         return []
     half = model.half_extents
@@ -92,7 +114,7 @@ def placements(
     yaws, sweep = _yaws(model, top, cell, config)
     ratio = round(config.coarse_yaw_step / config.yaw_step)
     if not sweep or ratio < 2 or len(yaws) < 2 * ratio:
-        return _sorted(_evaluate(model, top, free, seen, yaws, cell, config))
+        return _sorted(_evaluate(model, top, free, others, yaws, cell, config))
     # every ratio-th yaw, then the yaws within ratio steps of the best few
     coarse = list(range(0, len(yaws), ratio))
     found: dict[int, Candidate | None] = {}
@@ -107,7 +129,7 @@ def placements(
                 for d in range(1 - ratio, ratio)
             }
             pick = sorted(near - set(found))
-        evaluated = _evaluate(model, top, free, seen, [yaws[k] for k in pick], cell, config)
+        evaluated = _evaluate(model, top, free, others, [yaws[k] for k in pick], cell, config)
         found.update(zip(pick, evaluated, strict=True))
     return _sorted(list(found.values()))
 
@@ -126,7 +148,7 @@ def _evaluate(
     model: ObjectModel,
     top: Array,
     free: Array,
-    seen: Array,
+    others: Array,
     yaw_list: list[float],
     cell: float,
     config: MatchConfig,
@@ -153,15 +175,19 @@ def _evaluate(
     origins = low + cell / 2.0
     grid = _stacked(u, v, origins, sizes, shape, cell)
     through = _occupancy(free, c, s, origins, sizes, shape, cell)
-    visible = np.maximum(through, _occupancy(seen, c, s, origins, sizes, shape, cell))
+    # the top-layer points, and what else the camera saw at or above the top face's height
+    visible = np.maximum(through, grid)
+    if len(others):
+        np.maximum(visible, _occupancy(others, c, s, origins, sizes, shape, cell), out=visible)
     if model.round:
-        inner = _disk(half[0] / cell)[None]
-        outer = _disk(half[0] / cell + ring)[None]
-        core = _disk(max(half[0] / cell - 1.0, 0.5))[None]
-        covered = ndimage.correlate(grid, inner, mode="constant")
-        known = ndimage.correlate(visible, inner, mode="constant")
-        around = ndimage.correlate(grid, outer, mode="constant") - covered
-        surface = ndimage.correlate(through, core, mode="constant")
+        outer = _disk(half[0] / cell + ring)
+        inner = _disk(half[0] / cell, len(outer))
+        core = _disk(max(half[0] / cell - 1.0, 0.5), len(outer))
+        grid_sums = _DiskSums(grid, len(outer))
+        covered = grid_sums(inner)
+        known = _DiskSums(visible, len(outer))(inner)
+        around = grid_sums(outer) - covered
+        surface = _DiskSums(through, len(outer))(core)
         area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
     else:
         size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
@@ -308,20 +334,20 @@ def search(
     area = occupied(top, cell)[0].sum() * cell * cell
     if _hopeless(model, area, config):
         return []
-    seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
-    firsts = placements(model, top, free, cell, config, seen)
+    others = top[:0] if above is None else above
+    firsts = placements(model, top, free, cell, config, others)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
         return []
     if area <= SINGLE_AREA * model.footprint_area:
-        return _greedy(model, top, free, cell, config, firsts[0], seen)
+        return _greedy(model, top, free, cell, config, firsts[0], others)
     distinct: list[Candidate] = []
     for c in firsts:
         if all(not _same(model, c.placement, d.placement) for d in distinct):
             distinct.append(c)
         if len(distinct) == ALTERNATIVES:
             break
-    runs = [_greedy(model, top, free, cell, config, first, seen) for first in distinct]
+    runs = [_greedy(model, top, free, cell, config, first, others) for first in distinct]
     return max(runs, key=lambda run: sum(c.area for c in run))
 
 
@@ -344,21 +370,25 @@ def _greedy(
     cell: float,
     config: MatchConfig,
     first: Candidate,
-    seen: Array,
+    others: Array,
 ) -> list[Candidate]:
     """``first``, then greedily the best placement over the points no placement covers yet
-    (``seen``: every cell visible at the top face's height, see :func:`placements`)."""
+    (``others``: what else is visible at the top face's height, see :func:`placements`; the
+    points the placements took are too)."""
     found: list[Candidate] = []
     remaining = top
+    taken = [others]
     candidate: Candidate | None = first
     while candidate is not None and candidate.coverage >= config.min_coverage:
         found.append(candidate)
         xyh = np.column_stack([remaining, np.full(len(remaining), model.height)])
         local = model.local(xyh, candidate.placement)
-        remaining = remaining[~model.inside_footprint(local, config.border)]
+        under = model.inside_footprint(local, config.border)
+        taken.append(remaining[under])
+        remaining = remaining[~under]
         if len(found) >= config.max_objects or len(remaining) == 0:
             break
         if _hopeless(model, occupied(remaining, cell)[0].sum() * cell * cell, config):
             break
-        candidate = best_placement(model, remaining, free, cell, config, seen)
+        candidate = best_placement(model, remaining, free, cell, config, np.concatenate(taken))
     return found

@@ -16,7 +16,8 @@ from services.object_finder.cloud import point_cloud
 from services.object_finder.config import load_config
 from services.object_finder.errors import BadImageError, BlindCameraError
 from services.object_finder.finder import ObjectFinder
-from services.object_finder.models import ObjectModel
+from services.object_finder.models import ObjectModel, Placement
+from services.object_finder.refine import _box_terms, _round_terms
 
 # looking straight down from 1.5 m (optical z = -world z, x = world x, y = -world y)
 INFO = CameraInfo(
@@ -91,3 +92,32 @@ def test_yaw_is_folded_by_the_symmetry() -> None:
     assert block.fold_yaw(math.pi / 2) == pytest.approx(-math.pi / 2)
     assert can.fold_yaw(1.2) == 0.0 and can.round
     assert block.describe() == "a 0.2 × 0.035 × 0.035 box"
+
+
+@pytest.mark.parametrize("object_id", [1000, 1001])
+def test_the_fit_terms_are_the_models_distances_and_their_slopes(object_id: int) -> None:
+    """The 3D fit's flat residuals (a box's, a cylinder's) equal the model's signed distances
+    and the depths of the seen-through points inside its footprint; their Jacobian, the
+    residuals' finite differences."""
+    model = ObjectModel(load_object_catalogue()[object_id])
+    start = Placement(0.6, -0.1, 0.3)
+    rng = np.random.default_rng(1)
+    xyh = np.column_stack(
+        [rng.uniform(0.45, 0.75, 600), rng.uniform(-0.25, 0.05, 600), rng.uniform(0, 0.14, 600)]
+    )
+    through = np.column_stack([rng.uniform(0.5, 0.7, 200), rng.uniform(-0.2, 0.0, 200)])
+    terms = (_round_terms if model.round else _box_terms)(model, start, xyh, through)
+    params = np.array([0.605, -0.098, 0.31][: 2 if model.round else 3])
+    residuals, jacobian = terms(params)
+    at = Placement(params[0], params[1], start.yaw if model.round else params[2])
+    flat = np.column_stack([through, np.full(len(through), model.height / 2)])
+    expected = np.concatenate(
+        [
+            model.signed_distance(model.local(xyh, at)),
+            np.maximum(-model.footprint_distance(model.local(flat, at)), 0.0),
+        ]
+    )
+    np.testing.assert_allclose(residuals, expected, atol=1e-12)
+    steps = np.eye(len(params)) * 1e-7
+    numeric = np.column_stack([(terms(params + e)[0] - terms(params - e)[0]) / 2e-7 for e in steps])
+    np.testing.assert_allclose(jacobian, numeric, atol=1e-6)

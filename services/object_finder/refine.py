@@ -26,7 +26,6 @@ def refine(
     footprint adds its depth inside it as a residual (the footprint is pushed out of the space
     seen empty: what pins a block whose end face is hidden)."""
     empty = np.zeros((0, 2)) if through is None else through
-    flat = np.column_stack([empty, np.full(len(empty), start.base + model.height / 2)])
 
     def placement(params: Array) -> Placement:
         yaw = start.yaw if model.round else float(params[2])
@@ -35,31 +34,13 @@ def refine(
     def distances(params: Array) -> Array:
         return model.signed_distance(model.local(xyh, placement(params)))
 
-    def evaluate(params: Array) -> tuple[Array, Array]:
-        """The residuals and their Jacobian at ``params``, sharing the points' transform."""
-        yaw = placement(params).yaw
-        c, s = math.cos(yaw), math.sin(yaw)
-        local = model.local(xyh, placement(params))
-        flat_local = model.local(flat, placement(params))
-        footprint = model.footprint_distance(flat_local)
-        distance, g = model.distance_and_gradient(local)
-        residuals = np.concatenate([distance, np.maximum(-footprint, 0.0)])
-        # d local / d (x, y) is the turn's transpose, negated; d local / d yaw = (ly, −lx)
-        f = -model.footprint_gradient(flat_local) * (footprint < 0.0)[:, None]
-        gx = np.concatenate([g[:, 0], f[:, 0]])
-        gy = np.concatenate([g[:, 1], f[:, 1]])
-        lx = np.concatenate([local[:, 0], flat_local[:, 0]])
-        ly = np.concatenate([local[:, 1], flat_local[:, 1]])
-        columns = [-c * gx + s * gy, -s * gx - c * gy, gx * ly - gy * lx]
-        return residuals, np.column_stack(columns[: len(params)])
-
     x0 = np.array([start.x, start.y] if model.round else [start.x, start.y, start.yaw])
     # the search is good to a cell and a yaw step: a box whose ends are hidden (behind a taller
     # object, or in its own shadow) slides freely along its axis, which the search has pinned
     reach = np.array([config.max_shift, config.max_shift, math.radians(config.max_turn)])
     reach = reach[: len(x0)]
     if len(xyh) >= len(x0):
-        terms = evaluate if model.round else _box_terms(model, start, xyh, empty)
+        terms = (_round_terms if model.round else _box_terms)(model, start, xyh, empty)
         best = placement(robust_fit(terms, x0, x0 - reach, x0 + reach, config.loss_scale))
     else:
         best = start
@@ -74,7 +55,8 @@ def _box_terms(
 ) -> Callable[[Array], tuple[Array, Array]]:
     """:func:`refine`'s residuals and Jacobian for a box (x, y, yaw), on flat arrays: the
     points' heights do not move with the placement, so each step turns x and y only (the same
-    values as the general form through :class:`ObjectModel`, ≈ 3 × less CPU)."""
+    values as :meth:`ObjectModel.signed_distance` and the footprint's, ≈ 3 × less CPU than
+    through :class:`ObjectModel`)."""
     hx, hy, hz = (float(v) for v in model.half_extents)
     n = len(xyh)
     x = np.concatenate([xyh[:, 0], through[:, 0]])
@@ -109,6 +91,41 @@ def _box_terms(
         # d local / d (x, y) is the turn's transpose, negated; d local / d yaw = (ly, −lx)
         jacobian = np.column_stack([-c * gx + s * gy, -s * gx - c * gy, gx * ly - gy * lx])
         return np.concatenate([distance, depth]), jacobian
+
+    return terms
+
+
+def _round_terms(
+    model: ObjectModel, start: Placement, xyh: Array, through: Array
+) -> Callable[[Array], tuple[Array, Array]]:
+    """:func:`refine`'s residuals and Jacobian for an upright cylinder (x, y), on flat arrays:
+    the distance depends on the points' offsets from the axis alone, so no turn (the same
+    values as :meth:`ObjectModel.signed_distance` and the footprint's, ≈ 3 × less CPU than
+    through :class:`ObjectModel`)."""
+    radius, _, hz = (float(v) for v in model.half_extents)
+    n = len(xyh)
+    x = np.concatenate([xyh[:, 0], through[:, 0]])
+    y = np.concatenate([xyh[:, 1], through[:, 1]])
+    qz = np.abs(xyh[:, 2] - start.base - model.height / 2) - hz
+    oz2 = np.maximum(qz, 0.0) ** 2
+
+    def terms(params: Array) -> tuple[Array, Array]:
+        dx, dy = x - params[0], y - params[1]
+        radial = np.hypot(dx, dy)
+        # d radial / d (x, y) of the placement is −(dx, dy) / radial
+        ux, uy = dx / np.maximum(radial, 1e-12), dy / np.maximum(radial, 1e-12)
+        # the points: signed distance to the solid, its radial slope (inside: 1 on the side)
+        qr = radial[:n] - radius
+        outer = np.maximum(qr, 0.0)
+        norm = np.sqrt(outer * outer + oz2)
+        distance = norm + np.minimum(np.maximum(qr, qz), 0.0)
+        outside = norm > 0.0
+        slope = np.where(outside, outer / np.where(outside, norm, 1.0), qr >= qz)
+        # the space seen through: depth inside the footprint, pushed out radially
+        inside = radial[n:] < radius
+        depth = np.where(inside, radius - radial[n:], 0.0)
+        rate = np.concatenate([-slope, inside.astype(float)])
+        return np.concatenate([distance, depth]), np.column_stack([rate * ux, rate * uy])
 
     return terms
 

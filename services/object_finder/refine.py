@@ -50,6 +50,18 @@ def refine(
     return best, error
 
 
+def _flat(
+    model: ObjectModel, start: Placement, xyh: Array, through: Array
+) -> tuple[int, Array, Array, Array, Array]:
+    """What the flat forms share: how many points there are, the x and y [m] of the points and
+    then of ``through``, and the points' excess height over the solid's half height [m] (which
+    the placement does not change) with its positive part squared."""
+    x = np.concatenate([xyh[:, 0], through[:, 0]])
+    y = np.concatenate([xyh[:, 1], through[:, 1]])
+    qz = np.abs(xyh[:, 2] - start.base - model.height / 2) - model.half_extents[2]
+    return len(xyh), x, y, qz, np.maximum(qz, 0.0) ** 2
+
+
 def _box_terms(
     model: ObjectModel, start: Placement, xyh: Array, through: Array
 ) -> Callable[[Array], tuple[Array, Array]]:
@@ -57,12 +69,8 @@ def _box_terms(
     points' heights do not move with the placement, so each step turns x and y only (the same
     values as :meth:`ObjectModel.signed_distance` and the footprint's, ≈ 3 × less CPU than
     through :class:`ObjectModel`)."""
-    hx, hy, hz = (float(v) for v in model.half_extents)
-    n = len(xyh)
-    x = np.concatenate([xyh[:, 0], through[:, 0]])
-    y = np.concatenate([xyh[:, 1], through[:, 1]])
-    qz = np.abs(xyh[:, 2] - start.base - model.height / 2) - hz
-    oz2 = np.maximum(qz, 0.0) ** 2
+    hx, hy, _ = (float(v) for v in model.half_extents)
+    n, x, y, qz, oz2 = _flat(model, start, xyh, through)
 
     def terms(params: Array) -> tuple[Array, Array]:
         c, s = math.cos(params[2]), math.sin(params[2])
@@ -102,12 +110,8 @@ def _round_terms(
     the distance depends on the points' offsets from the axis alone, so no turn (the same
     values as :meth:`ObjectModel.signed_distance` and the footprint's, ≈ 3 × less CPU than
     through :class:`ObjectModel`)."""
-    radius, _, hz = (float(v) for v in model.half_extents)
-    n = len(xyh)
-    x = np.concatenate([xyh[:, 0], through[:, 0]])
-    y = np.concatenate([xyh[:, 1], through[:, 1]])
-    qz = np.abs(xyh[:, 2] - start.base - model.height / 2) - hz
-    oz2 = np.maximum(qz, 0.0) ** 2
+    radius = float(model.half_extents[0])
+    n, x, y, qz, oz2 = _flat(model, start, xyh, through)
 
     def terms(params: Array) -> tuple[Array, Array]:
         dx, dy = x - params[0], y - params[1]

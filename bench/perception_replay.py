@@ -38,7 +38,7 @@ from perception import GOALS, Recorded, score, summary, yaw_of  # noqa: E402
 from robots.catalogue import load_object_catalogue  # noqa: E402
 from robots.spec import load_robot  # noqa: E402
 from services.object_finder import cloud, finder, search  # noqa: E402
-from services.object_finder.config import load_config  # noqa: E402
+from services.object_finder.config import DEFAULT_CONFIG, load_config  # noqa: E402
 from services.object_finder.self_filter import SelfFilter  # noqa: E402
 
 #: CPU seconds per stage, summed over the current request.
@@ -100,10 +100,11 @@ def main() -> int:
     parser.add_argument("--no-profile", action="store_true", help="time the find only")
     parser.add_argument("--worst", type=int, default=0, help="list the N worst scenes")
     parser.add_argument("--dump", type=Path, help="write every reply's objects here (JSON)")
+    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="finder.toml to use")
     args = parser.parse_args()
     if not args.no_profile:
         instrument()
-    config = load_config()
+    config = load_config(args.config)
     filters: dict[str, SelfFilter] = {}
     finders: dict[str, finder.ObjectFinder] = {}
     decoder = msgspec.msgpack.Decoder(Recorded)

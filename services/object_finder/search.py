@@ -173,7 +173,7 @@ def _evaluate(
     sizes = np.ceil((high - low) / cell).astype(np.intp) + 1
     shape = (len(yaws), int(sizes[:, 0].max()), int(sizes[:, 1].max()))
     origins = low + cell / 2.0
-    grid = _stacked(u, v, origins, sizes, shape, cell)
+    grid = _occupancy(top, c, s, origins, sizes, shape, cell)
     through = _occupancy(free, c, s, origins, sizes, shape, cell)
     # the top-layer points, and what else the camera saw at or above the top face's height
     visible = np.maximum(through, grid)
@@ -251,7 +251,9 @@ def _yaws(
         return [0.0], False
     step = math.radians(config.yaw_step)
     half = model.half_extents
-    if _single(model, top, cell):
+    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
+    area = occupied(top, cell)[0].sum() * cell * cell
+    if elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3:
         centred = top - top.mean(axis=0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         along = math.atan2(axis[1], axis[0]) - (0.0 if half[0] >= half[1] else math.pi / 2)
@@ -260,45 +262,32 @@ def _yaws(
     return [float(y) for y in np.arange(0.0, period, step)], True
 
 
-def _stacked(
-    u: Array, v: Array, origins: Array, sizes: NDArray[np.intp], shape: tuple[int, ...], cell: float
-) -> NDArray[np.float64]:
-    """Occupancy grids of ``shape`` (yaws, rows, columns), one per yaw, of the turned points
-    (u, v) [m] (yaws, n): yaw k's cell (0, 0) is centred at ``origins[k]``, its grid is
-    ``sizes[k]`` cells and the points beyond it are left out."""
-    grid = np.zeros(shape, dtype=float)
-    if u.shape[1] == 0:
-        return grid
-    i = np.floor((u - origins[:, 0:1]) / cell + 0.5).astype(np.intp)
-    j = np.floor((v - origins[:, 1:2]) / cell + 0.5).astype(np.intp)
-    keep = (i >= 0) & (j >= 0) & (i < sizes[:, 0:1]) & (j < sizes[:, 1:2])
-    k = np.broadcast_to(np.arange(shape[0])[:, None], i.shape)
-    grid[k[keep], i[keep], j[keep]] = 1.0
-    return grid
-
-
-def _single(model: ObjectModel, top: Array, cell: float) -> bool:
-    """Whether ``top`` (x, y) [m] are the top of one elongated object (its yaw: their
-    principal axis)."""
-    half = model.half_extents
-    elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
-    area = occupied(top, cell)[0].sum() * cell * cell
-    return bool(elongated and area <= SINGLE_AREA * model.footprint_area and len(top) >= 3)
-
-
 def _occupancy(
     points: Array,
     c: Array,
     s: Array,
     origins: Array,
     sizes: NDArray[np.intp],
-    shape: tuple[int, ...],
+    shape: tuple[int, int, int],
     cell: float,
 ) -> NDArray[np.float64]:
-    """:func:`_stacked` of ``points`` (x, y) [m] turned by each yaw (cosines ``c``, sines
-    ``s``, shape (yaws, 1))."""
-    x, y = points[:, 0], points[:, 1]
-    return _stacked(c * x + s * y, c * y - s * x, origins, sizes, shape, cell)
+    """Occupancy grids of ``shape`` (yaws, rows, columns), one per yaw, of ``points`` (x, y)
+    [m] turned by each yaw (cosines ``c``, sines ``s``, shape (yaws, 1)): yaw k's cell (0, 0)
+    is centred at ``origins[k]``, its grid is ``sizes[k]`` cells and the points beyond it are
+    left out."""
+    grid = np.zeros(shape[0] * shape[1] * shape[2])
+    if len(points):
+        x, y = points[:, 0], points[:, 1]
+        # the cell of (c·x + s·y − origin) / cell, rounded: scaled once, not per point
+        c, s, offset = c / cell, s / cell, 0.5 - origins / cell
+        i = np.floor(c * x + s * y + offset[:, 0:1]).astype(np.intp)
+        j = np.floor(c * y - s * x + offset[:, 1:2]).astype(np.intp)
+        # one unsigned comparison a side: a negative index is a huge one
+        rows, columns = sizes[:, 0:1].astype(np.uintp), sizes[:, 1:2].astype(np.uintp)
+        keep = (i.astype(np.uintp) < rows) & (j.astype(np.uintp) < columns)
+        flat = (np.arange(shape[0])[:, None] * shape[1] + i) * shape[2] + j
+        grid[flat[keep]] = 1.0
+    return grid.reshape(shape)
 
 
 #: A cluster whose cells cover less than this fraction of ``min_area`` of the footprint is not
@@ -309,6 +298,9 @@ HOPELESS = 0.5
 
 #: How many distinct first placements a cluster of several objects tries.
 ALTERNATIVES = 3
+#: A sequence of placements each covering at least this fraction of its footprint's area that
+#: leaves too few points for another explains the cluster: no further first placement is tried.
+COMPLETE = 0.85
 #: First placements closer than this in position [m] and yaw [rad] are the same one.
 DISTINCT = (0.015, math.radians(12.0))
 
@@ -340,14 +332,21 @@ def search(
     if not firsts:
         return []
     if area <= SINGLE_AREA * model.footprint_area:
-        return _greedy(model, top, free, cell, config, firsts[0], others)
+        return _greedy(model, top, free, cell, config, firsts[0], others)[0]
     distinct: list[Candidate] = []
     for c in firsts:
         if all(not _same(model, c.placement, d.placement) for d in distinct):
             distinct.append(c)
         if len(distinct) == ALTERNATIVES:
             break
-    runs = [_greedy(model, top, free, cell, config, first, others) for first in distinct]
+    runs = []
+    for first in distinct:
+        run, spent = _greedy(model, top, free, cell, config, first, others)
+        runs.append(run)
+        # every point taken by placements that each cover nearly all their footprint: no
+        # other first placement explains the cluster better
+        if spent and all(c.area >= COMPLETE for c in run):
+            break
     return max(runs, key=lambda run: sum(c.area for c in run))
 
 
@@ -371,10 +370,11 @@ def _greedy(
     config: MatchConfig,
     first: Candidate,
     others: Array,
-) -> list[Candidate]:
+) -> tuple[list[Candidate], bool]:
     """``first``, then greedily the best placement over the points no placement covers yet
     (``others``: what else is visible at the top face's height, see :func:`placements`; the
-    points the placements took are too)."""
+    points the placements took are too); and whether the points left are too few for another
+    placement."""
     found: list[Candidate] = []
     remaining = top
     taken = [others]
@@ -386,9 +386,11 @@ def _greedy(
         under = model.inside_footprint(local, config.border)
         taken.append(remaining[under])
         remaining = remaining[~under]
-        if len(found) >= config.max_objects or len(remaining) == 0:
+        if len(remaining) == 0:
+            return found, True
+        if len(found) >= config.max_objects:
             break
         if _hopeless(model, occupied(remaining, cell)[0].sum() * cell * cell, config):
-            break
+            return found, True
         candidate = best_placement(model, remaining, free, cell, config, np.concatenate(taken))
-    return found
+    return found, False

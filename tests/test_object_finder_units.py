@@ -1,5 +1,6 @@
 """In process, no simulator: the point cloud's checks, the finder's replies on synthetic scenes,
-yaw folding. (The process-level tests with ground truth are in test_object_finder.py.)"""
+yaw folding, the 3D fit's residuals, the request handler's errors. (The process-level tests with
+ground truth are in test_object_finder.py.)"""
 
 from __future__ import annotations
 
@@ -8,16 +9,22 @@ import math
 import numpy as np
 import pytest
 
+from objectgrabber.bus.errors import NoServiceError, ServiceError
 from robots.catalogue import load_object_catalogue
+from robots.spec import load_robot
 from schemas.camera import CameraInfo, DepthImage, ImageHeader
-from schemas.codes import FindCode
+from schemas.codes import ErrorCode, FindCode
 from schemas.geometry import Header, Point, Pose, PoseStamped, Quaternion
+from schemas.object_finder import FindRequest
+from schemas.trajectory import JointState
 from services.object_finder.cloud import point_cloud
 from services.object_finder.config import load_config
 from services.object_finder.errors import BadImageError, BlindCameraError
 from services.object_finder.finder import ObjectFinder
+from services.object_finder.handler import FindHandler
 from services.object_finder.models import ObjectModel, Placement
 from services.object_finder.refine import _box_terms, _round_terms
+from services.object_finder.self_filter import SelfFilter
 
 # looking straight down from 1.5 m (optical z = -world z, x = world x, y = -world y)
 INFO = CameraInfo(
@@ -121,3 +128,71 @@ def test_the_fit_terms_are_the_models_distances_and_their_slopes(object_id: int)
     steps = np.eye(len(params)) * 1e-7
     numeric = np.column_stack([(terms(params + e)[0] - terms(params - e)[0]) / 2e-7 for e in steps])
     np.testing.assert_allclose(jacobian, numeric, atol=1e-6)
+
+
+class _Reply:
+    def __init__(self, value: object) -> None:
+        self.value = value
+
+    def result(self) -> object:
+        return self.value
+
+
+class _Camera:
+    """A camera client answering with ``value``, or raising it."""
+
+    def __init__(self, value: object) -> None:
+        self.value = value
+
+    def call(self, request: object = None) -> object:
+        if isinstance(self.value, Exception):
+            raise self.value
+        return self.value
+
+    def request(self, request: object = None) -> _Reply:
+        return _Reply(self.call(request))
+
+
+class _JointStates:
+    def __init__(self, states: list[JointState]) -> None:
+        self.states = states
+
+    def recent(self) -> list[JointState]:
+        return self.states
+
+
+def _handler(depth: object, states: list[JointState]) -> FindHandler:
+    finder = ObjectFinder(load_object_catalogue(), load_config())
+    robot = SelfFilter(load_robot("ur10"), 0.02)  # built lazily: never, here
+    return FindHandler(finder, robot, _JointStates(states), _Camera(INFO), _Camera(depth))
+
+
+def test_no_joint_state_yet_is_unavailable_and_the_handler_keeps_serving() -> None:
+    """Before the executor's first joint_states the robot cannot be filtered out: the request
+    is refused as unavailable (not answered without the self-filter), and the next one, once a
+    joint state came, is answered."""
+    states: list[JointState] = []
+    handle = _handler(image(np.full((48, 64), 1500)), states)
+    with pytest.raises(ServiceError) as refused:
+        handle(FindRequest(1000))
+    assert refused.value.code == ErrorCode.UNAVAILABLE
+    assert "no joint_states arrived" in refused.value.message
+    states.append(JointState(0.0, ["shoulder_pan_joint"], [0.0], [0.0]))
+    reply = handle(FindRequest(1000))  # the floor alone: no surface, but an answer
+    assert reply.found_object_code == FindCode.OBJECT_NOT_FOUND
+    assert "no horizontal surface" in reply.message
+
+
+@pytest.mark.parametrize(
+    ("depth", "code"),
+    [
+        (image(np.zeros((48, 64))), ErrorCode.NO_DEPTH),
+        (NoServiceError("grabber/ur10/camera/depth"), ErrorCode.UNAVAILABLE),
+    ],
+)
+def test_a_blind_or_missing_camera_is_a_structured_error(depth: object, code: str) -> None:
+    handle = _handler(depth, [JointState(0.0, [], [], [])])
+    with pytest.raises(ServiceError) as refused:
+        handle(FindRequest(1000))
+    assert refused.value.code == code
+    assert handle(FindRequest(77)).found_object_code == FindCode.OBJECT_CODE_NOT_RECOGNIZED

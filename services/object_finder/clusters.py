@@ -20,11 +20,17 @@ def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.int
         return []
     from scipy import ndimage  # at first use: see WARM_UP
 
-    index = np.floor((xy - xy.min(axis=0)) / cell).astype(int)
-    grid = np.zeros(index.max(axis=0) + 1, dtype=bool)
-    grid[index[:, 0], index[:, 1]] = True
-    labels, count = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
-    of_point = labels[index[:, 0], index[:, 1]]
+    x, y = xy[:, 0], xy[:, 1]
+    i = np.floor((x - x.min()) / cell).astype(np.intp)
+    j = np.floor((y - y.min()) / cell).astype(np.intp)
+    rows, columns = int(i.max()) + 1, int(j.max()) + 1
+    flat = i * columns + j  # one flat index, as in occupied()
+    grid = np.zeros(rows * columns, dtype=bool)
+    grid[flat] = True
+    labels, count = ndimage.label(
+        grid.reshape(rows, columns), structure=np.ones((3, 3), dtype=bool)
+    )
+    of_point = labels.ravel()[flat]
     order = np.argsort(of_point, kind="stable")
     bounds = np.searchsorted(of_point[order], np.arange(1, count + 2))
     groups = [order[bounds[k] : bounds[k + 1]] for k in range(count)]
@@ -35,12 +41,17 @@ def clusters(xy: Array, cell: float, min_points: int = 1) -> list[NDArray[np.int
 def occupied(xy: Array, cell: float) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
     """The grid of cells of ``cell`` [m] holding any of the points ``xy`` [m] (a mark per
     point, no sorting), and the index of its cell (0, 0)."""
-    index = np.floor(xy / cell).astype(np.int64)
-    low = index.min(axis=0)
-    index -= low
-    grid = np.zeros(index.max(axis=0) + 1, dtype=bool)
-    grid[index[:, 0], index[:, 1]] = True
-    return grid, low
+    # a column at a time and one flat index: the reductions and the scatter over (n, 2) rows
+    # cost ~10 × more
+    i = np.floor(xy[:, 0] / cell).astype(np.int64)
+    j = np.floor(xy[:, 1] / cell).astype(np.int64)
+    low = np.array([i.min(), j.min()], dtype=np.int64)
+    i -= low[0]
+    j -= low[1]
+    rows, columns = int(i.max()) + 1, int(j.max()) + 1
+    grid = np.zeros(rows * columns, dtype=bool)
+    grid[i * columns + j] = True
+    return grid.reshape(rows, columns), low
 
 
 def occupied_cells(xy: Array, cell: float) -> int:

@@ -212,7 +212,7 @@ class ObjectFinder:
             return xyh
         keep = np.ones(len(xyh), dtype=bool)
         keep[on_robot] = False
-        return xyh[keep]
+        return np.compress(keep, xyh, axis=0)
 
     @staticmethod
     def _viewpoint(eye: Array, surface: Surface) -> Array:
@@ -246,7 +246,7 @@ class ObjectFinder:
         x, y = xyh[:, 0], xyh[:, 1]
         keep = (h < highest) & (x >= reach_low[0]) & (x <= reach_high[0])
         keep &= (y >= reach_low[1]) & (y <= reach_high[1])
-        below = xyh[keep]
+        below = np.compress(keep, xyh, axis=0)
         t = (eye - top) / (eye - below[:, 2])
         return _within(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]), low, high)
 
@@ -257,7 +257,7 @@ class ObjectFinder:
         matches: list[Match] = []
         # the top layers and what is higher are all above the lowest top layer's bottom
         lowest = min([seg.min_height, *(m.height - match_cfg.layer for m in self.models.values())])
-        raised = xyh[xyh[:, 2] > lowest]
+        raised = np.compress(xyh[:, 2] > lowest, xyh, axis=0)
         # each model's top layer at each base, its clusters and the box a placement over them
         # (or the fit's shift) can reach
         layers: list[tuple[float, ObjectModel, Array, list[Index], tuple[Array, Array]]] = []
@@ -379,4 +379,9 @@ class ObjectFinder:
 def _within(points: Array, low: Array, high: Array) -> Array:
     """The points (x, y, ...) [m] whose x, y lie within the box of corners ``low``, ``high``."""
     x, y = points[:, 0], points[:, 1]
-    return points[(x >= low[0]) & (x <= high[0]) & (y >= low[1]) & (y <= high[1])]
+    inside = x >= low[0]
+    inside &= x <= high[0]
+    inside &= y >= low[1]
+    inside &= y <= high[1]
+    # np.compress: a boolean row gather of 10⁵ points ~6 × faster than points[inside]
+    return np.compress(inside, points, axis=0)

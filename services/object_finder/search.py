@@ -110,7 +110,7 @@ def placements(
     half = model.half_extents
     pad = float(np.hypot(half[0], half[1])) + config.border + cell
     low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
-    free = free[((free >= low) & (free <= high)).all(axis=1)]
+    free = np.compress(((free >= low) & (free <= high)).all(axis=1), free, axis=0)
     yaws, sweep = _yaws(model, top, cell, config)
     ratio = round(config.coarse_yaw_step / config.yaw_step)
     if not sweep or ratio < 2 or len(yaws) < 2 * ratio:

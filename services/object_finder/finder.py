@@ -171,13 +171,15 @@ class ObjectFinder:
         ``max_height`` above it; their indices in ``points``; and how many of them lie on it
         (within ``inlier``)."""
         h = surface.heights(points)
-        index = np.flatnonzero(
-            (h > -self.config.match.layer) & (h < self.config.segment.max_height)
-        )
-        # np.take: a row gather several times faster than fancy indexing over ~10⁵ points
-        index = index[surface.over(np.take(points[:, :2], index, axis=0))]
+        band = h > -self.config.match.layer
+        band &= h < self.config.segment.max_height
+        index = np.flatnonzero(band)
+        # np.take, np.compress: row gathers several times faster than indexing with an array
+        # (or a mask) over ~10⁵ points
         xyh = np.take(points, index, axis=0)
         xyh[:, 2] = np.take(h, index)
+        over = surface.over(xyh)
+        xyh, index = np.compress(over, xyh, axis=0), np.compress(over, index)
         return xyh, index, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
 
     def _locate(

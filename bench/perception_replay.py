@@ -69,13 +69,15 @@ def instrument() -> None:
     finder.clusters = timed("clusters", finder.clusters)
     finder.cells = timed("cells", finder.cells)
     search.placements = timed("  placements", search.placements)
-    evaluate = search._evaluate
+    # the yaws evaluated (where the search evaluates them in one place)
+    evaluate = getattr(search, "_evaluate", None)
+    if evaluate is not None:
 
-    def counted(*args: Any, **kwargs: Any) -> Any:
-        CALLS["  yaws evaluated"] += len(args[4])
-        return evaluate(*args, **kwargs)
+        def counted(*args: Any, **kwargs: Any) -> Any:
+            CALLS["  yaws evaluated"] += len(args[4])
+            return evaluate(*args, **kwargs)
 
-    search._evaluate = counted
+        search._evaluate = counted
     cls = finder.ObjectFinder
     for method, name in (
         ("_locate", "locate (surface + resting)"),
@@ -87,7 +89,8 @@ def instrument() -> None:
         ("_floating", "floating check"),
         ("_near", "near (through)"),
     ):
-        setattr(cls, method, timed(name, getattr(cls, method)))
+        if hasattr(cls, method):
+            setattr(cls, method, timed(name, getattr(cls, method)))
 
 
 def main() -> int:

@@ -136,8 +136,9 @@ def _round_terms(
 
 #: Iterations of :func:`robust_fit` at most.
 MAX_ITERATIONS = 50
-#: Its convergence: a step below this [m, rad] in every parameter.
-STEP_TOLERANCE = 1e-7
+#: Its convergence: a step below this [m, rad] in every parameter (1 µm: three orders below
+#: the pose errors the depth noise leaves).
+STEP_TOLERANCE = 1e-6
 #: Backtracking halvings of a step that raises the cost, at most.
 HALVINGS = 6
 

@@ -53,7 +53,7 @@ class _DiskSums:
     FFT (the disks' ~200 taps make ``ndimage.correlate`` ~10 × slower), rounded to the whole
     counts of 0/1 grids."""
 
-    def __init__(self, grids: NDArray[np.float64], width: int) -> None:
+    def __init__(self, grids: NDArray[np.floating], width: int) -> None:
         self.rows, self.columns = grids.shape[1], grids.shape[2]
         self.width = width
         self.padded = (self.rows + width - 1, self.columns + width - 1)
@@ -270,12 +270,14 @@ def _occupancy(
     sizes: NDArray[np.intp],
     shape: tuple[int, int, int],
     cell: float,
-) -> NDArray[np.float64]:
+) -> NDArray[np.float32]:
     """Occupancy grids of ``shape`` (yaws, rows, columns), one per yaw, of ``points`` (x, y)
     [m] turned by each yaw (cosines ``c``, sines ``s``, shape (yaws, 1)): yaw k's cell (0, 0)
     is centred at ``origins[k]``, its grid is ``sizes[k]`` cells and the points beyond it are
     left out."""
-    grid = np.zeros(shape[0] * shape[1] * shape[2])
+    # float32: the filters' passes over the stacked grids ~1.5 × faster; their sums are whole
+    # counts of a few hundred cells, exact to ~1e-5 in float32
+    grid = np.zeros(shape[0] * shape[1] * shape[2], dtype=np.float32)
     if len(points):
         x, y = points[:, 0], points[:, 1]
         # the cell of (c·x + s·y − origin) / cell, rounded: scaled once, not per point

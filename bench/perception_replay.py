@@ -88,6 +88,8 @@ def instrument() -> None:
         ("_fit", "3D fit"),
         ("_floating", "floating check"),
         ("_near", "near (through)"),
+        ("_below", "below the surface"),
+        ("_nearby", "nearby"),
     ):
         if hasattr(cls, method):
             setattr(cls, method, timed(name, getattr(cls, method)))

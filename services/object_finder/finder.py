@@ -136,7 +136,7 @@ class ObjectFinder:
             )
         wanted = list(self.models.values()) if object_id == 0 else [self.models[object_id]]
         viewpoint = None if eye is None else self._viewpoint(np.asarray(eye, float), surface)
-        matches = self._match(wanted, xyh, viewpoint)
+        matches = self._match(wanted, xyh, viewpoint, (points, surface))
         found = [self._report(m, surface, stamp) for m in matches]
         if object_id == 0:
             found.sort(key=lambda f: (f.object_id, f.fit_error))
@@ -252,9 +252,42 @@ class ObjectFinder:
         t = (eye - top) / (eye - below[:, 2])
         return _within(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]), low, high)
 
+    def _below(
+        self,
+        points: Points,
+        surface: Surface,
+        tops: list[tuple[float, tuple[Array, Array]]],
+        viewpoint: Array,
+    ) -> Array:
+        """Of ``points``, those below the surface (the floor beyond the table's edges, its
+        sides) as (x, y, h) [m] that :meth:`_free` may ask for any of ``tops`` (as
+        :meth:`_nearby`): free space over the table's edges, where no point of the table itself
+        lies beyond (a block's far end at the far edge)."""
+        h = surface.heights(points)
+        keep = h < -self.config.match.layer
+        if not tops or not np.any(keep):
+            return np.zeros((0, 3))
+        low, high = self._reach(tops, viewpoint, float(h.min()))
+        x, y = points[:, 0], points[:, 1]
+        keep &= x >= low[0]
+        keep &= x <= high[0]
+        keep &= y >= low[1]
+        keep &= y <= high[1]
+        index = np.flatnonzero(keep)
+        xyh = np.take(points, index, axis=0)
+        xyh[:, 2] = np.take(h, index)
+        return xyh
+
     def _match(
-        self, models: list[ObjectModel], xyh: Array, viewpoint: Array | None = None
+        self,
+        models: list[ObjectModel],
+        xyh: Array,
+        viewpoint: Array | None = None,
+        image: tuple[Points, Surface] | None = None,
     ) -> list[Match]:
+        """The catalogue's ``models`` found in the resting points ``xyh`` (x, y, h) [m] seen
+        from ``viewpoint``; ``image``: all the points and their surface, whose points below it
+        show free space too (:meth:`_below`)."""
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
         # the top layers and what is higher are all above the lowest top layer's bottom
@@ -275,9 +308,10 @@ class ObjectFinder:
                 box = (top.min(axis=0) - reach, top.max(axis=0) + reach)
                 layers.append((base, model, top, groups, box))
         # the points any of them asks, in one pass over the surface's (most of the image)
-        near = self._nearby(
-            xyh, [(base + model.height, box) for base, model, *_, box in layers], viewpoint
-        )
+        tops = [(base + model.height, box) for base, model, *_, box in layers]
+        near = self._nearby(xyh, tops, viewpoint)
+        if image is not None and viewpoint is not None:
+            near = np.concatenate([near, self._below(*image, tops, viewpoint)])
         for base, model, top, groups, (low, high) in layers:
             # where a top face at this height would have hidden what the camera saw
             through = self._free(near, base, base + model.height, viewpoint, (low, high))
@@ -308,16 +342,25 @@ class ObjectFinder:
         (the top face's height [m], the box of its low and high corners)."""
         if not tops:
             return xyh[:0]
+        lowest = float(xyh[:, 2].min()) if len(xyh) else 0.0
+        low, high = self._reach(tops, viewpoint, lowest)
+        return _within(xyh, low, high)
+
+    def _reach(
+        self, tops: list[tuple[float, tuple[Array, Array]]], viewpoint: Array | None, lowest: float
+    ) -> tuple[Array, Array]:
+        """The low and high corners (x, y) [m] of where the points down to the height
+        ``lowest`` [m] lie whose rays cross any of ``tops`` (the top face's height [m], the box
+        of its corners)."""
         corners = [c for _, box in tops for c in box]
         if viewpoint is not None:
             # a ray from the camera to a point crosses a top face's height nearer the camera
             # than the point: the box scaled about the viewpoint (see _free)
             layer, eye = self.config.match.layer, viewpoint[2]
-            lowest = min(float(xyh[:, 2].min()), -layer) if len(xyh) else -layer
+            lowest = min(lowest, -layer)
             scales = [(eye - h) / (eye - top) for top, _ in tops for h in (lowest, top - layer)]
             corners = [viewpoint[:2] + (c - viewpoint[:2]) * k for c in corners for k in scales]
-        low, high = np.min(corners, axis=0), np.max(corners, axis=0)
-        return _within(xyh, low, high)
+        return np.min(corners, axis=0), np.max(corners, axis=0)
 
     def _near(self, match: Match, through: Array) -> Array:
         """Of the points ``through`` (x, y) [m] the camera saw through at the match's top face,

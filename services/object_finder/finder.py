@@ -136,7 +136,7 @@ class ObjectFinder:
             )
         wanted = list(self.models.values()) if object_id == 0 else [self.models[object_id]]
         viewpoint = None if eye is None else self._viewpoint(np.asarray(eye, float), surface)
-        matches = self._match(wanted, xyh, viewpoint)
+        matches = self._match(wanted, xyh, viewpoint, (points, surface))
         found = [self._report(m, surface, stamp) for m in matches]
         if object_id == 0:
             found.sort(key=lambda f: (f.object_id, f.fit_error))
@@ -171,12 +171,15 @@ class ObjectFinder:
         ``max_height`` above it; their indices in ``points``; and how many of them lie on it
         (within ``inlier``)."""
         h = surface.heights(points)
-        index = np.flatnonzero(
-            (h > -self.config.match.layer) & (h < self.config.segment.max_height)
-        )
-        xyh = np.column_stack([points[index, :2], h[index]])
+        band = h > -self.config.match.layer
+        band &= h < self.config.segment.max_height
+        index = np.flatnonzero(band)
+        # np.take, np.compress: row gathers several times faster than indexing with an array
+        # (or a mask) over ~10⁵ points
+        xyh = np.take(points, index, axis=0)
+        xyh[:, 2] = np.take(h, index)
         over = surface.over(xyh)
-        xyh, index = xyh[over], index[over]
+        xyh, index = np.compress(over, xyh, axis=0), np.compress(over, index)
         return xyh, index, int(np.count_nonzero(np.abs(xyh[:, 2]) < self.config.surface.inlier))
 
     def _locate(
@@ -211,7 +214,7 @@ class ObjectFinder:
             return xyh
         keep = np.ones(len(xyh), dtype=bool)
         keep[on_robot] = False
-        return xyh[keep]
+        return np.compress(keep, xyh, axis=0)
 
     @staticmethod
     def _viewpoint(eye: Array, surface: Surface) -> Array:
@@ -245,18 +248,54 @@ class ObjectFinder:
         x, y = xyh[:, 0], xyh[:, 1]
         keep = (h < highest) & (x >= reach_low[0]) & (x <= reach_high[0])
         keep &= (y >= reach_low[1]) & (y <= reach_high[1])
-        below = xyh[keep]
+        below = np.compress(keep, xyh, axis=0)
         t = (eye - top) / (eye - below[:, 2])
         return _within(viewpoint[:2] + t[:, None] * (below[:, :2] - viewpoint[:2]), low, high)
 
+    def _below(
+        self,
+        points: Points,
+        surface: Surface,
+        tops: list[tuple[float, tuple[Array, Array]]],
+        viewpoint: Array,
+    ) -> Array:
+        """Of ``points``, those below the surface (the floor beyond the table's edges, its
+        sides) as (x, y, h) [m] that :meth:`_free` may ask for any of ``tops`` (as
+        :meth:`_nearby`): free space over the table's edges, where no point of the table itself
+        lies beyond (a block's far end at the far edge)."""
+        h = surface.heights(points)
+        keep = h < -self.config.match.layer
+        if not tops or not np.any(keep):
+            return np.zeros((0, 3))
+        low, high = self._reach(tops, viewpoint, float(h.min()))
+        x, y = points[:, 0], points[:, 1]
+        keep &= x >= low[0]
+        keep &= x <= high[0]
+        keep &= y >= low[1]
+        keep &= y <= high[1]
+        index = np.flatnonzero(keep)
+        xyh = np.take(points, index, axis=0)
+        xyh[:, 2] = np.take(h, index)
+        return xyh
+
     def _match(
-        self, models: list[ObjectModel], xyh: Array, viewpoint: Array | None = None
+        self,
+        models: list[ObjectModel],
+        xyh: Array,
+        viewpoint: Array | None = None,
+        image: tuple[Points, Surface] | None = None,
     ) -> list[Match]:
+        """The catalogue's ``models`` found in the resting points ``xyh`` (x, y, h) [m] seen
+        from ``viewpoint``; ``image``: all the points and their surface, whose points below it
+        show free space too (:meth:`_below`)."""
         seg, match_cfg = self.config.segment, self.config.match
         matches: list[Match] = []
         # the top layers and what is higher are all above the lowest top layer's bottom
         lowest = min([seg.min_height, *(m.height - match_cfg.layer for m in self.models.values())])
-        raised = xyh[xyh[:, 2] > lowest]
+        raised = np.compress(xyh[:, 2] > lowest, xyh, axis=0)
+        # each model's top layer at each base, its clusters and the box a placement over them
+        # (or the fit's shift) can reach
+        layers: list[tuple[float, ObjectModel, Array, list[Index], tuple[Array, Array]]] = []
         for base in self._bases:
             for model in models:
                 layer = np.abs(raised[:, 2] - base - model.height) < match_cfg.layer
@@ -264,25 +303,64 @@ class ObjectFinder:
                 groups = clusters(top, 2 * seg.cell, seg.min_cluster_points)
                 if not groups:
                     continue
-                # only what a placement over these points (or the fit's shift) can reach
                 reach = float(np.hypot(*model.half_extents[:2])) + match_cfg.border + seg.cell
                 reach += self.config.refine.max_shift
-                low, high = top.min(axis=0) - reach, top.max(axis=0) + reach
-                # where a top face at this height would have hidden what the camera saw
-                through = self._free(xyh, base, base + model.height, viewpoint, (low, high))
-                free = cells(through, seg.cell)
-                higher = raised[raised[:, 2] > base + model.height + match_cfg.layer, :2]
-                above = cells(_within(higher, low, high), seg.cell)
-                for group in groups:
-                    found = search(model, top[group], free, seg.cell, match_cfg, above)
-                    for candidate in found:
-                        placement = replace(candidate.placement, base=base)
-                        match = Match(model, placement, candidate.coverage)
-                        match.through = self._near(match, through)
-                        matches.append(match)
-        level = xyh[np.abs(xyh[:, 2]) < match_cfg.layer]
-        body = raised[raised[:, 2] > seg.min_height]
-        return [m for m in self._fit(matches, body) if not self._floating(m, level)]
+                box = (top.min(axis=0) - reach, top.max(axis=0) + reach)
+                layers.append((base, model, top, groups, box))
+        # the points any of them asks, in one pass over the surface's (most of the image)
+        tops = [(base + model.height, box) for base, model, *_, box in layers]
+        near = self._nearby(xyh, tops, viewpoint)
+        if image is not None and viewpoint is not None:
+            near = np.concatenate([near, self._below(*image, tops, viewpoint)])
+        for base, model, top, groups, (low, high) in layers:
+            # where a top face at this height would have hidden what the camera saw
+            through = self._free(near, base, base + model.height, viewpoint, (low, high))
+            free = cells(through, seg.cell)
+            higher = raised[raised[:, 2] > base + model.height + match_cfg.layer, :2]
+            above = cells(_within(higher, low, high), seg.cell)
+            for group in groups:
+                found = search(model, top[group], free, seg.cell, match_cfg, above)
+                for candidate in found:
+                    placement = replace(candidate.placement, base=base)
+                    match = Match(model, placement, candidate.coverage)
+                    match.through = self._near(match, through)
+                    matches.append(match)
+        fitted = self._fit(matches, raised[raised[:, 2] > seg.min_height])
+        if not fitted:
+            return []
+        # the surface's own points near the matches (their footprints' reach beyond the fit)
+        reach = max(float(np.hypot(*m.model.half_extents[:2])) for m in fitted)
+        centres = np.array([[m.placement.x, m.placement.y] for m in fitted])
+        close = _within(xyh, centres.min(axis=0) - reach, centres.max(axis=0) + reach)
+        level = close[np.abs(close[:, 2]) < match_cfg.layer]
+        return [m for m in fitted if not self._floating(m, level)]
+
+    def _nearby(
+        self, xyh: Array, tops: list[tuple[float, tuple[Array, Array]]], viewpoint: Array | None
+    ) -> Array:
+        """Of the points ``xyh`` (x, y, h) [m], those :meth:`_free` may ask for any of ``tops``:
+        (the top face's height [m], the box of its low and high corners)."""
+        if not tops:
+            return xyh[:0]
+        lowest = float(xyh[:, 2].min()) if len(xyh) else 0.0
+        low, high = self._reach(tops, viewpoint, lowest)
+        return _within(xyh, low, high)
+
+    def _reach(
+        self, tops: list[tuple[float, tuple[Array, Array]]], viewpoint: Array | None, lowest: float
+    ) -> tuple[Array, Array]:
+        """The low and high corners (x, y) [m] of where the points down to the height
+        ``lowest`` [m] lie whose rays cross any of ``tops`` (the top face's height [m], the box
+        of its corners)."""
+        corners = [c for _, box in tops for c in box]
+        if viewpoint is not None:
+            # a ray from the camera to a point crosses a top face's height nearer the camera
+            # than the point: the box scaled about the viewpoint (see _free)
+            layer, eye = self.config.match.layer, viewpoint[2]
+            lowest = min(lowest, -layer)
+            scales = [(eye - h) / (eye - top) for top, _ in tops for h in (lowest, top - layer)]
+            corners = [viewpoint[:2] + (c - viewpoint[:2]) * k for c in corners for k in scales]
+        return np.min(corners, axis=0), np.max(corners, axis=0)
 
     def _near(self, match: Match, through: Array) -> Array:
         """Of the points ``through`` (x, y) [m] the camera saw through at the match's top face,
@@ -346,4 +424,9 @@ class ObjectFinder:
 def _within(points: Array, low: Array, high: Array) -> Array:
     """The points (x, y, ...) [m] whose x, y lie within the box of corners ``low``, ``high``."""
     x, y = points[:, 0], points[:, 1]
-    return points[(x >= low[0]) & (x <= high[0]) & (y >= low[1]) & (y <= high[1])]
+    inside = x >= low[0]
+    inside &= x <= high[0]
+    inside &= y >= low[1]
+    inside &= y <= high[1]
+    # np.compress: a boolean row gather of 10⁵ points ~6 × faster than points[inside]
+    return np.compress(inside, points, axis=0)

@@ -39,21 +39,32 @@ class Candidate:
     area: float = 0.0
 
 
-def _disk(radius_cells: float) -> NDArray[np.float64]:
-    r = math.ceil(radius_cells)
+def _disk(radius_cells: float, width: int = 0) -> NDArray[np.float64]:
+    """The cells within ``radius_cells`` of the centre of a square of ``width`` cells (odd; at
+    least the disk's, the default)."""
+    r = max(math.ceil(radius_cells), (width - 1) // 2)
     u, v = np.mgrid[-r : r + 1, -r : r + 1]
     return (u * u + v * v <= radius_cells * radius_cells).astype(float)
 
 
-def _grid(points: Array, cell: float, pad: float | Array) -> tuple[NDArray[np.float64], Array]:
-    """Occupancy of ``points`` (x, y) [m] in cells of ``cell`` [m], ``pad`` [m] around (one
-    figure, or one per axis); returns the grid and the centre of cell (0, 0)."""
-    low = points.min(axis=0) - pad
-    size = np.ceil((points.max(axis=0) + pad - low) / cell).astype(int) + 1
-    index = np.floor((points - low) / cell).astype(int)
-    grid = np.zeros(size, dtype=float)
-    grid[index[:, 0], index[:, 1]] = 1.0
-    return grid, low + cell / 2.0
+class _DiskSums:
+    """Per cell of stacked grids (yaws, rows, columns), the sum of the cells under a centred
+    symmetric kernel of ``width`` × ``width`` cells (odd), zeros outside: a correlation, by
+    FFT (the disks' ~200 taps make ``ndimage.correlate`` ~10 × slower), rounded to the whole
+    counts of 0/1 grids."""
+
+    def __init__(self, grids: NDArray[np.floating], width: int) -> None:
+        self.rows, self.columns = grids.shape[1], grids.shape[2]
+        self.width = width
+        self.padded = (self.rows + width - 1, self.columns + width - 1)
+        self.spectrum = np.fft.rfft2(grids, self.padded, axes=(1, 2))
+
+    def __call__(self, kernel: NDArray[np.float64]) -> NDArray[np.float64]:
+        full = np.fft.irfft2(
+            self.spectrum * np.fft.rfft2(kernel, self.padded), self.padded, axes=(1, 2)
+        )
+        r = self.width // 2
+        return np.rint(full[:, r : r + self.rows, r : r + self.columns])
 
 
 def cells(points: Array, cell: float) -> Array:
@@ -70,12 +81,12 @@ def best_placement(
     free: Array,
     cell: float,
     config: MatchConfig,
-    seen: Array | None = None,
+    others: Array | None = None,
 ) -> Candidate | None:
     """The best-scoring placement of ``model`` over the top-layer points ``top`` (x, y) [m],
     with ``free`` (x, y) [m] the centres of the cells the camera saw through at the top face's
     height (:func:`cells`)."""
-    found = placements(model, top, free, cell, config, seen)
+    found = placements(model, top, free, cell, config, others)
     return found[0] if found else None
 
 
@@ -85,74 +96,142 @@ def placements(
     free: Array,
     cell: float,
     config: MatchConfig,
-    seen: Array | None = None,
+    others: Array | None = None,
 ) -> list[Candidate]:
     """The best placement of each searched yaw, best score first (see :func:`best_placement`);
-    ``seen`` (x, y) [m]: where the camera saw something at or above the top face's height (the
-    top-layer points, those other placements took, what is higher), default ``top``."""
-    seen = top if seen is None else seen
+    ``others`` (x, y) [m]: where the camera saw something at or above the top face's height
+    besides ``top`` (the top-layer points other placements took, what is higher).
+
+    A sweep over the whole symmetry period is coarse to fine: every ``coarse_yaw_step``
+    first, then the ``yaw_step`` yaws within a coarse step of the ``refine_best`` best."""
+    others = top[:0] if others is None else others
     if len(top) == 0:
         return []
+    half = model.half_extents
+    pad = float(np.hypot(half[0], half[1])) + config.border + cell
+    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
+    free = np.compress(((free >= low) & (free <= high)).all(axis=1), free, axis=0)
+    yaws, sweep = _yaws(model, top, cell, config)
+    ratio = round(config.coarse_yaw_step / config.yaw_step)
+    if not sweep or ratio < 2 or len(yaws) < 2 * ratio:
+        return _sorted(_evaluate(model, top, free, others, yaws, cell, config))
+    # every ratio-th yaw, then the yaws within ratio steps of the best few
+    coarse = list(range(0, len(yaws), ratio))
+    found: dict[int, Candidate | None] = {}
+    for pick in (coarse, None):
+        if pick is None:
+            best = sorted(
+                (k for k, c in found.items() if c is not None), key=lambda k: _by_score(found[k])
+            )
+            near = {
+                (k + d) % len(yaws)
+                for k in best[: config.refine_best]
+                for d in range(1 - ratio, ratio)
+            }
+            pick = sorted(near - set(found))
+        evaluated = _evaluate(model, top, free, others, [yaws[k] for k in pick], cell, config)
+        found.update(zip(pick, evaluated, strict=True))
+    return _sorted(list(found.values()))
+
+
+def _sorted(found: list[Candidate | None]) -> list[Candidate]:
+    """The candidates of ``found``, best score first."""
+    return sorted((c for c in found if c is not None), key=_by_score)
+
+
+def _by_score(candidate: Candidate | None) -> float:
+    """Sort key: best score first, none last."""
+    return -candidate.score if candidate is not None else math.inf
+
+
+def _evaluate(
+    model: ObjectModel,
+    top: Array,
+    free: Array,
+    others: Array,
+    yaw_list: list[float],
+    cell: float,
+    config: MatchConfig,
+) -> list[Candidate | None]:
+    """Per yaw of ``yaw_list`` [rad], the best placement of ``model`` over ``top`` (None where
+    none covers ``min_area`` of the footprint): see :func:`placements`."""
     from scipy import ndimage  # at first use (clusters.WARM_UP)
 
     half = model.half_extents
-    pad = float(np.hypot(half[0], half[1])) + config.border + cell
     ring = config.border / cell
-    low, high = top.min(axis=0) - pad, top.max(axis=0) + pad
-    free = free[((free >= low) & (free <= high)).all(axis=1)]
     # The turned grid reaches past the points by the footprint's half extent and its ring
     # along each of the model's axes: a placement centred farther out covers no point (the
     # filters count zeros outside the grid).
     reach = np.asarray(half[:2], dtype=float) + config.border + cell
-    found: list[Candidate] = []
-    for yaw in _yaws(model, top, cell, config):
-        c, s = math.cos(yaw), math.sin(yaw)
-        turned = np.column_stack([c * top[:, 0] + s * top[:, 1], -s * top[:, 0] + c * top[:, 1]])
-        grid, origin = _grid(turned, cell, reach)
-        through = _occupancy(free, c, s, origin, grid.shape, cell)
-        visible = np.maximum(through, _occupancy(seen, c, s, origin, grid.shape, cell))
-        if model.round:
-            inner = _disk(half[0] / cell)
-            outer = _disk(half[0] / cell + ring)
-            core = _disk(max(half[0] / cell - 1.0, 0.5))
-            covered = ndimage.correlate(grid, inner, mode="constant")
-            known = ndimage.correlate(visible, inner, mode="constant")
-            around = ndimage.correlate(grid, outer, mode="constant") - covered
-            surface = ndimage.correlate(through, core, mode="constant")
-            area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
-        else:
-            size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
-            big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
-            small = (max(1, size[0] - 2), max(1, size[1] - 2))
-            area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
-            core_area = small[0] * small[1]
-            covered = ndimage.uniform_filter(grid, size, mode="constant") * area
-            known = ndimage.uniform_filter(visible, size, mode="constant") * area
-            around = ndimage.uniform_filter(grid, big, mode="constant") * (big[0] * big[1])
-            around -= covered
-            surface = ndimage.uniform_filter(through, small, mode="constant") * core_area
-        score = (
-            covered / area
-            - config.free_weight * surface / core_area
-            - config.border_weight * around / max(ring_area, 1.0)
-        )
-        i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-        u, v = origin + cell * np.array([i, j], dtype=float)
+    yaws = np.asarray(yaw_list, dtype=float)
+    # every yaw at once: one grid per yaw stacked along the first axis (each as large as the
+    # largest, its own cells first; the filters skip the yaw axis and count zeros outside)
+    c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+    u, v = c * top[:, 0] + s * top[:, 1], c * top[:, 1] - s * top[:, 0]
+    low = np.stack([u.min(axis=1), v.min(axis=1)], axis=1) - reach
+    high = np.stack([u.max(axis=1), v.max(axis=1)], axis=1) + reach
+    sizes = np.ceil((high - low) / cell).astype(np.intp) + 1
+    shape = (len(yaws), int(sizes[:, 0].max()), int(sizes[:, 1].max()))
+    origins = low + cell / 2.0
+    grid = _occupancy(top, c, s, origins, sizes, shape, cell)
+    through = _occupancy(free, c, s, origins, sizes, shape, cell)
+    # the top-layer points, and what else the camera saw at or above the top face's height
+    visible = np.maximum(through, grid)
+    if len(others):
+        np.maximum(visible, _occupancy(others, c, s, origins, sizes, shape, cell), out=visible)
+    if model.round:
+        outer = _disk(half[0] / cell + ring)
+        inner = _disk(half[0] / cell, len(outer))
+        core = _disk(max(half[0] / cell - 1.0, 0.5), len(outer))
+        grid_sums = _DiskSums(grid, len(outer))
+        covered = grid_sums(inner)
+        known = _DiskSums(visible, len(outer))(inner)
+        around = grid_sums(outer) - covered
+        surface = _DiskSums(through, len(outer))(core)
+        area, ring_area, core_area = inner.sum(), outer.sum() - inner.sum(), core.sum()
+    else:
+        size = (max(1, round(2 * half[0] / cell)), max(1, round(2 * half[1] / cell)))
+        big = (size[0] + 2 * round(ring), size[1] + 2 * round(ring))
+        small = (max(1, size[0] - 2), max(1, size[1] - 2))
+        area, ring_area = size[0] * size[1], big[0] * big[1] - size[0] * size[1]
+        core_area = small[0] * small[1]
+        covered = ndimage.uniform_filter(grid, (1, *size), mode="constant") * area
+        known = ndimage.uniform_filter(visible, (1, *size), mode="constant") * area
+        around = ndimage.uniform_filter(grid, (1, *big), mode="constant") * (big[0] * big[1])
+        around -= covered
+        surface = ndimage.uniform_filter(through, (1, *small), mode="constant") * core_area
+    score = (
+        covered / area
+        - config.free_weight * surface / core_area
+        - config.border_weight * around / max(ring_area, 1.0)
+    )
+    # a yaw's cells beyond its own grid are none of its placements
+    rows, columns = np.arange(shape[1]), np.arange(shape[2])
+    beyond = (rows[None, :, None] >= sizes[:, 0, None, None]) | (
+        columns[None, None, :] >= sizes[:, 1, None, None]
+    )
+    score[beyond] = -np.inf
+    best = np.argmax(score.reshape(len(yaws), -1), axis=1)
+    found: list[Candidate | None] = []
+    for k, yaw in enumerate(yaws.tolist()):
+        i, j = divmod(int(best[k]), shape[2])
+        cu, cv = origins[k] + cell * np.array([i, j], dtype=float)
         if not model.round:  # an even window's centre is half a cell before its index
-            u -= cell / 2 if size[0] % 2 == 0 else 0.0
-            v -= cell / 2 if size[1] % 2 == 0 else 0.0
-        x, y = c * u - s * v, s * u + c * v
-        if covered[i, j] < config.min_area * area:
+            cu -= cell / 2 if size[0] % 2 == 0 else 0.0
+            cv -= cell / 2 if size[1] % 2 == 0 else 0.0
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        x, y = cos * cu - sin * cv, sin * cu + cos * cv
+        hit = float(covered[k, i, j])
+        if hit < config.min_area * area:
+            found.append(None)
             continue
         # of the footprint's cells the camera could see (a top face or the camera's view
         # through its height), the fraction covered: what a taller object's shadow hides
         # lowers neither
-        coverage = float(covered[i, j] / max(known[i, j], 1.0))
+        coverage = float(hit / max(float(known[k, i, j]), 1.0))
         placement = Placement(float(x), float(y), float(yaw))
-        found.append(
-            Candidate(placement, coverage, float(score[i, j]), float(covered[i, j] / area))
-        )
-    return sorted(found, key=lambda c: -c.score)
+        found.append(Candidate(placement, coverage, float(score[k, i, j]), hit / area))
+    return found
 
 
 #: A cluster whose top covers at most this many times the footprint's area is one object: its
@@ -162,11 +241,14 @@ SINGLE_AREA = 1.3
 AXIS_STEPS = 2
 
 
-def _yaws(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> list[float]:
+def _yaws(
+    model: ObjectModel, top: Array, cell: float, config: MatchConfig
+) -> tuple[list[float], bool]:
     """The yaws [rad] to search: one for a round model; a few around the principal axis of the
-    points of a single elongated object; else every ``yaw_step`` over the symmetry's period."""
+    points of a single elongated object; else every ``yaw_step`` over the symmetry's period
+    (a sweep: then True)."""
     if model.round:
-        return [0.0]
+        return [0.0], False
     step = math.radians(config.yaw_step)
     half = model.half_extents
     elongated = half[0] > 1.5 * half[1] or half[1] > 1.5 * half[0]
@@ -175,25 +257,39 @@ def _yaws(model: ObjectModel, top: Array, cell: float, config: MatchConfig) -> l
         centred = top - top.mean(axis=0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         along = math.atan2(axis[1], axis[0]) - (0.0 if half[0] >= half[1] else math.pi / 2)
-        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)]
+        return [along + k * step for k in range(-AXIS_STEPS, AXIS_STEPS + 1)], False
     period = model.yaw_period or 2.0 * math.pi
-    return list(np.arange(0.0, period, step))
+    return [float(y) for y in np.arange(0.0, period, step)], True
 
 
 def _occupancy(
-    points: Array, c: float, s: float, origin: Array, shape: tuple[int, ...], cell: float
-) -> NDArray[np.float64]:
-    """Occupancy of ``points`` (x, y) [m] turned by the yaw (cos ``c``, sin ``s``) in a grid of
-    ``shape`` whose cell (0, 0) is centred at ``origin``."""
-    grid = np.zeros(shape, dtype=float)
-    if len(points) == 0:
-        return grid
-    x, y = points[:, 0], points[:, 1]
-    u = np.floor((c * x + s * y - origin[0]) / cell + 0.5).astype(np.intp)
-    v = np.floor((c * y - s * x - origin[1]) / cell + 0.5).astype(np.intp)
-    keep = (u >= 0) & (v >= 0) & (u < shape[0]) & (v < shape[1])
-    grid[u[keep], v[keep]] = 1.0
-    return grid
+    points: Array,
+    c: Array,
+    s: Array,
+    origins: Array,
+    sizes: NDArray[np.intp],
+    shape: tuple[int, int, int],
+    cell: float,
+) -> NDArray[np.float32]:
+    """Occupancy grids of ``shape`` (yaws, rows, columns), one per yaw, of ``points`` (x, y)
+    [m] turned by each yaw (cosines ``c``, sines ``s``, shape (yaws, 1)): yaw k's cell (0, 0)
+    is centred at ``origins[k]``, its grid is ``sizes[k]`` cells and the points beyond it are
+    left out."""
+    # float32: the filters' passes over the stacked grids ~1.5 × faster; their sums are whole
+    # counts of a few hundred cells, exact to ~1e-5 in float32
+    grid = np.zeros(shape[0] * shape[1] * shape[2], dtype=np.float32)
+    if len(points):
+        x, y = points[:, 0], points[:, 1]
+        # the cell of (c·x + s·y − origin) / cell, rounded: scaled once, not per point
+        c, s, offset = c / cell, s / cell, 0.5 - origins / cell
+        i = np.floor(c * x + s * y + offset[:, 0:1]).astype(np.intp)
+        j = np.floor(c * y - s * x + offset[:, 1:2]).astype(np.intp)
+        # one unsigned comparison a side: a negative index is a huge one
+        rows, columns = sizes[:, 0:1].astype(np.uintp), sizes[:, 1:2].astype(np.uintp)
+        keep = (i.astype(np.uintp) < rows) & (j.astype(np.uintp) < columns)
+        flat = (np.arange(shape[0])[:, None] * shape[1] + i) * shape[2] + j
+        grid[flat[keep]] = 1.0
+    return grid.reshape(shape)
 
 
 #: A cluster whose cells cover less than this fraction of ``min_area`` of the footprint is not
@@ -204,6 +300,9 @@ HOPELESS = 0.5
 
 #: How many distinct first placements a cluster of several objects tries.
 ALTERNATIVES = 3
+#: A sequence of placements each covering at least this fraction of its footprint's area that
+#: leaves too few points for another explains the cluster: no further first placement is tried.
+COMPLETE = 0.85
 #: First placements closer than this in position [m] and yaw [rad] are the same one.
 DISTINCT = (0.015, math.radians(12.0))
 
@@ -229,20 +328,27 @@ def search(
     area = occupied(top, cell)[0].sum() * cell * cell
     if _hopeless(model, area, config):
         return []
-    seen = top if above is None or len(above) == 0 else np.concatenate([top, above])
-    firsts = placements(model, top, free, cell, config, seen)
+    others = top[:0] if above is None else above
+    firsts = placements(model, top, free, cell, config, others)
     firsts = [c for c in firsts if c.coverage >= config.min_coverage]
     if not firsts:
         return []
     if area <= SINGLE_AREA * model.footprint_area:
-        return _greedy(model, top, free, cell, config, firsts[0], seen)
+        return _greedy(model, top, free, cell, config, firsts[0], others)[0]
     distinct: list[Candidate] = []
     for c in firsts:
         if all(not _same(model, c.placement, d.placement) for d in distinct):
             distinct.append(c)
         if len(distinct) == ALTERNATIVES:
             break
-    runs = [_greedy(model, top, free, cell, config, first, seen) for first in distinct]
+    runs = []
+    for first in distinct:
+        run, spent = _greedy(model, top, free, cell, config, first, others)
+        runs.append(run)
+        # every point taken by placements that each cover nearly all their footprint: no
+        # other first placement explains the cluster better
+        if spent and all(c.area >= COMPLETE for c in run):
+            break
     return max(runs, key=lambda run: sum(c.area for c in run))
 
 
@@ -265,21 +371,28 @@ def _greedy(
     cell: float,
     config: MatchConfig,
     first: Candidate,
-    seen: Array,
-) -> list[Candidate]:
+    others: Array,
+) -> tuple[list[Candidate], bool]:
     """``first``, then greedily the best placement over the points no placement covers yet
-    (``seen``: every cell visible at the top face's height, see :func:`placements`)."""
+    (``others``: what else is visible at the top face's height, see :func:`placements`; the
+    points the placements took are too); and whether the points left are too few for another
+    placement."""
     found: list[Candidate] = []
     remaining = top
+    taken = [others]
     candidate: Candidate | None = first
     while candidate is not None and candidate.coverage >= config.min_coverage:
         found.append(candidate)
         xyh = np.column_stack([remaining, np.full(len(remaining), model.height)])
         local = model.local(xyh, candidate.placement)
-        remaining = remaining[~model.inside_footprint(local, config.border)]
-        if len(found) >= config.max_objects or len(remaining) == 0:
+        under = model.inside_footprint(local, config.border)
+        taken.append(remaining[under])
+        remaining = remaining[~under]
+        if len(remaining) == 0:
+            return found, True
+        if len(found) >= config.max_objects:
             break
         if _hopeless(model, occupied(remaining, cell)[0].sum() * cell * cell, config):
-            break
-        candidate = best_placement(model, remaining, free, cell, config, seen)
-    return found
+            return found, True
+        candidate = best_placement(model, remaining, free, cell, config, np.concatenate(taken))
+    return found, False

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from objectgrabber import transforms as tf
+from objectgrabber.depth_cloud import depth_array
 from objectgrabber.sdk import ObjectFinder, connect
 from objectgrabber.sdk.gripper import GripperClient
 from objectgrabber.sdk.sim import SimClient
@@ -300,11 +301,35 @@ def _robot_points_seen(bus: Bus, fleet: str) -> int:
     return finder.robot_points
 
 
+def _top_hidden_share(bus: Bus, fleet: str, block: Pose) -> float:
+    """The share of the block's top face that something nearer the camera (the arm) hides in
+    the camera's image now: top-face points projected into the image, against the depth there."""
+    client = ObjectFinder(bus.session, fleet)
+    info, image = client.camera_info(), client.depth_image()
+    depth = depth_array(image, info).astype(float) * info.depth_scale
+    to_camera = np.linalg.inv(tf.from_pose(info.pose.pose))
+    along, across = np.meshgrid(
+        np.linspace(-0.45, 0.45, 40) * BLOCK_SIZE[0], np.linspace(-0.4, 0.4, 5) * BLOCK_SIZE[1]
+    )
+    top = np.stack(
+        [along.ravel(), across.ravel(), np.full(along.size, BLOCK_SIZE[2] / 2), np.ones(along.size)]
+    )
+    q = to_camera @ tf.from_pose(block) @ top  # camera frame: z along the optical axis
+    u = np.round(info.fx * q[0] / q[2] + info.cx).astype(int)
+    v = np.round(info.fy * q[1] / q[2] + info.cy).astype(int)
+    inside = (u >= 0) & (u < info.width) & (v >= 0) & (v < info.height)
+    seen = depth[v[inside], u[inside]]
+    hidden = (seen > 0) & (seen < q[2][inside] - 0.01)
+    return float(hidden.mean()) if inside.any() else 0.0
+
+
 def test_the_arm_reaching_down_near_a_block(fleet: tuple[Bus, str]) -> None:
     """The gripper 3 cm over a block and then 9 cm beside it, both in the camera's view: the
     finder reports exactly the block, within the single-block goals (2 mm, 1°); the arm's
     points do reach the segmentation and the self-filter removes them (so without it this
-    scene is not the single block's)."""
+    scene is not the single block's). Over the block, the arm hides part of its top face from
+    the camera (the scene "partly occluded by the arm": at its waiting pose neither arm is in
+    the camera's line of sight to the table)."""
     bus, name = fleet
     sim = SimClient(bus.session, name)
     spawn(bus, name, "toy_block", "box", 0.62, -0.28, 0.4)
@@ -331,6 +356,9 @@ def test_the_arm_reaching_down_near_a_block(fleet: tuple[Bus, str]) -> None:
             assert distance <= 0.002 and yaw_error <= 1.0, (offset, lift, distance, yaw_error)
             removed = _robot_points_seen(bus, name)
             assert removed > 300, removed  # the arm's points were in the segmentation
+            if lift > 0:  # over the block, the arm hides part of its top from the camera
+                hidden = _top_hidden_share(bus, name, truth)  # UR10 ~0.53, Baxter ~0.05
+                assert 0.03 < hidden < 0.9, hidden
     finally:
         move_joints(bus.session, name, current, start, 2.0)
 

@@ -94,7 +94,10 @@ class TimedTrajectory:
         every physics step at once, so a step only looks its setpoint up."""
         steps = int(np.ceil(min(self.duration, span) / dt)) + 1
         t = np.arange(steps) * dt
-        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coefficients) - 1)
+        # (np.minimum / np.maximum rather than np.clip, whose integer path looks the dtype's
+        # limits up on every call: a third of an acceptance's CPU)
+        k = np.searchsorted(self.times, t, side="right") - 1
+        k = np.minimum(np.maximum(k, 0), len(self.coefficients) - 1)
         tau = t - self.times[k]
         c = self.coefficients[k]  # steps × joints × order
         powers = tau[:, None] ** self._exponents  # (once: the velocities use the lower ones)

@@ -149,7 +149,12 @@ class TrajectoryExecution:
             self._grid_v[0].tolist(),
         )
         self._error: list[float] = [0.0] * len(trajectory.indices)
-        self._progress = 0.0
+        #: The progress once it no longer follows the clock (cancel, abort, success; None
+        #: before: :meth:`feedback` computes it from the time, no step writes it).
+        self._progress: float | None = None
+        #: Steps below this take :meth:`advance`'s short path (executing on the grid); 0 once
+        #: canceling or done.
+        self._fast_steps = self._grid_len
         self._stop: StopProfile | None = None
         self._stop_elapsed = 0.0
         self._cancel_requested = False
@@ -181,8 +186,16 @@ class TrajectoryExecution:
     def feedback(self) -> FollowJointTrajectoryFeedback:
         """Progress (0–1), time since start [s] and tracking error per joint [rad]."""
         return FollowJointTrajectoryFeedback(
-            progress=self._progress, time=self._elapsed, error=[float(e) for e in self._error]
+            progress=self._progress_now(),
+            time=self._elapsed,
+            error=[float(e) for e in self._error],
         )
+
+    def _progress_now(self) -> float:
+        """The fraction of the trajectory's time elapsed (0–1), or where it stopped."""
+        if self._progress is not None:
+            return self._progress
+        return min(self._elapsed / self._duration, 1.0) if self._duration > 0 else 1.0
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until done or ``timeout`` [s, wall clock]; True when done."""
@@ -193,6 +206,7 @@ class TrajectoryExecution:
         """Begin a smooth stop at the next step (no effect once done)."""
         if not self.done:
             self._cancel_requested = True
+            self._fast_steps = 0
 
     def abort(
         self,
@@ -215,22 +229,43 @@ class TrajectoryExecution:
         every physics step: plain floats, no numpy for a handful of joints (the same IEEE
         arithmetic, a fifth of the time).
         """
+        step = self._step
+        if step < self._fast_steps and self._elapsed <= self._duration:
+            # The short path (almost every step): executing, the setpoint on the grid.
+            row = step - self._rows_from
+            rows_q = self._rows_q
+            desired = (
+                (rows_q[row], self._rows_v[row]) if row < len(rows_q) else self._grid_row(step)
+            )
+            if step % self._check_every == 0:
+                q = measure() if self.all_joints else self._measured(measure)
+                self._error = error = list(map(sub, desired[0], q))
+                if max(map(abs, error)) > self._path_tolerance:
+                    self.abort(self._joint_message("path tolerance violated", _worst(error)), q)
+                    return self._setpoint
+            self._setpoint = desired
+            self._elapsed += self._dt
+            self._step = step + 1
+            return desired
+        return self._advance_slow(measure)
+
+    def _advance_slow(
+        self, measure: Callable[[], Sequence[float]]
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`advance` off the short path: done, canceling, past the grid or the last
+        point."""
         if self._finished:
             return self._setpoint
         if self._cancel_requested:
             if self._stop is None:
+                self._progress = self._progress_now()
                 self._status = GoalStatus.CANCELING
                 now_q, now_v = self.trajectory.sample(self._elapsed)
                 self._stop = StopProfile(now_q, now_v, self._accel, self._jerk)
             return self._advance_stop(self._measured(measure))
         step = self._step
         if step < self._grid_len:
-            row = step - self._rows_from
-            if row >= len(self._rows_q):
-                self._rows_from, row = step, 0
-                self._rows_q = self._grid_q[step : step + ROWS].tolist()
-                self._rows_v = self._grid_v[step : step + ROWS].tolist()
-            desired = (self._rows_q[row], self._rows_v[row])
+            desired = self._grid_row(step)
         else:  # past the grid: a long trajectory's later part, or after the end
             dq, dv = self.trajectory.sample(self._elapsed)
             desired = (dq.tolist(), dv.tolist())
@@ -242,7 +277,6 @@ class TrajectoryExecution:
                 if max(map(abs, error)) > self._path_tolerance:
                     self.abort(self._joint_message("path tolerance violated", _worst(error)), q)
                     return self._setpoint
-            self._progress = min(elapsed / self._duration, 1.0) if self._duration > 0 else 1.0
         else:  # after the last point: the goal check, every step
             q = self._measured(measure)
             self._error = error = list(map(sub, desired[0], q))
@@ -269,6 +303,16 @@ class TrajectoryExecution:
         self._elapsed = elapsed + self._dt
         self._step = step + 1
         return self._setpoint
+
+    def _grid_row(self, step: int) -> tuple[list[float], list[float]]:
+        """The setpoint of ``step`` (< the grid's length) from the grid's rows as plain lists,
+        turning the next :data:`ROWS` rows into lists when ``step`` is past those at hand."""
+        row = step - self._rows_from
+        if row >= len(self._rows_q):
+            self._rows_from, row = step, 0
+            self._rows_q = self._grid_q[step : step + ROWS].tolist()
+            self._rows_v = self._grid_v[step : step + ROWS].tolist()
+        return self._rows_q[row], self._rows_v[row]
 
     def _measured(self, measure: Callable[[], Sequence[float]]) -> Sequence[float]:
         """The trajectory joints' measured positions [rad] now."""
@@ -302,9 +346,9 @@ class TrajectoryExecution:
         )
 
     def _finish(self, status: GoalStatus, code: int, message: str) -> None:
+        self._progress = 1.0 if status == GoalStatus.SUCCEEDED else self._progress_now()
+        self._fast_steps = 0
         self._status = status
-        if status == GoalStatus.SUCCEEDED:
-            self._progress = 1.0
         self._result = FollowJointTrajectoryResult(error_code=code, message=message)
         self._finished = True
         self._done.set()

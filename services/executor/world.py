@@ -165,6 +165,8 @@ class SimWorld:
         self.robot = RobotBody(c, self.spec, urdf)
         self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
         self._arm_range = range(len(self.robot.arm_joints))
+        #: :meth:`_arm_positions` bound once (the trajectory's advance gets it every step).
+        self._measure_arm = self._arm_positions
         if self.spec.render.link_color is not None:
             render.colour_plain_links(
                 c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
@@ -219,14 +221,18 @@ class SimWorld:
 
         A query waiting for the lock gets it between two steps (:meth:`FairLock.hand_over`);
         ``between`` is called after each step, with the lock held (queued queries, say)."""
-        with self.lock:
-            for i in range(n):
-                if i:
-                    self.lock.hand_over()
-                self._step_once()
+        lock, step_once = self.lock, self._step_once  # (bound once a chunk, not per step)
+        with lock:
+            step_once()
+            if between is not None:
+                between()
+            for _ in range(n - 1):
+                if lock.waiting:
+                    lock.hand_over()
+                step_once()
                 if between is not None:
                     between()
-        return self.sim_time
+        return self._steps * self.dt
 
     def step_until(self, done: Callable[[], bool], max_time: float) -> bool:
         """Step until ``done()`` or ``max_time`` [s, simulated] has passed; True when done."""
@@ -268,7 +274,7 @@ class SimWorld:
     def _step_once(self) -> None:
         execution = self._execution
         if execution is not None and not execution.done:
-            q, v = execution.advance(self._arm_positions)
+            q, v = execution.advance(self._measure_arm)
             if execution.all_joints:
                 self._q_cmd, self._v_cmd = q, v
             else:  # the other joints hold their last command, at rest

@@ -111,8 +111,10 @@ class SimLoop:
         min_wall = 1.0 / MAX_STATE_RATE
         resting = False
         seen = self.world.revision
-        changed = self.world.changed
+        world = self.world
+        changed = world.changed
         between = self.between_steps
+        run_pending, step, busy = between.run_pending, world.step, world.busy  # (bound once)
         try:
             while not self._stop.is_set():
                 flat_out = not math.isfinite(paced_rate)  # (never at rest)
@@ -141,7 +143,7 @@ class SimLoop:
                     resting, seen, last_busy = False, revision, now_sim
                     last_state_sim = last_state_wall = -math.inf
                 chunk = CHUNK_MAX if flat_out else CHUNK_PACED
-                now_sim = self.world.step(chunk, between.run_pending)
+                now_sim = step(chunk, run_pending)
                 self.steps += chunk  # physics steps taken (coasting takes none)
                 now_wall = time.monotonic()
                 if now_sim - last_state_sim >= STATE_PERIOD - 1e-9 and (
@@ -152,8 +154,8 @@ class SimLoop:
                 if now_wall - last_slow_wall >= 1.0 / 30.0:
                     self._publish_slow()
                     last_slow_wall = now_wall
-                revision = self.world.revision
-                if revision != seen or self.world.busy():
+                revision = world.revision
+                if revision != seen or busy():
                     last_busy, seen = now_sim, revision
                 resting = now_sim - last_busy > IDLE_AFTER
                 rate = self.rate

@@ -67,8 +67,9 @@ class TimedTrajectory:
         self.coefficients = _coefficients(times, positions, velocities, accelerations)
         order = self.coefficients.shape[2]
         self._knots = times.tolist()  # bisect on a list: faster than numpy for one value
-        self._exponents = np.arange(order)
-        self._derivative_factors = np.arange(1, order)
+        # (floats: the same pow() calls as with integers, without casting them on every call)
+        self._exponents = np.arange(order, dtype=float)
+        self._derivative_factors = np.arange(1, order, dtype=float)
 
     @property
     def duration(self) -> float:

@@ -275,18 +275,18 @@ class SimWorld:
         execution = self._execution
         if execution is not None and not execution.done:
             q, v = execution.advance(self._measure_arm)
-            if execution.all_joints:
-                self._q_cmd, self._v_cmd = q, v
-            else:  # the other joints hold their last command, at rest
+            if not execution.all_joints:  # the other joints hold their last command, at rest
                 q_cmd, v_cmd = list(self._q_cmd), [0.0] * len(self._v_cmd)
                 for i, qi, vi in zip(execution.trajectory.indices.tolist(), q, v, strict=True):
                     q_cmd[i], v_cmd[i] = qi, vi
-                self._q_cmd, self._v_cmd = q_cmd, v_cmd
-            self.robot.command_arm(self._q_cmd, self._v_cmd)
+                q, v = q_cmd, v_cmd
+            self._q_cmd, self._v_cmd = q, v
+            self.robot.command_arm(q, v)
         self.client.stepSimulation()
         self._steps += 1
-        if self.vacuum is not None and self.vacuum.enabled and not self.vacuum.holding:
-            self.vacuum.update(self._movable())
+        vacuum = self.vacuum
+        if vacuum is not None and vacuum.enabled and not vacuum.holding:
+            vacuum.update(self._movable())
         if self.fingers is not None:
             self.fingers.update(self.dt, self._joint_states()[len(self.robot.arm_joints) :])
 
@@ -308,6 +308,9 @@ class SimWorld:
     def busy(self, speed: float = 1e-3) -> bool:
         """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than
         ``speed`` [m/s or rad/s]."""
+        execution = self._execution  # (one read, no lock: a running trajectory is busy, and
+        if execution is not None and not execution.done:  # the stepper asks once a chunk)
+            return True
         with self.lock:
             if self._execution is not None and not self._execution.done:
                 return True

@@ -25,6 +25,9 @@ class FairLock:
         self._owner: int | None = None
         self._depth = 0
         self._waiters: deque[tuple[int, threading.Lock]] = deque()
+        #: The threads waiting now, oldest first (read only: true while any waits; a holder
+        #: working in short steps tests it before :meth:`hand_over`, with no call).
+        self.waiters = self._waiters
 
     def acquire(self) -> bool:
         """Take the lock (again, if this thread holds it), waiting behind earlier waiters."""

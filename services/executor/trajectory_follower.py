@@ -132,6 +132,7 @@ class TrajectoryExecution:
         self._rows_from = 0
         self._rows_q: list[list[float]] = []
         self._rows_v: list[list[float]] = []
+        self._rows_end = 0  # (the step after the rows at hand)
         #: Whether the trajectory drives every arm joint in arm order (the usual case: its
         #: setpoints are then the arm's commands as they are).
         self._index_list = trajectory.indices.tolist()
@@ -232,10 +233,10 @@ class TrajectoryExecution:
         step = self._step
         if step < self._fast_steps and self._elapsed <= self._duration:
             # The short path (almost every step): executing, the setpoint on the grid.
-            row = step - self._rows_from
-            rows_q = self._rows_q
             desired = (
-                (rows_q[row], self._rows_v[row]) if row < len(rows_q) else self._grid_row(step)
+                (self._rows_q[step - self._rows_from], self._rows_v[step - self._rows_from])
+                if step < self._rows_end
+                else self._grid_row(step)
             )
             if step % self._check_every == 0:
                 q = measure() if self.all_joints else self._measured(measure)
@@ -312,6 +313,7 @@ class TrajectoryExecution:
             self._rows_from, row = step, 0
             self._rows_q = self._grid_q[step : step + ROWS].tolist()
             self._rows_v = self._grid_v[step : step + ROWS].tolist()
+            self._rows_end = step + len(self._rows_q)
         return self._rows_q[row], self._rows_v[row]
 
     def _measured(self, measure: Callable[[], Sequence[float]]) -> Sequence[float]:

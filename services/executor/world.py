@@ -223,13 +223,31 @@ class SimWorld:
         ``between`` is called after each step, with the lock held (queued queries, say)."""
         lock, step_once = self.lock, self._step_once  # (bound once a chunk, not per step)
         with lock:
-            step_once()
-            if between is not None:
-                between()
-            for _ in range(n - 1):
-                if lock.waiting:
+            # The usual step inline (a trajectory of every arm joint, no gripper to update):
+            # the same calls as _step_once, with no method lookups per step.
+            command, physics, measure = (
+                self.robot.command_arm,
+                self.client.stepSimulation,
+                (self._measure_arm),
+            )
+            waiters = lock.waiters
+            for k in range(n):
+                if k and waiters:
                     lock.hand_over()
-                step_once()
+                execution, vacuum = self._execution, self.vacuum
+                if (
+                    execution is not None
+                    and execution.all_joints
+                    and not execution.done
+                    and self.fingers is None
+                    and (vacuum is None or not vacuum.enabled or vacuum.holding)
+                ):
+                    self._q_cmd, self._v_cmd = q, v = execution.advance(measure)
+                    command(q, v)
+                    physics()
+                    self._steps += 1
+                else:
+                    step_once()
                 if between is not None:
                     between()
         return self._steps * self.dt

@@ -155,6 +155,9 @@ def profile_robot(robot: str, duration: float = 5.0) -> list[tuple[str, float, f
             ("getJointStates", "getJointStates (tracking check, fingers)"),
         ):
             setattr(c, name, spans.wrap(label, getattr(c, name)))
+        world._get_joint_states = spans.wrap(  # (the world's own read, straight to PyBullet)
+            "getJointStates (tracking check, fingers)", world._get_joint_states
+        )
         world.robot.command_arm = spans.wrap(  # type: ignore[method-assign]
             "setJointMotorControlArray (arm command)", world.robot.command_arm
         )

@@ -98,6 +98,12 @@ def _caching_client_type() -> type:
                 self.__dict__[name] = attribute  # found without __getattr__ from now on
             return attribute
 
+        @property
+        def client_id(self) -> int:
+            """PyBullet's id of this client (for calls straight to the module: no bound
+            function's keyword merge, ~0.7 µs a call for the per-step joint read)."""
+            return int(self._client)
+
     return CachingBulletClient
 
 

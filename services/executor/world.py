@@ -165,6 +165,10 @@ class SimWorld:
         self.robot = RobotBody(c, self.spec, urdf)
         self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
         self._arm_range = range(len(self.robot.arm_joints))
+        #: PyBullet's joint read with this world's client as a positional argument (the
+        #: tracking check's read: 3.1 instead of 3.8 µs through the bound client function).
+        self._get_joint_states: Callable[..., Any] = pybullet().getJointStates
+        self._client_id: int = self.client.client_id
         #: :meth:`_arm_positions` bound once (the trajectory's advance gets it every step).
         self._measure_arm = self._arm_positions
         if self.spec.render.link_color is not None:
@@ -314,7 +318,9 @@ class SimWorld:
         outside (which counts in :attr:`revision`) moves a joint."""
         now = (self._steps, self._revision)
         if self._states_at != now:
-            self._states = self.client.getJointStates(self.robot.body, self._read_joints)
+            self._states = self._get_joint_states(
+                self.robot.body, self._read_joints, self._client_id
+            )
             self._states_at = now
         return self._states
 

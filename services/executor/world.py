@@ -227,13 +227,10 @@ class SimWorld:
         ``between`` is called after each step, with the lock held (queued queries, say)."""
         lock, step_once = self.lock, self._step_once  # (bound once a chunk, not per step)
         with lock:
-            # The usual step inline (a trajectory of every arm joint, no gripper to update):
-            # the same calls as _step_once, with no method lookups per step.
-            command, physics, measure = (
-                self.robot.command_arm,
-                self.client.stepSimulation,
-                (self._measure_arm),
-            )
+            # The usual step inline (a trajectory of every arm joint, no vacuum looking for a
+            # model): the same calls as _step_once, with no method lookups per step.
+            command, physics = self.robot.command_arm, self.client.stepSimulation
+            measure, fingers, arm = self._measure_arm, self.fingers, len(self.robot.arm_joints)
             waiters = lock.waiters
             for k in range(n):
                 if k and waiters:
@@ -243,13 +240,14 @@ class SimWorld:
                     execution is not None
                     and execution.all_joints
                     and not execution.done
-                    and self.fingers is None
                     and (vacuum is None or not vacuum.enabled or vacuum.holding)
                 ):
                     self._q_cmd, self._v_cmd = q, v = execution.advance(measure)
                     command(q, v)
                     physics()
                     self._steps += 1
+                    if fingers is not None:
+                        fingers.update(self.dt, self._joint_states()[arm:])
                 else:
                     step_once()
                 if between is not None:

@@ -134,3 +134,37 @@ def test_a_path_violation_is_noticed_within_the_tracking_latency(rate: float) ->
         assert blocked_at <= noticed and (noticed - blocked_at) * dt <= TRACKING_LATENCY
         assert reads == noticed // check_every + 1  # the joints read on the checked steps only
         assert execution.advance(lambda: [0.0, 0.0])[0][1] == 0.5  # holds where it stopped
+
+
+def test_progress_follows_the_time_and_stays_where_a_cancel_began() -> None:
+    """Feedback's progress is the elapsed time over the duration (no step writes it), 1 on
+    success, and frozen where a cancel began (it never goes back or on while stopping)."""
+    dt = 1.0 / 240.0
+    trajectory = _points((0.0, (0.0, 0.0), (), ()), (1.0, (0.2, -0.2), (), ()))
+    accel = np.array([5.0, 5.0])
+
+    def follow() -> TrajectoryExecution:
+        timed = validate_trajectory(trajectory, LIMITS, np.zeros(2))
+        return TrajectoryExecution(timed, accel, Tolerances(), dt, 0.0)
+
+    done = follow()
+    last = [[0.0, 0.0]]  # an arm that tracks exactly: measured = the setpoint handed out last
+    seen: list[float] = []
+    while not done.done and len(seen) < 1000:
+        last[0] = done.advance(lambda: last[0])[0]
+        feedback = done.feedback()
+        assert feedback.progress == pytest.approx(min(feedback.time / 1.0, 1.0), abs=1e-12)
+        seen.append(feedback.progress)
+    assert done.status == GoalStatus.SUCCEEDED and done.feedback().progress == 1.0
+    assert seen == sorted(seen) and len(seen) > 240
+
+    canceled = follow()
+    for _ in range(120):
+        canceled.advance(lambda: [0.0, 0.0])
+    at_cancel = canceled.feedback().progress
+    assert at_cancel == pytest.approx(0.5)
+    canceled.request_cancel()
+    while not canceled.done:
+        canceled.advance(lambda: [0.0, 0.0])
+        assert canceled.feedback().progress == at_cancel
+    assert canceled.status == GoalStatus.CANCELED

@@ -204,7 +204,9 @@ def _check_speed(
         return
     limit: FloatArray = limits.velocity[np.asarray(indices, dtype=np.intp)]
     allowed = limit * VELOCITY_SLACK
-    if velocities is not None:
+    # (each search for the worst joint runs only when some joint is beyond its limit: the
+    # answer is the same, the usual trajectory pays one comparison)
+    if velocities is not None and bool((np.abs(velocities) > allowed).any()):
         i, j = (
             int(k)
             for k in np.unravel_index(np.argmax(np.abs(velocities) / allowed), velocities.shape)
@@ -219,6 +221,8 @@ def _check_speed(
     step = np.abs(np.diff(positions, axis=0))
     dt = np.diff(times)
     speed = step / dt[:, None]
+    if not bool((speed > allowed).any()):
+        return
     i, j = (int(k) for k in np.unravel_index(np.argmax(speed / allowed), speed.shape))
     if speed[i, j] > allowed[j]:
         raise InvalidTrajectoryError(

@@ -67,8 +67,9 @@ class TimedTrajectory:
         self.coefficients = _coefficients(times, positions, velocities, accelerations)
         order = self.coefficients.shape[2]
         self._knots = times.tolist()  # bisect on a list: faster than numpy for one value
-        self._exponents = np.arange(order)
-        self._derivative_factors = np.arange(1, order)
+        # (floats: the same pow() calls as with integers, without casting them on every call)
+        self._exponents = np.arange(order, dtype=float)
+        self._derivative_factors = np.arange(1, order, dtype=float)
 
     @property
     def duration(self) -> float:
@@ -94,7 +95,10 @@ class TimedTrajectory:
         every physics step at once, so a step only looks its setpoint up."""
         steps = int(np.ceil(min(self.duration, span) / dt)) + 1
         t = np.arange(steps) * dt
-        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coefficients) - 1)
+        # (np.minimum / np.maximum rather than np.clip, whose integer path looks the dtype's
+        # limits up on every call: a third of an acceptance's CPU)
+        k = np.searchsorted(self.times, t, side="right") - 1
+        k = np.minimum(np.maximum(k, 0), len(self.coefficients) - 1)
         tau = t - self.times[k]
         c = self.coefficients[k]  # steps × joints × order
         powers = tau[:, None] ** self._exponents  # (once: the velocities use the lower ones)
@@ -200,7 +204,9 @@ def _check_speed(
         return
     limit: FloatArray = limits.velocity[np.asarray(indices, dtype=np.intp)]
     allowed = limit * VELOCITY_SLACK
-    if velocities is not None:
+    # (each search for the worst joint runs only when some joint is beyond its limit: the
+    # answer is the same, the usual trajectory pays one comparison)
+    if velocities is not None and bool((np.abs(velocities) > allowed).any()):
         i, j = (
             int(k)
             for k in np.unravel_index(np.argmax(np.abs(velocities) / allowed), velocities.shape)
@@ -215,6 +221,8 @@ def _check_speed(
     step = np.abs(np.diff(positions, axis=0))
     dt = np.diff(times)
     speed = step / dt[:, None]
+    if not bool((speed > allowed).any()):
+        return
     i, j = (int(k) for k in np.unravel_index(np.argmax(speed / allowed), speed.shape))
     if speed[i, j] > allowed[j]:
         raise InvalidTrajectoryError(

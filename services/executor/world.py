@@ -165,6 +165,12 @@ class SimWorld:
         self.robot = RobotBody(c, self.spec, urdf)
         self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
         self._arm_range = range(len(self.robot.arm_joints))
+        #: PyBullet's joint read with this world's client as a positional argument (the
+        #: tracking check's read: 3.1 instead of 3.8 µs through the bound client function).
+        self._get_joint_states: Callable[..., Any] = pybullet().getJointStates
+        self._client_id: int = self.client.client_id
+        #: :meth:`_arm_positions` bound once (the trajectory's advance gets it every step).
+        self._measure_arm = self._arm_positions
         if self.spec.render.link_color is not None:
             render.colour_plain_links(
                 c, self.robot.body, self.robot.link_index, urdf, self.spec.render.link_color
@@ -219,14 +225,34 @@ class SimWorld:
 
         A query waiting for the lock gets it between two steps (:meth:`FairLock.hand_over`);
         ``between`` is called after each step, with the lock held (queued queries, say)."""
-        with self.lock:
-            for i in range(n):
-                if i:
-                    self.lock.hand_over()
-                self._step_once()
+        lock, step_once = self.lock, self._step_once  # (bound once a chunk, not per step)
+        with lock:
+            # The usual step inline (a trajectory of every arm joint, no vacuum looking for a
+            # model): the same calls as _step_once, with no method lookups per step.
+            command, physics = self.robot.command_arm, self.client.stepSimulation
+            measure, fingers, arm = self._measure_arm, self.fingers, len(self.robot.arm_joints)
+            waiters = lock.waiters
+            for k in range(n):
+                if k and waiters:
+                    lock.hand_over()
+                execution, vacuum = self._execution, self.vacuum
+                if (
+                    execution is not None
+                    and execution.all_joints
+                    and not execution.done
+                    and (vacuum is None or not vacuum.enabled or vacuum.holding)
+                ):
+                    self._q_cmd, self._v_cmd = q, v = execution.advance(measure)
+                    command(q, v)
+                    physics()
+                    self._steps += 1
+                    if fingers is not None:
+                        fingers.update(self.dt, self._joint_states()[arm:])
+                else:
+                    step_once()
                 if between is not None:
                     between()
-        return self.sim_time
+        return self._steps * self.dt
 
     def step_until(self, done: Callable[[], bool], max_time: float) -> bool:
         """Step until ``done()`` or ``max_time`` [s, simulated] has passed; True when done."""
@@ -268,19 +294,19 @@ class SimWorld:
     def _step_once(self) -> None:
         execution = self._execution
         if execution is not None and not execution.done:
-            q, v = execution.advance(self._arm_positions)
-            if execution.all_joints:
-                self._q_cmd, self._v_cmd = q, v
-            else:  # the other joints hold their last command, at rest
+            q, v = execution.advance(self._measure_arm)
+            if not execution.all_joints:  # the other joints hold their last command, at rest
                 q_cmd, v_cmd = list(self._q_cmd), [0.0] * len(self._v_cmd)
                 for i, qi, vi in zip(execution.trajectory.indices.tolist(), q, v, strict=True):
                     q_cmd[i], v_cmd[i] = qi, vi
-                self._q_cmd, self._v_cmd = q_cmd, v_cmd
-            self.robot.command_arm(self._q_cmd, self._v_cmd)
+                q, v = q_cmd, v_cmd
+            self._q_cmd, self._v_cmd = q, v
+            self.robot.command_arm(q, v)
         self.client.stepSimulation()
         self._steps += 1
-        if self.vacuum is not None and self.vacuum.enabled and not self.vacuum.holding:
-            self.vacuum.update(self._movable())
+        vacuum = self.vacuum
+        if vacuum is not None and vacuum.enabled and not vacuum.holding:
+            vacuum.update(self._movable())
         if self.fingers is not None:
             self.fingers.update(self.dt, self._joint_states()[len(self.robot.arm_joints) :])
 
@@ -290,7 +316,9 @@ class SimWorld:
         outside (which counts in :attr:`revision`) moves a joint."""
         now = (self._steps, self._revision)
         if self._states_at != now:
-            self._states = self.client.getJointStates(self.robot.body, self._read_joints)
+            self._states = self._get_joint_states(
+                self.robot.body, self._read_joints, self._client_id
+            )
             self._states_at = now
         return self._states
 
@@ -302,6 +330,9 @@ class SimWorld:
     def busy(self, speed: float = 1e-3) -> bool:
         """Whether anything moves: a trajectory, the fingers, an arm joint or a model faster than
         ``speed`` [m/s or rad/s]."""
+        execution = self._execution  # (one read, no lock: a running trajectory is busy, and
+        if execution is not None and not execution.done:  # the stepper asks once a chunk)
+            return True
         with self.lock:
             if self._execution is not None and not self._execution.done:
                 return True

@@ -61,6 +61,8 @@ class Goal:
         sign = "≤" if self.at_most else "≥"
         unit = f" {self.unit}" if self.unit else ""
         bounds = set(self.bound.values())
+        if bounds == {0.0} and self.at_most:
+            return "none"
         if len(bounds) == 1 and len(self.bound) == len(ROBOTS):
             return f"{sign} {bounds.pop():g}{unit}"
         parts = [f"{robot} {sign} {bound:g}" for robot, bound in self.bound.items()]

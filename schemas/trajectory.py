@@ -30,10 +30,14 @@ class FollowJointTrajectoryGoal(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class FollowJointTrajectoryResult(msgspec.Struct):
-    """Result with control_msgs' ``error_code`` (see :class:`schemas.codes.TrajectoryError`)."""
+    """Result with control_msgs' ``error_code`` (see :class:`schemas.codes.TrajectoryError`);
+    ``stamp``: the simulated time [s] of the state at the end, published on joint_states
+    before this result was sent (a joint_states message stamped at or after it shows the
+    arm where the trajectory left it; 0: not executed)."""
 
     error_code: int
     message: str = ""
+    stamp: float = 0.0
 
 
 class FollowJointTrajectoryFeedback(msgspec.Struct):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -10,6 +11,7 @@ from conftest import Bus, joint_states, joints_after, latest_joints, run_cli, wa
 
 from objectgrabber.bus.action import ActionClient
 from objectgrabber.bus.errors import GoalRejectedError, ServiceError
+from objectgrabber.bus.subscriber import LatestSubscriber
 from objectgrabber.sdk.sim import HardwareClient, SimClient
 from robots.spec import load_robot
 from schemas.codes import GoalStatus, TrajectoryError
@@ -18,6 +20,7 @@ from schemas.sim import SpawnModel
 from schemas.trajectory import (
     FollowJointTrajectoryFeedback,
     FollowJointTrajectoryResult,
+    JointState,
 )
 
 pytestmark = pytest.mark.slow
@@ -89,6 +92,37 @@ def test_trajectory_executes_and_final_joints_match(fleet: tuple[Bus, str]) -> N
     finally:
         joints.close()
     assert end == pytest.approx([q - 0.2 for q in start], abs=0.01)
+
+
+def test_a_result_names_the_state_at_the_trajectorys_end(fleet: tuple[Bus, str]) -> None:
+    """A result's ``stamp`` names the joint state at the end, published before the result:
+    whoever reads the arm after a result (cart_move's result and tool pose, a client's next
+    plan) waits for a state that new and finds the arm where the trajectory left it. At
+    ``--rate max`` the periodic publication (at most 250 a second) lags many physics steps
+    behind the simulation: the newest state as a result arrives may be from before the end."""
+    bus, name = fleet
+    SimClient(bus.session, name).reset()
+    n = len(load_robot(name).arm.joints)
+    start = latest_joints(bus, name).position[:n]
+    latest = LatestSubscriber(bus.session, f"grabber/{name}/joint_states", JointState)
+    try:
+        for delta in (-0.3, 0.3) * 3:
+            goal = trajectory(name, start, delta, 0.5)
+            final = goal["trajectory"]["points"][-1]["positions"]
+            outcome = client(bus, name).run(goal, None, 60)
+            assert outcome.status == GoalStatus.SUCCEEDED, outcome.result
+            stamp = outcome.result.stamp
+            assert stamp >= 0.5  # (the world was reset: the trajectory alone took 0.5 s)
+            state = latest.take()
+            deadline = time.monotonic() + 5.0
+            while (state is None or state.stamp < stamp) and time.monotonic() < deadline:
+                time.sleep(0.002)
+                state = latest.take()
+            assert state is not None and state.stamp >= stamp
+            assert state.position[:n] == pytest.approx(final, abs=0.01)  # the goal tolerance
+            start = final
+    finally:
+        latest.close()
 
 
 def test_cancel_stops_the_arm(fleet: tuple[Bus, str]) -> None:

@@ -69,6 +69,10 @@ CLOCK_RESTART = 1.0
 #: Longest wait for the executor to accept a trajectory [s, wall clock]; one that reaches it
 #: later is refused by the executor (nothing moves for a request we gave up on).
 FOLLOW_ACCEPT = 2.0
+#: Longest wait [s, wall clock] after an execution's result for the joint state it names (the
+#: executor publishes it before the result; a loaded machine's transport may drop a state
+#: sample, and the next comes within 0.1 s even at rest).
+END_STATE_WAIT = 0.5
 
 
 #: The scene's queries in flight: waits for their answers, the state at a tool pose (4×4).
@@ -598,6 +602,7 @@ class CartMoveServer:
             raise CommandFailed(CartReturn.PATH_NOT_VALID, f"executor: {exc}") from exc
         finally:
             stop.set()
+        self._wait_for_state(outcome.result.stamp)
         q_end, _ = self.current()
         pose = self._tool_stamped(q_end, "system_ref_frame")
         if timed_out:
@@ -635,6 +640,23 @@ class CartMoveServer:
             q_end.tolist(),
             pose,
         )
+
+    def _wait_for_state(self, stamp: float) -> None:
+        """Wait (at most :data:`END_STATE_WAIT`) for a joint state stamped ``stamp`` [s,
+        simulated] or later: the arm where an execution left it, so that the result's joints
+        and pose, and the next request's, are the end's, not a state from before it."""
+        deadline = time.monotonic() + END_STATE_WAIT
+        while self.sim_time < stamp:
+            if time.monotonic() > deadline:
+                log.warning(
+                    "no joint state at %.3f s within %.1f s of the execution's result (latest "
+                    "%.3f s): the result's joints may be older than the end",
+                    stamp,
+                    END_STATE_WAIT,
+                    self.sim_time,
+                )
+                return
+            time.sleep(0.002)
 
     def _watch(
         self, handle: GoalHandle[CartMoveGoal], started: float, bound: float, stop: threading.Event

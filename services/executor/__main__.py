@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import msgspec
+
 from compose.fleet import FleetSpec
 from objectgrabber.bus.action import GoalHandle
 from objectgrabber.bus.errors import ServiceError
@@ -91,8 +93,16 @@ def acknowledged(func: Callable[[Any], None]) -> Callable[[Any], Ok]:
     return wrapper
 
 
-def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> Any:
-    """Execute one trajectory: validate, start, report feedback, honour cancel."""
+def follow(
+    world: SimWorld,
+    handle: GoalHandle[FollowJointTrajectoryGoal],
+    publish_state: Callable[[], float],
+) -> Any:
+    """Execute one trajectory: validate, start, report feedback, honour cancel; at its end
+    publish the state before the result is replied (``publish_state``), so that a client
+    that reads the arm after the result finds the state at the end, never one from before:
+    the periodic publication may come a step later, or, at most 250 a second, many steps
+    later while a loaded machine's simulation catches up."""
     try:
         execution = world.follow_trajectory(handle.goal.trajectory)
     except InvalidTrajectoryError as exc:
@@ -112,7 +122,7 @@ def follow(world: SimWorld, handle: GoalHandle[FollowJointTrajectoryGoal]) -> An
     handle.publish_feedback(execution.feedback())
     result = execution.result
     assert result is not None
-    return result
+    return msgspec.structs.replace(result, stamp=publish_state())
 
 
 def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
@@ -123,10 +133,13 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     clock = node.publisher(keys.CLOCK, Clock)
     hw_state = node.publisher(keys.hw(keys.HW_STATE), HardwareState)
 
-    def publish_state() -> None:
+    def publish_state() -> float:
+        """joint_states and clock now; the state's stamp [s, simulated]."""
         with world.lock:  # a state published after a reset is never the older one
-            joint_states.put(world.joint_state())
-            clock.put(Clock(world.sim_time))
+            state = world.joint_state()
+            joint_states.put(state)
+            clock.put(Clock(state.stamp))
+            return state.stamp
 
     def reset() -> None:
         """Reset the world and publish its new state before the reply, so that a client's next
@@ -157,7 +170,7 @@ def setup(node: Node, fleet: FleetSpec, args: argparse.Namespace) -> None:
     node.action_server(
         keys.FOLLOW_JOINT_TRAJECTORY,
         FollowJointTrajectoryGoal,
-        lambda handle: follow(world, handle),
+        lambda handle: follow(world, handle, publish_state),
         lambda message: FollowJointTrajectoryResult(TrajectoryError.INVALID_GOAL, message),
     )
     model_states = node.service(

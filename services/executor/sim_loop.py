@@ -71,7 +71,7 @@ class SimLoop:
         self,
         world: SimWorld,
         rate: float,
-        publish_state: Callable[[], None],
+        publish_state: Callable[[], object],
         publish_slow: Callable[[], None],
     ) -> None:
         self.world = world

@@ -268,8 +268,8 @@ def print_scorecard(results: dict[str, Any]) -> int:
     print("\n=== goals of the open issues " + "=" * 42)
     for row in [header, *table]:
         print("  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)))
-    missed = sum(cell.endswith("NOT met") for row in table for cell in row[2:4])
-    unmeasured = sum(cell == "not measured" for row in table for cell in row[2:4])
+    missed = sum(cell.endswith("NOT met") for row in table for cell in row[2 : 2 + len(ROBOTS)])
+    unmeasured = sum(cell == "not measured" for row in table for cell in row[2 : 2 + len(ROBOTS)])
     print(f"{missed} figure(s) not met, {unmeasured} not measured in this run")
     return missed
 

@@ -15,8 +15,11 @@ from functools import cache
 from importlib import metadata
 from pathlib import Path
 
+import msgspec
+
 from robots.cache import cache_root
 from robots.mesh_cache import fast_mesh
+from robots.rigid_merge import FrameInLink, merge_rigid_links
 from robots.spec import (
     BoxGeometry,
     CollisionOverride,
@@ -104,10 +107,54 @@ def _override_collision(robot: ET.Element, override: CollisionOverride, spec_nam
     raise RobotSpecError(f"{spec_name}: collision override for unknown link {override.link!r}")
 
 
-def derived_urdf_text(spec: RobotSpec, visuals: bool = True) -> str:
-    """The derived URDF as text: absolute mesh paths, the spec's collision overrides and its
-    extra links; without any ``<visual>`` when ``visuals`` is false (for a process that never
-    renders), else with fast-loading copies of slow visual meshes (:func:`fast_mesh`)."""
+def driven_joints(spec: RobotSpec) -> set[str]:
+    """The joints something commands: the arm's and the gripper hardware's."""
+    return set(spec.arm.joints) | set(getattr(spec.gripper_hardware, "joints", []))
+
+
+def fix_undriven_joints(robot: ET.Element, driven: set[str]) -> None:
+    """Make every movable joint outside ``driven`` a fixed joint at its zero position.
+
+    Such a joint (Baxter's other arm and gripper, its head pan) only ever stands where the
+    model starts; a fixed base does not couple its branch to the driven arm's, so the driven
+    arm's motion is the same, and the simulation no longer pays a motor row per held joint in
+    every solver iteration (Baxter's physics step about twice as fast, docs/performance.md)."""
+    for joint in robot.findall("joint"):  # (not a <transmission>'s joints)
+        if joint.get("type") != "fixed" and joint.get("name") not in driven:
+            joint.set("type", "fixed")
+            for tag in ("axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"):
+                for element in joint.findall(tag):
+                    joint.remove(element)
+
+
+def _gripper_links(robot: ET.Element, spec: RobotSpec) -> set[str]:
+    """The tool frame and the gripper hardware's links (its cup, or the links at and below its
+    finger joints): what the simulator's model keeps exactly as the URDF has it."""
+    found = {spec.arm.tool_link}
+    link = getattr(spec.gripper_hardware, "link", None)
+    if link is not None:
+        found.add(link)
+    children: dict[str, list[str]] = {}
+    todo = []
+    for joint in robot.findall("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is None or child is None:
+            continue
+        children.setdefault(parent.get("link", ""), []).append(child.get("link", ""))
+        if joint.get("name") in getattr(spec.gripper_hardware, "joints", []):
+            todo.append(child.get("link", ""))
+    while todo:
+        name = todo.pop()
+        found.add(name)
+        todo += children.get(name, [])
+    return found
+
+
+def _derived_tree(
+    spec: RobotSpec, visuals: bool, simulation: bool
+) -> tuple[ET.Element, dict[str, FrameInLink]]:
+    """The derived URDF's root element (see :func:`derived_urdf_text`) and, for the simulator's
+    model, where each merged link's frame went."""
     share = example_robot_data_share()
     tree = ET.parse(source_urdf(spec))
     robot = tree.getroot()
@@ -132,7 +179,42 @@ def derived_urdf_text(spec: RobotSpec, visuals: bool = True) -> str:
                 continue
             for mesh in visual.iter("mesh"):
                 mesh.set("filename", str(fast_mesh(Path(mesh.get("filename", "")))))
-    return ET.tostring(robot, encoding="unicode")
+    frames: dict[str, FrameInLink] = {}
+    if simulation:
+        fix_undriven_joints(robot, driven_joints(spec))
+        frames = merge_rigid_links(robot, keep=_gripper_links(robot, spec))
+    return robot, frames
+
+
+def derived_urdf_text(spec: RobotSpec, visuals: bool = True, simulation: bool = False) -> str:
+    """The derived URDF as text: absolute mesh paths, the spec's collision overrides and its
+    extra links; without any ``<visual>`` when ``visuals`` is false (for a process that never
+    renders), else with fast-loading copies of slow visual meshes (:func:`fast_mesh`).
+
+    With ``simulation``, the simulator's model: every joint that nothing drives fixed at zero
+    (:func:`fix_undriven_joints`), then every rigidly joined pair of links merged into one
+    (:func:`robots.rigid_merge.merge_rigid_links`; the tool frame and the gripper's links
+    kept). The same motion at a fraction of the cost (Baxter: 58 links and 19 movable joints
+    to 27 links and 9 movable joints)."""
+    return ET.tostring(_derived_tree(spec, visuals, simulation)[0], encoding="unicode")
+
+
+class SimulationModel(msgspec.Struct, frozen=True):
+    """The simulator's URDF of a robot and where its merged links' frames are."""
+
+    urdf: Path
+    frames: dict[str, FrameInLink]
+
+
+@cache
+def simulation_model(spec_name: str) -> SimulationModel:
+    """Write (once) and return the simulator's model of robot ``spec_name``."""
+    from robots.spec import load_robot
+
+    robot, frames = _derived_tree(load_robot(spec_name), visuals=True, simulation=True)
+    return SimulationModel(
+        _written(spec_name, "-simulation", ET.tostring(robot, "unicode")), frames
+    )
 
 
 @cache
@@ -142,8 +224,12 @@ def derived_urdf(spec_name: str, visuals: bool = True) -> Path:
     from robots.spec import load_robot
 
     text = derived_urdf_text(load_robot(spec_name), visuals)
+    return _written(spec_name, "" if visuals else "-collision", text)
+
+
+def _written(spec_name: str, kind: str, text: str) -> Path:
+    """The cached file of a derived URDF ``text`` (written once, named by its content)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
-    kind = "" if visuals else "-collision"
     path = cache_root() / f"{spec_name}{kind}-{digest}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")

@@ -854,13 +854,17 @@ def test_the_arm_at_its_waiting_pose_hides_none_of_the_table(world: SimWorld) ->
 
 # ---------------------------------------------------------------------------- same physics
 #: Where a fresh world's scripted pick-and-place (:func:`_scripted_pick_and_place`) leaves the
-#: block [m] and its yaw [rad], recorded before the executor's stepping was made cheaper
-#: (docs/performance.md): a change to how the loop measures, commands or steps must leave it
-#: there within 1e-6 m. Bullet is deterministic for one build; a new PyBullet release may move
-#: it, and then these are recorded again from the release's first run (and said so).
+#: block [m] and its yaw [rad]: a change to how the loop measures, commands or steps must leave
+#: it there within 1e-6 m. Bullet is deterministic for one build; a new PyBullet release may
+#: move it, and then these are recorded again from the release's first run (and said so).
+#: Recorded first before the executor's stepping was made cheaper (docs/performance.md); again
+#: when the executor began to load the simulator's model (joints nothing drives fixed, rigidly
+#: joined links merged, robots/rigid_merge.py): the block then ended 4 µm / 5 µrad (UR10) and
+#: 82 µm / 0.16 mrad (Baxter) from where it had, the solver's tolerance carried through
+#: a grasp (the models' free motion agrees within 1e-5 rad, tests/test_rigid_merge.py).
 PLACED = {
-    "ur10": ((0.6200039517952121, -0.15000703154762968, 0.7924854512446436), 0.7000136137508183),
-    "baxter": ((0.6200245861247515, -0.14999925767432298, 0.79248545112632), 0.7004485069777484),
+    "ur10": ((0.620004072320114, -0.15000719412101116, 0.7924854512440462), 0.7000084428948569),
+    "baxter": ((0.6199430422920837, -0.14992343699761992, 0.7924854504016964), 0.7002842904649378),
 }
 
 

@@ -75,7 +75,7 @@ class Vacuum:
         """While enabled and empty, attach a model at the cup face (called every physics step)."""
         if not self.enabled or self.holding:
             return
-        face = self.robot.link_frame(self.link)[0]
+        face = self.robot.frame_pose(self.hardware.link)[0]
         nearest: tuple[float, str, int] | None = None
         for name, body in models.items():
             points = self.client.getClosestPoints(

@@ -8,8 +8,11 @@ Loading choices (PyBullet defaults that would be wrong here):
   them, which shrinks Baxter's finger pads by 1 mm and the UR10's cup rim).
 - PyBullet gives a link without ``<inertial>`` a mass of 1 kg; such links (frames like
   ``generic_gripper_frame``) get :data:`FRAME_LINK_MASS` instead, so they do not load the wrist.
-- Movable joints outside the arm and the gripper (Baxter's left arm, head) are held at their
-  initial positions with the largest arm motor force.
+- The executor loads the simulator's model (:func:`robots.urdf.simulation_model`): joints that
+  nothing drives fixed, rigidly joined links merged. A merged link's name still names its frame
+  (:meth:`RobotBody.link`, :meth:`RobotBody.frame_pose`). Movable joints outside the arm and the
+  gripper in a URDF given as is are held at their initial positions with the largest arm motor
+  force.
 """
 
 from __future__ import annotations
@@ -21,22 +24,29 @@ from typing import Any
 
 import numpy as np
 
+from robots.rigid_merge import FRAME_LINK_INERTIA, FRAME_LINK_MASS, FrameInLink
 from robots.spec import RobotSpec
 from services.executor.bullet import Quat, Vec3, pybullet, quat, quiet_stdout, vec3
 from services.executor.errors import ExecutorError
 from services.executor.timed_trajectory import ArmLimits, FloatArray
 
-#: Mass [kg] given to URDF links that have no inertial data (pure frames).
-FRAME_LINK_MASS = 1e-3
-
 
 class RobotBody:
     """The loaded robot: body id, indices by name, arm limits and motor commands."""
 
-    def __init__(self, client: Any, spec: RobotSpec, urdf: Path) -> None:
+    def __init__(
+        self,
+        client: Any,
+        spec: RobotSpec,
+        urdf: Path,
+        merged_frames: dict[str, FrameInLink] | None = None,
+    ) -> None:
         p = pybullet()
         self.client = client
         self.spec = spec
+        #: URDF links merged into others (:func:`robots.rigid_merge.merge_rigid_links`): where
+        #: each one's frame is.
+        self.merged_frames = merged_frames or {}
         base_orientation = client.getQuaternionFromEuler(spec.base.rpy)
         with quiet_stdout():
             self.body: int = client.loadURDF(
@@ -91,13 +101,28 @@ class RobotBody:
         return self.joint_index[name]
 
     def link(self, name: str) -> int:
-        """PyBullet link index of URDF link ``name`` (−1: the root link)."""
+        """PyBullet link index of URDF link ``name`` (−1: the root link); for a link merged
+        into another, the index of the link it is part of."""
+        merged = self.merged_frames.get(name)
+        if merged is not None:
+            return self.link_index[merged.link]
         if name not in self.link_index:
             raise ExecutorError(
                 f"{self.spec.name}: link {name!r} is not in the URDF; links: "
-                f"{', '.join(self.link_index)}"
+                f"{', '.join(sorted([*self.link_index, *self.merged_frames]))}"
             )
         return self.link_index[name]
+
+    def frame_pose(self, name: str) -> tuple[Vec3, Quat]:
+        """World pose of URDF link ``name``'s frame (merged into another link or not)."""
+        frame = self.link_frame(self.link(name))
+        merged = self.merged_frames.get(name)
+        if merged is None:
+            return frame
+        position, orientation = self.client.multiplyTransforms(
+            frame[0], frame[1], merged.xyz, merged.quaternion
+        )
+        return vec3(position), quat(orientation)
 
     def _lighten_frame_links(self, urdf: Path) -> None:
         root = ET.parse(urdf).getroot()
@@ -106,7 +131,10 @@ class RobotBody:
             index = self.link_index.get(name, -1)
             if element.find("inertial") is None and index >= 0:
                 self.client.changeDynamics(
-                    self.body, index, mass=FRAME_LINK_MASS, localInertiaDiagonal=[1e-7, 1e-7, 1e-7]
+                    self.body,
+                    index,
+                    mass=FRAME_LINK_MASS,
+                    localInertiaDiagonal=[FRAME_LINK_INERTIA] * 3,
                 )
 
     def rigid_group(self, link: int) -> list[int]:

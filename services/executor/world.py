@@ -43,7 +43,7 @@ import numpy as np
 from objectgrabber import transforms as tf
 from objectgrabber.frame_tree import FrameTree
 from robots.spec import FingersHardware, RobotSpec, VacuumHardware, load_robot
-from robots.urdf import derived_urdf
+from robots.urdf import simulation_model
 from robots.world_file import (
     ModelPose,
     ModelSpec,
@@ -161,8 +161,9 @@ class SimWorld:
         c.setPhysicsEngineParameter(
             contactBreakingThreshold=self.world.physics.contact_breaking_threshold
         )
-        urdf = derived_urdf(robot)
-        self.robot = RobotBody(c, self.spec, urdf)
+        simulated = simulation_model(robot)
+        urdf = simulated.urdf
+        self.robot = RobotBody(c, self.spec, urdf, simulated.frames)
         self._read_joints = self.robot.arm_joints + self.robot.gripper_joints
         self._arm_range = range(len(self.robot.arm_joints))
         #: PyBullet's joint read with this world's client as a positional argument (the
@@ -618,7 +619,7 @@ class SimWorld:
     def link_pose(self, link: str) -> Pose:
         """World pose of robot link ``link``'s frame (e.g. ``"generic_gripper_frame"``)."""
         with self.lock:
-            return from_bullet(*self.robot.link_frame(self.robot.link(link)))
+            return from_bullet(*self.robot.frame_pose(link))
 
     @property
     def execution(self) -> TrajectoryExecution | None:

@@ -50,7 +50,7 @@ def run_results(sc: ModuleType) -> dict[str, Any]:
         sc.SIM_SPEED: entry(
             [
                 {"robot": "ur10", "executor_x_real": 44.0, "cpu_ratio": 0.9},
-                {"robot": "baxter", "executor_x_real": 12.0, "cpu_ratio": 0.8},
+                {"robot": "baxter", "executor_x_real": 12.0, "cpu_ratio": 0.7},
             ]
         ),
         sc.CYCLE: entry(
@@ -83,7 +83,9 @@ def test_each_figure_is_judged_against_its_goal(scorecard: ModuleType) -> None:
     assert v["fleet start-up to ready"] == ("1.03 met", "2.6 NOT met")
     assert v["a grab's planning through the fleet − in process"] == ("3 met", "not measured")
     assert v["simulation speed in process, × real time"] == ("44 met", "12 NOT met")
-    assert v["executor loop / bare PyBullet loop, simulated s per CPU s"][1] == "0.8 NOT met"
+    # the gap to bare closed since the first measurement: (0.9 − 0.39) / 0.61, (0.7 − 0.56) / 0.44
+    gap = v["executor loop vs bare PyBullet loop per CPU s: the gap closed since 0.39 / 0.56"]
+    assert gap == ("83.6 met", "31.8 NOT met")
     # the worst seed counts: 98.5 % misses the ≥ 99 % every seed asks for
     worst = v["within 2 mm / 1°, random pick-and-places in sequence (worst seed)"]
     assert worst == ("not measured", "98.5 NOT met")

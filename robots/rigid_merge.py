@@ -26,11 +26,14 @@ from __future__ import annotations
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Collection
+from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:  # scipy is imported by a merge only: the executor reads a cached model
+    from scipy.spatial.transform import Rotation
 
 #: Mass [kg] and inertia diagonal [kg m²] of a link without ``<inertial>`` (a pure frame):
 #: PyBullet would give it 1 kg; the executor gives it this (and so does a merge).
@@ -59,6 +62,8 @@ class _Transform:
 
 
 def _origin(element: ET.Element) -> _Transform:
+    from scipy.spatial.transform import Rotation
+
     origin = element.find("origin")
     xyz = origin.get("xyz", "0 0 0") if origin is not None else "0 0 0"
     rpy = origin.get("rpy", "0 0 0") if origin is not None else "0 0 0"

@@ -206,15 +206,33 @@ class SimulationModel(msgspec.Struct, frozen=True):
     frames: dict[str, FrameInLink]
 
 
+#: Bump when the simulator's model is derived differently from the same derived URDF: the
+#: cached models are keyed by the derived URDF's content and this.
+SIMULATION_MODEL_VERSION = 1
+
+
 @cache
 def simulation_model(spec_name: str) -> SimulationModel:
-    """Write (once) and return the simulator's model of robot ``spec_name``."""
+    """The simulator's model of robot ``spec_name`` (see :func:`derived_urdf_text`), made once
+    per content and kept in the cache folder: its URDF and, beside it, where the merged links'
+    frames are. A cached model is read back without merging again (which imports scipy, 0.4 s
+    of an executor's start)."""
     from robots.spec import load_robot
 
-    robot, frames = _derived_tree(load_robot(spec_name), visuals=True, simulation=True)
-    return SimulationModel(
-        _written(spec_name, "-simulation", ET.tostring(robot, "unicode")), frames
-    )
+    spec = load_robot(spec_name)
+    robot, _ = _derived_tree(spec, visuals=True, simulation=False)
+    source = ET.tostring(robot, encoding="unicode")
+    key = hashlib.sha256(f"{SIMULATION_MODEL_VERSION}\n{source}".encode()).hexdigest()[:12]
+    urdf = cache_root() / f"{spec_name}-simulation-{key}.urdf"
+    frames_file = urdf.with_suffix(".frames.json")
+    if urdf.exists() and frames_file.exists():
+        frames = msgspec.json.decode(frames_file.read_bytes(), type=dict[str, FrameInLink])
+        return SimulationModel(urdf, frames)
+    fix_undriven_joints(robot, driven_joints(spec))
+    frames = merge_rigid_links(robot, keep=_gripper_links(robot, spec))
+    _write_once(frames_file, msgspec.json.encode(frames))
+    _write_once(urdf, ET.tostring(robot, encoding="unicode").encode())
+    return SimulationModel(urdf, frames)
 
 
 @cache
@@ -232,7 +250,12 @@ def _written(spec_name: str, kind: str, text: str) -> Path:
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = cache_root() / f"{spec_name}{kind}-{digest}.urdf"
     if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(text)
-        tmp.replace(path)
+        _write_once(path, text.encode())
     return path
+
+
+def _write_once(path: Path, content: bytes) -> None:
+    """Write ``path`` whole or not at all (another process may write the same file at once)."""
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_bytes(content)
+    tmp.replace(path)

@@ -235,3 +235,21 @@ def test_links_of_two_colours_and_kept_links_stay_apart() -> None:
     frames = merge_rigid_links(robot, keep={"tool"})
     assert sorted(link.get("name", "") for link in robot.findall("link")) == ["a", "red", "tool"]
     assert list(frames) == ["frame"]
+
+
+def test_a_cached_model_is_the_model_a_merge_makes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first start merges and keeps the model; a later one reads it back unchanged (and
+    without the merge's scipy import)."""
+    monkeypatch.setenv("GRABBER_CACHE_DIR", str(tmp_path))
+    simulation_model.cache_clear()
+    try:
+        made = simulation_model("baxter")
+        assert made.urdf.parent == tmp_path
+        simulation_model.cache_clear()
+        read = simulation_model("baxter")
+    finally:
+        simulation_model.cache_clear()
+    assert read == made and read.frames == made.frames
+    assert made.urdf.read_text() == derived_urdf_text(load_robot("baxter"), simulation=True)

@@ -9,6 +9,7 @@ content, so every service of a fleet loads the same file. Visual meshes in a slo
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import xml.etree.ElementTree as ET
 from functools import cache
@@ -30,6 +31,8 @@ from robots.spec import (
 )
 
 _PACKAGE_PREFIX = "package://example-robot-data/"
+
+log = logging.getLogger(__name__)
 
 
 @cache
@@ -226,8 +229,14 @@ def simulation_model(spec_name: str) -> SimulationModel:
     urdf = cache_root() / f"{spec_name}-simulation-{key}.urdf"
     frames_file = urdf.with_suffix(".frames.json")
     if urdf.exists() and frames_file.exists():
-        frames = msgspec.json.decode(frames_file.read_bytes(), type=dict[str, FrameInLink])
-        return SimulationModel(urdf, frames)
+        try:
+            frames = msgspec.json.decode(frames_file.read_bytes(), type=dict[str, FrameInLink])
+        except msgspec.DecodeError as exc:  # damaged (it is written whole): made again below
+            log.warning(
+                "%s does not decode (%s): deriving the simulator's model again", frames_file, exc
+            )
+        else:
+            return SimulationModel(urdf, frames)
     fix_undriven_joints(robot, driven_joints(spec))
     frames = merge_rigid_links(robot, keep=_gripper_links(robot, spec))
     _write_once(frames_file, msgspec.json.encode(frames))

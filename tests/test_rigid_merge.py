@@ -253,3 +253,20 @@ def test_a_cached_model_is_the_model_a_merge_makes(
         simulation_model.cache_clear()
     assert read == made and read.frames == made.frames
     assert made.urdf.read_text() == derived_urdf_text(load_robot("baxter"), simulation=True)
+
+
+def test_a_damaged_cached_model_is_made_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A frames file that does not decode (a disk that filled up, a hand edit) costs a merge,
+    not a failed start."""
+    monkeypatch.setenv("GRABBER_CACHE_DIR", str(tmp_path))
+    simulation_model.cache_clear()
+    try:
+        made = simulation_model("ur10")
+        made.urdf.with_suffix(".frames.json").write_text('{"tool0": ')
+        simulation_model.cache_clear()
+        again = simulation_model("ur10")
+    finally:
+        simulation_model.cache_clear()
+    assert again == made

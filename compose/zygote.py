@@ -164,9 +164,9 @@ class _Server:
                     try:
                         importlib.import_module(module)
                     except BaseException as exc:  # told to the supervisor (it falls back), logged
-                        traceback.print_exc()
                         error = f"importing {module}: {type(exc).__name__}: {exc}"
-                        send(self.control, {"error": error})
+                        send(self.control, {"error": error})  # first: the log may not be read
+                        traceback.print_exc()
                         return 1
                     if not self.to_import:
                         send(self.control, {"imported": time.perf_counter() - started})

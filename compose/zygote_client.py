@@ -171,8 +171,10 @@ class Zygote:
                 if not data:
                     break
                 self._dispatch(json.loads(data))
-        except OSError:
-            pass
+        except OSError as exc:  # the zygote went away (not stopped): said by the next fork
+            with self._reply:
+                if not self._closed and self.error is None:
+                    self.error = f"control socket: {exc}"
         finally:
             with self._reply:
                 self._closed = True

@@ -153,11 +153,8 @@ def _gripper_links(robot: ET.Element, spec: RobotSpec) -> set[str]:
     return found
 
 
-def _derived_tree(
-    spec: RobotSpec, visuals: bool, simulation: bool
-) -> tuple[ET.Element, dict[str, FrameInLink]]:
-    """The derived URDF's root element (see :func:`derived_urdf_text`) and, for the simulator's
-    model, where each merged link's frame went."""
+def _derived_tree(spec: RobotSpec, visuals: bool) -> ET.Element:
+    """The derived URDF's root element (see :func:`derived_urdf_text`)."""
     share = example_robot_data_share()
     tree = ET.parse(source_urdf(spec))
     robot = tree.getroot()
@@ -182,11 +179,14 @@ def _derived_tree(
                 continue
             for mesh in visual.iter("mesh"):
                 mesh.set("filename", str(fast_mesh(Path(mesh.get("filename", "")))))
-    frames: dict[str, FrameInLink] = {}
-    if simulation:
-        fix_undriven_joints(robot, driven_joints(spec))
-        frames = merge_rigid_links(robot, keep=_gripper_links(robot, spec))
-    return robot, frames
+    return robot
+
+
+def _to_simulation_model(robot: ET.Element, spec: RobotSpec) -> dict[str, FrameInLink]:
+    """Turn a derived URDF into the simulator's model, in place (see
+    :func:`derived_urdf_text`); where each merged link's frame went."""
+    fix_undriven_joints(robot, driven_joints(spec))
+    return merge_rigid_links(robot, keep=_gripper_links(robot, spec))
 
 
 def derived_urdf_text(spec: RobotSpec, visuals: bool = True, simulation: bool = False) -> str:
@@ -199,7 +199,10 @@ def derived_urdf_text(spec: RobotSpec, visuals: bool = True, simulation: bool = 
     (:func:`robots.rigid_merge.merge_rigid_links`; the tool frame and the gripper's links
     kept). The same motion at a fraction of the cost (Baxter: 58 links and 19 movable joints
     to 27 links and 9 movable joints)."""
-    return ET.tostring(_derived_tree(spec, visuals, simulation)[0], encoding="unicode")
+    robot = _derived_tree(spec, visuals)
+    if simulation:
+        _to_simulation_model(robot, spec)
+    return ET.tostring(robot, encoding="unicode")
 
 
 class SimulationModel(msgspec.Struct, frozen=True):
@@ -223,7 +226,7 @@ def simulation_model(spec_name: str) -> SimulationModel:
     from robots.spec import load_robot
 
     spec = load_robot(spec_name)
-    robot, _ = _derived_tree(spec, visuals=True, simulation=False)
+    robot = _derived_tree(spec, visuals=True)
     source = ET.tostring(robot, encoding="unicode")
     key = hashlib.sha256(f"{SIMULATION_MODEL_VERSION}\n{source}".encode()).hexdigest()[:12]
     urdf = cache_root() / f"{spec_name}-simulation-{key}.urdf"
@@ -237,8 +240,7 @@ def simulation_model(spec_name: str) -> SimulationModel:
             )
         else:
             return SimulationModel(urdf, frames)
-    fix_undriven_joints(robot, driven_joints(spec))
-    frames = merge_rigid_links(robot, keep=_gripper_links(robot, spec))
+    frames = _to_simulation_model(robot, spec)
     _write_once(frames_file, msgspec.json.encode(frames))
     _write_once(urdf, ET.tostring(robot, encoding="unicode").encode())
     return SimulationModel(urdf, frames)

@@ -10,9 +10,8 @@ Loading choices (PyBullet defaults that would be wrong here):
   ``generic_gripper_frame``) get :data:`FRAME_LINK_MASS` instead, so they do not load the wrist.
 - The executor loads the simulator's model (:func:`robots.urdf.simulation_model`): joints that
   nothing drives fixed, rigidly joined links merged. A merged link's name still names its frame
-  (:meth:`RobotBody.link`, :meth:`RobotBody.frame_pose`). Movable joints outside the arm and the
-  gripper in a URDF given as is are held at their initial positions with the largest arm motor
-  force.
+  (:meth:`RobotBody.link`, :meth:`RobotBody.frame_pose`). A URDF with a movable joint outside
+  the arm and the gripper is refused: nothing would hold it.
 """
 
 from __future__ import annotations
@@ -88,8 +87,13 @@ class RobotBody:
         hardware = spec.gripper_hardware
         self.gripper_joints = [self._joint(n) for n in getattr(hardware, "joints", [])]
         driven = set(self.arm_joints) | set(self.gripper_joints)
-        self.passive_joints = [j for j in movable if j not in driven]
-        self._passive_targets = [client.getJointState(self.body, j)[0] for j in self.passive_joints]
+        free = [j for j in movable if j not in driven]
+        if free:  # nothing would hold them: not the simulator's model of this robot
+            raise ExecutorError(
+                f"{spec.name}: {urdf} has movable joints that nothing drives "
+                f"({', '.join(client.getJointInfo(self.body, j)[1].decode() for j in free)}); "
+                "load robots.urdf.simulation_model, which fixes them"
+            )
         self._lighten_frame_links(urdf)
 
     def _joint(self, name: str) -> int:
@@ -115,10 +119,10 @@ class RobotBody:
 
     def frame_pose(self, name: str) -> tuple[Vec3, Quat]:
         """World pose of URDF link ``name``'s frame (merged into another link or not)."""
-        frame = self.link_frame(self.link(name))
         merged = self.merged_frames.get(name)
         if merged is None:
-            return frame
+            return self.link_frame(self.link(name))
+        frame = self.link_frame(self.link_index[merged.link])
         position, orientation = self.client.multiplyTransforms(
             frame[0], frame[1], merged.xyz, merged.quaternion
         )
@@ -211,20 +215,6 @@ class RobotBody:
             forces=self._motor_force_list,
         )
 
-    def hold_passive_joints(self) -> None:
-        """Hold the joints outside arm and gripper at their initial positions."""
-        if not self.passive_joints:
-            return
-        p = pybullet()
-        force = float(np.max(self.motor_forces))
-        self.client.setJointMotorControlArray(
-            self.body,
-            self.passive_joints,
-            p.POSITION_CONTROL,
-            targetPositions=self._passive_targets,
-            forces=[force] * len(self.passive_joints),
-        )
-
     def reset_joints(self, joints: Sequence[int], positions: Sequence[float] | FloatArray) -> None:
         """Put ``joints`` at ``positions`` at once, at rest (no dynamics)."""
         for joint, value in zip(joints, positions, strict=True):
@@ -234,6 +224,3 @@ class RobotBody:
         """Put the arm at ``positions`` [rad] at rest and hold it there."""
         self.reset_joints(self.arm_joints, positions)
         self.command_arm(positions.tolist(), [0.0] * len(positions))
-        for joint, target in zip(self.passive_joints, self._passive_targets, strict=True):
-            self.client.resetJointState(self.body, joint, target, 0.0)
-        self.hold_passive_joints()

@@ -192,49 +192,36 @@ GOALS: tuple[Goal, ...] = (
         executor("query", "moving", "p99_ms"),
         {"ur10": 5.0, "baxter": 5.0},
     ),
-    Goal(
-        18,
-        "single block found",
-        "%",
-        perception("single", "found_rate", scale=100),
-        {"ur10": 99.0, "baxter": 99.0},
-        at_most=False,
-    ),
-    Goal(
-        18,
-        "single block position p95",
-        "mm",
-        perception("single", "position_m", "p95", scale=1e3),
-        {"ur10": 2.0, "baxter": 2.0},
-    ),
-    Goal(
-        18,
-        "single block yaw p95",
-        "°",
-        perception("single", "yaw_deg", "p95"),
-        {"ur10": 1.0, "baxter": 1.0},
-    ),
-    Goal(
-        18,
-        "touching objects found",
-        "%",
-        perception("touching", "found_rate", scale=100),
-        {"ur10": 99.0, "baxter": 99.0},
-        at_most=False,
-    ),
-    Goal(
-        18,
-        "touching objects position p95",
-        "mm",
-        perception("touching", "position_m", "p95", scale=1e3),
-        {"ur10": 5.0, "baxter": 5.0},
-    ),
-    Goal(
-        18,
-        "touching objects yaw p95",
-        "°",
-        perception("touching", "yaw_deg", "p95"),
-        {"ur10": 3.0, "baxter": 3.0},
+    *(
+        goal
+        for scene, label, position_mm, yaw_deg in (
+            ("single", "single block", 2.0, 1.0),
+            ("touching", "touching objects", 5.0, 3.0),
+        )
+        for goal in (
+            Goal(
+                18,
+                f"{label} found",
+                "%",
+                perception(scene, "found_rate", scale=100),
+                {"ur10": 99.0, "baxter": 99.0},
+                at_most=False,
+            ),
+            Goal(
+                18,
+                f"{label} position p95",
+                "mm",
+                perception(scene, "position_m", "p95", scale=1e3),
+                {"ur10": position_mm, "baxter": position_mm},
+            ),
+            Goal(
+                18,
+                f"{label} yaw p95",
+                "°",
+                perception(scene, "yaw_deg", "p95"),
+                {"ur10": yaw_deg, "baxter": yaw_deg},
+            ),
+        )
     ),
     *(
         Goal(

@@ -2,7 +2,10 @@
 
 * query latency: ``sim/get_model_state`` round trips, back to back, while the fleet runs the
   example's pick-and-place a few times (the simulation thread stepping flat out), against the
-  same query to the same fleet at rest, measured in the same run;
+  same query to the same fleet at rest, measured in the same run; and, alternating with it in
+  blocks, the same round trip to a service that does nothing (``bench/_bus_server.py``, in a
+  process of its own on the fleet's router): the transport's floor under the same load at the
+  same moments, which no executor could go below;
 * idle CPU: each process of the fleet over a window with no goals [% of one core], beside a bare
   process that only holds a Zenoh session open, measured in the same window.
 
@@ -30,9 +33,12 @@ sys.path.insert(0, str(ROOT))
 
 from compose.testing import Fleet  # noqa: E402
 from examples.object_grabber_client import PICK, PLACE  # noqa: E402
+from objectgrabber.bus.service import ServiceClient  # noqa: E402
 from objectgrabber.bus.session import open_client  # noqa: E402
 from objectgrabber.demo import SimClock  # noqa: E402
 from objectgrabber.sdk import ObjectGrabber, SimClient  # noqa: E402
+from schemas.frames import FrameRequest  # noqa: E402
+from schemas.geometry import TransformStamped  # noqa: E402
 
 #: Goals printed beside the figures.
 LATENCY_P99_GOAL_MS = 5.0
@@ -57,6 +63,10 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
+#: Queries to one service before the benchmark turns to the other (executor, floor).
+BLOCK = 5
+
+
 def latencies(sim: SimClient, n: int) -> list[float]:
     """``n`` back-to-back ``get_model_state`` round trips [s]."""
     out = []
@@ -65,6 +75,33 @@ def latencies(sim: SimClient, n: int) -> list[float]:
         sim.get_model_state("toy_block")
         out.append(time.perf_counter() - t)
     return out
+
+
+def floor_latencies(floor: ServiceClient[TransformStamped], n: int) -> list[float]:
+    """``n`` back-to-back round trips to the service that does nothing [s]."""
+    request = FrameRequest("world", "system_ref_frame")
+    out = []
+    for _ in range(n):
+        t = time.perf_counter()
+        floor.call(request)
+        out.append(time.perf_counter() - t)
+    return out
+
+
+def start_floor_service(endpoint: str) -> subprocess.Popen[str]:
+    """The service that does nothing, in a process of its own on ``endpoint``'s router."""
+    server = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "_bus_server.py"), endpoint, "600"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert server.stdout is not None
+    line = server.stdout.readline().strip()
+    if line != "ready":
+        server.kill()
+        raise RuntimeError(f"bench/_bus_server.py did not start (said {line!r})")
+    return server
 
 
 def summary(samples: list[float]) -> dict[str, float]:
@@ -80,13 +117,22 @@ def summary(samples: list[float]) -> dict[str, float]:
 def query_latency(fleet: Fleet, n: int, cycles: int) -> dict[str, Any]:
     """Latency at rest (``n`` queries), then back to back during ``cycles`` pick-and-places at
     ``--rate max``, and the simulation speed [simulated s / wall s] of those pick-and-places."""
+    server = start_floor_service(fleet.endpoint)
     session = open_client([fleet.endpoint])
     try:
         sim = SimClient(session, fleet.name)
+        floor: ServiceClient[TransformStamped] = ServiceClient(
+            session, "bench/svc", TransformStamped
+        )
         clock = SimClock(session, fleet.name)
         grabber = ObjectGrabber(session, fleet.name)
         latencies(sim, 20)  # warm up
-        at_rest = latencies(sim, n)
+        floor_latencies(floor, 20)
+        at_rest: list[float] = []
+        floor_at_rest: list[float] = []
+        while len(at_rest) < n:
+            at_rest += latencies(sim, BLOCK)
+            floor_at_rest += floor_latencies(floor, BLOCK)
         speeds: list[float] = []
         errors: list[BaseException] = []
 
@@ -104,17 +150,22 @@ def query_latency(fleet: Fleet, n: int, cycles: int) -> dict[str, Any]:
         worker = threading.Thread(target=pick_and_place, daemon=True)
         worker.start()
         moving: list[float] = []
+        floor_moving: list[float] = []
         while worker.is_alive():
-            moving += latencies(sim, 10)
+            moving += latencies(sim, BLOCK)
+            floor_moving += floor_latencies(floor, BLOCK)
         worker.join(120.0)
         clock.close()
         if errors:
             raise errors[0]
     finally:
         session.close()
+        server.terminate()
+        server.wait(10.0)
     return {
         "at_rest": summary(at_rest),
         "moving": summary(moving),
+        "floor": {"at_rest": summary(floor_at_rest), "moving": summary(floor_moving)},
         "sim_speed_median": statistics.median(speeds) if speeds else float("nan"),
         "cycles": len(speeds),
     }
@@ -164,18 +215,25 @@ def print_report(results: list[dict[str, Any]]) -> None:
         f" during pick-and-places; goal p99 <= {LATENCY_P99_GOAL_MS:g} ms while moving"
     )
     print(
+        "  floor: the same round trip to a service that does nothing, in a process of its own,"
+        " alternating with it"
+    )
+    print(
         f"{'robot':<8}{'rest med':>9}{'rest p99':>9}{'move med':>9}{'move p99':>9}{'move max':>9}"
-        f"{'p99 x':>7}{'queries':>8}{'sim x real':>11}"
+        f"{'p99 x':>7}{'queries':>8}{'sim x real':>11}{'floor rest':>11}{'floor move':>11}"
     )
     for r in results:
         q = r["query"]
+        floor = q["floor"]
         print(
             f"{r['robot']:<8}{q['at_rest']['median_ms']:>9.2f}{q['at_rest']['p99_ms']:>9.2f}"
             f"{q['moving']['median_ms']:>9.2f}{q['moving']['p99_ms']:>9.2f}"
             f"{q['moving']['max_ms']:>9.2f}"
             f"{q['moving']['p99_ms'] / q['at_rest']['p99_ms']:>7.2f}"
             f"{q['moving']['count']:>8}{q['sim_speed_median']:>11.1f}"
+            f"{floor['at_rest']['p99_ms']:>11.2f}{floor['moving']['p99_ms']:>11.2f}"
         )
+    print("  (rest / move p99, floor: p99 of the do-nothing service at rest / while moving)")
     print()
     print("idle fleet at --rate max, no goals: CPU per process [% of one core]")
     for r in results:
@@ -198,7 +256,7 @@ def main() -> int:
     )
     parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
     parser.add_argument("--n", type=int, default=500, help="queries per condition")
-    parser.add_argument("--cycles", type=int, default=3, help="pick-and-places while querying")
+    parser.add_argument("--cycles", type=int, default=6, help="pick-and-places while querying")
     parser.add_argument("--idle", type=float, default=30.0, help="idle window [s]")
     parser.add_argument(
         "--rate",

@@ -50,6 +50,9 @@ class Goal:
     read: Reader
     bound: dict[str, float]  # per robot; a robot without one is shown but not judged
     at_most: bool = True  # the figure must be ≤ bound (else ≥)
+    #: What the goal column says of a figure with no bound at all (a baseline shown beside
+    #: the goal above it).
+    unbounded: str = ""
 
     def judge(self, value: float | None, robot: str) -> str:
         """``met``, ``NOT met``, ``-`` (no goal for this robot) or ``not measured``."""
@@ -61,6 +64,8 @@ class Goal:
         return "met" if (value <= bound if self.at_most else value >= bound) else "NOT met"
 
     def goal_text(self) -> str:
+        if not self.bound:
+            return self.unbounded
         sign = "≤" if self.at_most else "≥"
         unit = f" {self.unit}" if self.unit else ""
         bounds = set(self.bound.values())
@@ -191,6 +196,14 @@ GOALS: tuple[Goal, ...] = (
         "ms",
         executor("query", "moving", "p99_ms"),
         {"ur10": 5.0, "baxter": 5.0},
+    ),
+    Goal(
+        21,
+        "  the same to a service that does nothing, alternating with it: the floor",
+        "ms",
+        executor("query", "floor", "moving", "p99_ms"),
+        {},
+        unbounded="(baseline, same run)",
     ),
     *(
         goal

@@ -94,12 +94,31 @@ def test_each_figure_is_judged_against_its_goal(scorecard: ModuleType) -> None:
     assert v["false positives, clutter scenes"][0] == "0 met"
 
 
+def test_a_baseline_row_is_shown_but_not_judged(scorecard: ModuleType) -> None:
+    results = run_results(scorecard)
+    query = {
+        "moving": {"p99_ms": 6.1},
+        "floor": {"moving": {"p99_ms": 4.2}},
+    }
+    results[scorecard.EXECUTOR] = {
+        "exit_code": 0,
+        "seconds": 1.0,
+        "figures": [{"robot": "ur10", "query": query, "idle_cpu": {}}],
+    }
+    rows = {row[1]: row for row in scorecard.rows(results)}
+    assert rows["sim/get_model_state p99 during motion at --rate max"][2] == "6.1 NOT met"
+    floor = rows["  the same to a service that does nothing, alternating with it: the floor"]
+    assert floor[2:] == ("4.2 -", "not measured", "(baseline, same run)")
+
+
 def test_a_failed_or_missing_benchmark_is_not_measured(scorecard: ModuleType) -> None:
     v = verdicts(scorecard, run_results(scorecard))
     assert v["sim/get_model_state p99 during motion at --rate max"] == (
         "not measured",
         "not measured",
     )
+    floor = "  the same to a service that does nothing, alternating with it: the floor"
+    assert v[floor] == ("not measured", "not measured")
     # a goal that names one robot only judges that one
     assert v["fleet at rest, all processes"] == ("not measured", "not measured")
     every = verdicts(scorecard, {})

@@ -65,7 +65,7 @@ def main() -> int:
     )
     run(
         "simulation speed: the executor's loop vs a bare PyBullet loop",
-        ["sim_speed.py", "--rounds", "3" if args.quick else "7"],
+        ["sim_speed.py", "--rounds", "7" if args.quick else "21"],
         results,
     )
     run(

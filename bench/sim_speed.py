@@ -1,15 +1,21 @@
 """Simulation speed of the executor's stepping against a bare PyBullet loop, in one process.
 
 Both run the same world (robot, table, block, floor; same time step and solver settings) through
-the same arm motion, a 1 s rest-to-rest move of every joint and back, in alternating rounds:
+the same arm motion, a 1 s rest-to-rest move of every joint and back, in rounds of one move
+each (away, then back home), the loop that goes first changing from round to round:
 
 * executor: the executor's own simulation loop (:class:`SimLoop` at ``--rate max``, with the
   world lock, trajectory interpolation, tracking checks and rest detection; publishers empty);
 * bare: ``setJointMotorControlArray`` with precomputed targets and ``stepSimulation``, nothing
   else: the floor for this physics.
 
-    python bench/sim_speed.py [--robots ur10 baxter] [--rounds 5] [--duration 1.0]
+    python bench/sim_speed.py [--robots ur10 baxter] [--rounds 21] [--duration 1.0]
                               [--json out.json] [--profile]
+
+The ratio is the median of each round's ratio (the two moves a few tens of milliseconds apart),
+not the ratio of the two medians: this machine's speed changes by up to 1.75× within a second
+(a fixed Python workload timed between rounds took 18–32 ms of CPU), and two medians taken
+over separate rounds can each fall in a different speed.
 
 ``--profile`` instead times the parts of the executor's loop during one long move (5 s): each
 PyBullet call and loop method it makes, wrapped with a clock (exclusive times: the joint read
@@ -210,21 +216,26 @@ def bench_robot(robot: str, rounds: int) -> dict[str, Any]:
         away = np.where(room, home + TRAVEL, home - TRAVEL)
         executor: list[tuple[float, float]] = []
         bare: list[tuple[float, float]] = []
-        for i in range(rounds):
-            goal = away if i % 2 == 0 else home
-            executor.append(executor_round(world, goal))
-            bare.append(bare_round(world, home if i % 2 == 0 else away))
+        for i in range(rounds):  # each round: away, then home; the first loop by turns
+            if i % 2 == 0:
+                executor.append(executor_round(world, away))
+                bare.append(bare_round(world, home))
+            else:
+                bare.append(bare_round(world, away))
+                executor.append(executor_round(world, home))
     e = [statistics.median(r[i] for r in executor) for i in (0, 1)]
     b = [statistics.median(r[i] for r in bare) for i in (0, 1)]
+    ratios = [[x[i] / y[i] for x, y in zip(executor, bare, strict=True)] for i in (0, 1)]
     return {
         "robot": robot,
         "rounds": rounds,
         "executor_x_real": e[0],
         "bare_x_real": b[0],
-        "ratio": e[0] / b[0],
+        "ratio": statistics.median(ratios[0]),
         "executor_sim_per_cpu_s": e[1],
         "bare_sim_per_cpu_s": b[1],
-        "cpu_ratio": e[1] / b[1],
+        "cpu_ratio": statistics.median(ratios[1]),
+        "cpu_ratio_quartiles": statistics.quantiles(ratios[1], n=4) if rounds > 1 else [],
         "executor_all": executor,
         "bare_all": bare,
     }
@@ -235,7 +246,7 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--robots", nargs="+", default=["ur10", "baxter"])
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=21)
     parser.add_argument("--duration", type=float, default=DURATION, help="the move [s]")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     parser.add_argument("--profile", action="store_true", help="time the loop's parts instead")
@@ -252,17 +263,20 @@ def main() -> int:
     print(
         "simulation speed during an arm move, in process, median of rounds: x real time (wall"
         " clock) and simulated s per CPU s (steadier on a loaded machine); bare: the same"
-        " physics and motion with nothing else (same run); goal: close to bare"
+        " physics and motion with nothing else (same run); ratio: the median of the rounds'"
+        " own ratios (quartiles of the CPU one in brackets); goal: close to bare"
     )
     print(
         f"{'robot':<8}{'executor':>10}{'bare':>8}{'ratio':>7}"
         f"{'exec/cpu':>10}{'bare/cpu':>10}{'ratio':>7}"
     )
     for r in results:
+        quartiles = r["cpu_ratio_quartiles"]
+        spread = f" ({quartiles[0]:.2f}–{quartiles[2]:.2f})" if quartiles else ""
         print(
             f"{r['robot']:<8}{r['executor_x_real']:>10.1f}{r['bare_x_real']:>8.1f}"
             f"{r['ratio']:>7.2f}{r['executor_sim_per_cpu_s']:>10.1f}"
-            f"{r['bare_sim_per_cpu_s']:>10.1f}{r['cpu_ratio']:>7.2f}"
+            f"{r['bare_sim_per_cpu_s']:>10.1f}{r['cpu_ratio']:>7.2f}{spread}"
         )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))

@@ -5,6 +5,7 @@ and the service keeps serving."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -15,7 +16,7 @@ from typing import Any
 
 import msgspec
 import pytest
-from conftest import Bus, run_cli
+from conftest import ROOT, Bus, run_cli
 
 from objectgrabber.bus import codec
 from objectgrabber.bus.errors import NoServiceError, ServiceError
@@ -317,3 +318,42 @@ def test_shared_memory_only_where_asked() -> None:
     assert enabled(client_config(endpoint, shared_memory=True))
     assert enabled(router_config(endpoint))
     assert not enabled(router_config(endpoint, shared_memory=False))
+
+
+@pytest.mark.parametrize("runtime", ["", "garbage"])
+def test_a_zenoh_runtime_setting_that_does_not_parse_is_named(runtime: str) -> None:
+    """Zenoh panics (a BaseException) at the first session when ``ZENOH_RUNTIME`` does not
+    parse: the SDK raises the bus's own error naming the variable, the CLI says it in a line."""
+    env = {**os.environ, "ZENOH_RUNTIME": runtime}
+    script = textwrap.dedent("""
+        from objectgrabber.bus.errors import BusError, ZenohRuntimeError
+        from objectgrabber.bus.session import open_client
+        try:
+            open_client(["tcp/127.0.0.1:9"])
+        except ZenohRuntimeError as exc:
+            assert isinstance(exc, BusError)
+            print("named:", exc)
+    """)
+    sdk = subprocess.run(
+        [sys.executable, "-c", script],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert sdk.returncode == 0, sdk.stderr
+    assert sdk.stdout.startswith(f"named: ZENOH_RUNTIME={runtime!r}"), sdk.stdout
+    assert "unset it" in sdk.stdout
+    cli = subprocess.run(
+        [sys.executable, "-m", "objectgrabber.cli.main", "list", "--connect", "tcp/127.0.0.1:9"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert cli.returncode != 0
+    last = cli.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"grabber: ZENOH_RUNTIME={runtime!r}"), cli.stderr
+    assert "Traceback" not in cli.stderr

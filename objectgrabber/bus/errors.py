@@ -38,6 +38,19 @@ class AccessDeniedError(NoRouterError):
         )
 
 
+class ZenohRuntimeError(BusError):
+    """Zenoh could not start its runtime because ``ZENOH_RUNTIME`` (Zenoh's own setting of its
+    thread pools) does not parse; Zenoh panics on it at the first session."""
+
+    def __init__(self, value: str, detail: str = "") -> None:
+        self.value = value
+        what = "is empty" if not value.strip() else "is not a Zenoh runtime configuration"
+        msg = f"ZENOH_RUNTIME={value!r} {what}"
+        if detail:
+            msg += f" ({detail})"
+        super().__init__(msg + "; unset it, or give one such as '(rx: (worker_threads: 2))'")
+
+
 class NoServiceError(BusError):
     """Nothing answered a query on a key (no such service, or access denied by the router)."""
 

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 from collections.abc import Sequence
 from typing import Any
 
 import zenoh
 
-from objectgrabber.bus.errors import AccessDeniedError, NoRouterError
+from objectgrabber.bus.errors import AccessDeniedError, NoRouterError, ZenohRuntimeError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 ENDPOINT_ENV = "GRABBER_ZENOH_CONNECT"
@@ -30,6 +31,25 @@ CONFIG_ENV = "GRABBER_ZENOH_CONFIG"
 SHARED_MEMORY = "transport/shared_memory/enabled"
 #: How long a refused session's endpoints are probed with a plain TCP connect [s].
 PROBE_TIMEOUT = 0.5
+#: Zenoh's own setting of its thread pools, read once at the first session of a process.
+RUNTIME_ENV = "ZENOH_RUNTIME"
+
+
+def _open(conf: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open``, with a ``ZENOH_RUNTIME`` that does not parse reported as
+    :class:`ZenohRuntimeError` instead of Zenoh's panic (a ``BaseException``)."""
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError:
+        raise
+    except BaseException as exc:
+        runtime = os.environ.get(RUNTIME_ENV)
+        if type(exc).__name__ != "PanicException" or runtime is None:
+            raise
+        text = str(exc)
+        parsed = re.search(r"code: (.*?), span:", text)  # Zenoh's parser names what it wanted
+        detail = parsed.group(1) if parsed else (text.splitlines() or [""])[0][:120]
+        raise ZenohRuntimeError(runtime, detail) from exc
 
 
 def default_endpoints() -> list[str]:
@@ -96,7 +116,7 @@ def open_client(
     eps = list(endpoints or default_endpoints())
     conf = client_config(eps, extra, shared_memory)
     try:
-        return zenoh.open(conf)
+        return _open(conf)
     except zenoh.ZError as exc:
         # Zenoh says the same for "nothing listens" and "the router refused us": tell them apart.
         accepting = [ep for ep in eps if _accepts_tcp(ep)]
@@ -144,4 +164,4 @@ def open_router(
     shared_memory: bool = True,
 ) -> zenoh.Session:
     """Open a router session (the Python wheel has no ``zenohd``)."""
-    return zenoh.open(router_config(listen, connect, extra, shared_memory))
+    return _open(router_config(listen, connect, extra, shared_memory))

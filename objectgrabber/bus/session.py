@@ -40,9 +40,7 @@ def _open(conf: zenoh.Config) -> zenoh.Session:
     :class:`ZenohRuntimeError` instead of Zenoh's panic (a ``BaseException``)."""
     try:
         return zenoh.open(conf)
-    except zenoh.ZError:
-        raise
-    except BaseException as exc:
+    except BaseException as exc:  # Zenoh's panic is no Exception; anything else goes on as is
         runtime = os.environ.get(RUNTIME_ENV)
         if type(exc).__name__ != "PanicException" or runtime is None:
             raise
